@@ -1,0 +1,17 @@
+"""robosuite_peg: the visual-tactile peg-in-hole benchmark of Tang et al. (Machines 2025) as a robosuite plugin.
+
+``import robosuite_peg`` registers the ``PegInHoleMultiShape`` task with robosuite, the
+``ADMITTANCE`` composite controller, and the Gymnasium id ``robosuite_peg/PegInHole-v0``.
+"""
+
+from robosuite_peg import _gl
+
+GL_BACKEND = _gl.select_backend()
+
+from robosuite_peg import controllers  # noqa: E402  (registers the controller)
+from robosuite_peg.environments import PegInHoleMultiShape  # noqa: E402  (registers the task)
+from robosuite_peg.environments.gym_env import GYM_ID, PegInHoleGymEnv, make_gym_env  # noqa: E402
+
+__version__ = "0.1.0"
+
+__all__ = ["GL_BACKEND", "GYM_ID", "PegInHoleGymEnv", "PegInHoleMultiShape", "controllers", "make_gym_env"]

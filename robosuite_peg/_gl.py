@@ -1,0 +1,83 @@
+"""Headless OpenGL backend selection, done before MuJoCo or robosuite is imported.
+
+Unless ``MUJOCO_GL`` is set, EGL is used when an EGL display can be initialised, else OSMesa when
+its library loads. ``PYOPENGL_PLATFORM`` follows. If neither works, ``MUJOCO_GL`` is left unset and
+:func:`require_backend` (called before any rendering) raises a clear error.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+
+_CHOSEN: str | None = None
+_REASON = ""
+
+
+def _egl_works() -> bool:
+    """Whether an EGL device display initialises (the way MuJoCo's EGL context opens one)."""
+    try:
+        egl = ctypes.CDLL(ctypes.util.find_library("EGL") or "libEGL.so.1")
+    except OSError:
+        return False
+    egl.eglGetProcAddress.restype = ctypes.c_void_p
+    egl.eglGetProcAddress.argtypes = [ctypes.c_char_p]
+    query = egl.eglGetProcAddress(b"eglQueryDevicesEXT")
+    get_display = egl.eglGetProcAddress(b"eglGetPlatformDisplayEXT")
+    if not query or not get_display:
+        return False
+    query_devices = ctypes.CFUNCTYPE(ctypes.c_uint, ctypes.c_int, ctypes.POINTER(ctypes.c_void_p),
+                                     ctypes.POINTER(ctypes.c_int))(query)
+    platform_display = ctypes.CFUNCTYPE(ctypes.c_void_p, ctypes.c_uint, ctypes.c_void_p, ctypes.c_void_p)(get_display)
+    devices = (ctypes.c_void_p * 8)()
+    count = ctypes.c_int()
+    if not query_devices(8, devices, ctypes.byref(count)):
+        return False
+    egl.eglInitialize.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
+    egl.eglTerminate.argtypes = [ctypes.c_void_p]
+    for i in range(count.value):
+        display = platform_display(0x313F, devices[i], None)  # EGL_PLATFORM_DEVICE_EXT
+        major, minor = ctypes.c_int(), ctypes.c_int()
+        if display and egl.eglInitialize(display, ctypes.byref(major), ctypes.byref(minor)):
+            egl.eglTerminate(display)
+            return True
+    return False
+
+
+def _osmesa_works() -> bool:
+    try:
+        ctypes.CDLL(ctypes.util.find_library("OSMesa") or "libOSMesa.so.8")
+        return True
+    except OSError:
+        return False
+
+
+def select_backend() -> str | None:
+    """Pick and export the GL backend (see the module docstring); returns it, or None."""
+    global _CHOSEN, _REASON
+    if os.environ.get("MUJOCO_GL"):
+        _CHOSEN = os.environ["MUJOCO_GL"].lower()
+    elif _egl_works():
+        _CHOSEN = "egl"
+    elif _osmesa_works():
+        _CHOSEN = "osmesa"
+    else:
+        _CHOSEN = None
+        _REASON = (
+            "no headless OpenGL backend works: EGL could not initialise a display and libOSMesa was not "
+            "found. Install Debian's 'libegl1 libegl-mesa0 libgl1-mesa-dri' (or 'libosmesa6'), e.g. with "
+            "'make setup', or set MUJOCO_GL to a backend that works here."
+        )
+        return None
+    os.environ["MUJOCO_GL"] = _CHOSEN
+    if _CHOSEN in ("egl", "osmesa"):
+        os.environ.setdefault("PYOPENGL_PLATFORM", _CHOSEN)
+    return _CHOSEN
+
+
+def require_backend() -> str:
+    """The chosen backend; raises ``RuntimeError`` with install instructions if there is none."""
+    if _CHOSEN is None:
+        raise RuntimeError(_REASON or "no OpenGL backend selected")
+    return _CHOSEN

@@ -1,0 +1,110 @@
+"""Minimum-jerk trajectory generator (paper Section 2.3.3: smooths the 10 Hz policy output for the
+fast inner loop).
+
+A segment goes from the current reference state (position, velocity, acceleration) to a goal that
+is reached at rest (zero velocity and acceleration) exactly at the end of the policy step. The
+quintic that does this minimises the integrated squared jerk (Flash & Hogan 1985); from rest it is
+``x(s) = x0 + (xg - x0) (10 s^3 - 15 s^4 + 6 s^5)``, ``s = t / T``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class MinJerkTrajectory:
+    """Quintic minimum-jerk segments in ``ndim`` independent axes.
+
+    Args:
+        ndim: number of axes.
+        duration: length of one segment (one policy step), s; must be > 0.
+        n_ticks: number of inner-loop ticks per segment (sim steps per policy step), >= 1. Tick ``k``
+            (1-based) samples the segment at ``t = k * duration / n_ticks``, so the last tick lands
+            exactly on the goal.
+
+    Example:
+        >>> traj = MinJerkTrajectory(ndim=3, duration=0.1, n_ticks=50)
+        >>> traj.reset(np.zeros(3))
+        >>> traj.set_goal(np.array([0.01, 0.0, 0.0]))
+        >>> for _ in range(50):
+        ...     pos, vel, acc = traj.next()
+        >>> bool(np.allclose(pos, [0.01, 0, 0]))
+        True
+    """
+
+    def __init__(self, ndim: int, duration: float, n_ticks: int):
+        if ndim < 1:
+            raise ValueError(f"ndim={ndim} must be >= 1")
+        if not np.isfinite(duration) or duration <= 0:
+            raise ValueError(f"duration={duration} s must be > 0")
+        if int(n_ticks) != n_ticks or n_ticks < 1:
+            raise ValueError(f"n_ticks={n_ticks} must be an integer >= 1")
+        self.ndim = ndim
+        self.duration = float(duration)
+        self.n_ticks = int(n_ticks)
+        self.dt = self.duration / self.n_ticks
+        self._coef = np.zeros((6, ndim))
+        self._tick = self.n_ticks
+        self.pos = np.zeros(ndim)
+        self.vel = np.zeros(ndim)
+        self.acc = np.zeros(ndim)
+        self.goal = np.zeros(ndim)
+
+    def reset(self, pos: np.ndarray) -> None:
+        """Hold still at ``pos``."""
+        self.pos = np.array(pos, dtype=float)
+        self.vel = np.zeros(self.ndim)
+        self.acc = np.zeros(self.ndim)
+        self.goal = self.pos.copy()
+        self._coef[:] = 0.0
+        self._coef[0] = self.pos
+        self._tick = self.n_ticks
+
+    def set_goal(self, goal: np.ndarray) -> None:
+        """Start a new segment from the current state to ``goal`` (reached at rest after ``duration``)."""
+        goal = np.array(goal, dtype=float)
+        if goal.shape != (self.ndim,):
+            raise ValueError(f"goal has shape {goal.shape}, expected ({self.ndim},)")
+        self.goal = goal
+        self._coef = self.quintic(self.pos, self.vel, self.acc, goal, self.duration)
+        self._tick = 0
+
+    @staticmethod
+    def quintic(x0: np.ndarray, v0: np.ndarray, a0: np.ndarray, xg: np.ndarray, duration: float) -> np.ndarray:
+        """(6, ndim) polynomial coefficients c0..c5 from (x0, v0, a0) to (xg, 0, 0) in ``duration``."""
+        T = duration
+        d = xg - x0 - v0 * T - 0.5 * a0 * T**2
+        # Solve the 3x3 system for c3, c4, c5 with end velocity and acceleration zero.
+        A = np.array([[T**3, T**4, T**5], [3 * T**2, 4 * T**3, 5 * T**4], [6 * T, 12 * T**2, 20 * T**3]])
+        rhs = np.stack([d, -v0 - a0 * T, -a0])
+        c345 = np.linalg.solve(A, rhs)
+        return np.concatenate([np.stack([x0, v0, 0.5 * a0]), c345], axis=0)
+
+    def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Position, velocity and acceleration of the current segment at time ``t`` in [0, duration]."""
+        t = float(np.clip(t, 0.0, self.duration))
+        c = self._coef
+        pos = c[0] + t * (c[1] + t * (c[2] + t * (c[3] + t * (c[4] + t * c[5]))))
+        vel = c[1] + t * (2 * c[2] + t * (3 * c[3] + t * (4 * c[4] + t * 5 * c[5])))
+        acc = 2 * c[2] + t * (6 * c[3] + t * (12 * c[4] + t * 20 * c[5]))
+        return pos, vel, acc
+
+    def next(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Advance one tick and return (position, velocity, acceleration); holds the goal after the end."""
+        if self._tick >= self.n_ticks:
+            self.pos, self.vel, self.acc = self.goal.copy(), np.zeros(self.ndim), np.zeros(self.ndim)
+        else:
+            self._tick += 1
+            self.pos, self.vel, self.acc = self.sample(self._tick * self.dt)
+            if self._tick == self.n_ticks:  # land exactly, free of round-off
+                self.pos, self.vel, self.acc = self.goal.copy(), np.zeros(self.ndim), np.zeros(self.ndim)
+        return self.pos.copy(), self.vel.copy(), self.acc.copy()
+
+    def hold(self) -> None:
+        """Stop where the reference is now (used when the force limit is exceeded)."""
+        self.reset(self.pos)
+
+    @property
+    def finished(self) -> bool:
+        """Whether the current segment has reached its goal."""
+        return self._tick >= self.n_ticks

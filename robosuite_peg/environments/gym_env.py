@@ -1,0 +1,144 @@
+"""Gymnasium boundary of the task, built on robosuite's ``GymWrapper`` and fixing its semantics.
+
+robosuite 1.5.2's ``GymWrapper`` fails Gymnasium's and SB3's ``check_env``: ``metadata`` is None,
+observations are float64 against float32 spaces, the horizon end is reported as ``terminated`` (never
+``truncated``), and ``reset(seed=...)`` seeds only the global ``np.random``. This module fixes each of
+those once:
+
+* spaces are float32 (images uint8), observations are cast to them;
+* ``terminated`` is True on success (or a simulation error), ``truncated`` at the horizon;
+* ``reset(seed=s)`` re-seeds the task's generator (start, shape, friction, noise) *and* the global
+  ``np.random`` robosuite still uses, so the same seed gives the same episode;
+* ``obs_mode="flat"`` (default): a Box of ``keys`` (default ``peg_pose`` and ``ft``, 12-d);
+  ``obs_mode="dict"``: a Dict of ``peg_pose``, ``ft``, ``{camera}_image`` and ``{camera}_depth``.
+
+Example:
+    >>> import gymnasium, robosuite_peg
+    >>> env = gymnasium.make("robosuite_peg/PegInHole-v0", peg_shape="square")
+    >>> obs, info = env.reset(seed=0)
+    >>> obs.shape, obs.dtype
+    ((12,), dtype('float32'))
+"""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+from gymnasium import spaces
+from robosuite.wrappers import GymWrapper
+
+from robosuite_peg.environments.peg_in_hole import PegInHoleMultiShape
+
+GYM_ID = "robosuite_peg/PegInHole-v0"
+"""Gymnasium id of the task."""
+OBS_MODES = ("flat", "dict")
+DEFAULT_FLAT_KEYS = ("peg_pose", "ft")
+RENDER_SIZE = 256
+
+
+class PegInHoleGymEnv(GymWrapper):
+    """Gymnasium env of :class:`PegInHoleMultiShape` (see the module docstring).
+
+    Args:
+        obs_mode: ``"flat"`` or ``"dict"``.
+        keys: observation keys (flat mode: concatenated in this order; dict mode: the Dict's keys).
+        render_mode: ``None`` or ``"rgb_array"`` (a 256x256 frame of ``render_camera``).
+        **env_kwargs: passed to :class:`PegInHoleMultiShape` (``robots`` defaults to ``"UR5e"``).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, obs_mode: str = "flat", keys=None, render_mode: str | None = None, **env_kwargs):
+        if obs_mode not in OBS_MODES:
+            raise ValueError(f"obs_mode={obs_mode!r}; valid modes are {list(OBS_MODES)}")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode={render_mode!r}; valid modes are [None, 'rgb_array']")
+        self.render_mode = render_mode
+        self.obs_mode = obs_mode
+        if obs_mode == "flat":
+            env_kwargs.setdefault("use_camera_obs", False)
+        env_kwargs.setdefault("has_offscreen_renderer", env_kwargs.get("use_camera_obs", True) or render_mode is not None)
+        env = PegInHoleMultiShape(**env_kwargs)
+        if keys is None:
+            keys = list(DEFAULT_FLAT_KEYS)
+            if obs_mode == "dict" and env.use_camera_obs:
+                for cam, has_depth in zip(env.camera_names, env.camera_depths):
+                    keys.append(f"{cam}_image")
+                    if has_depth:
+                        keys.append(f"{cam}_depth")
+        super().__init__(env, keys=list(keys), flatten_obs=obs_mode == "flat")
+        self.reward_range = (-np.inf, np.inf)
+        obs = self.env.reset()
+        missing = [k for k in self.keys if k not in obs]
+        if missing:
+            raise ValueError(f"observation keys {missing} are not produced by the env; available: {sorted(obs)}")
+        if self.flatten_obs:
+            dim = self._flatten_obs(obs).size
+            self.observation_space = spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
+        else:
+            self.observation_space = spaces.Dict({k: self._box_for(obs[k]) for k in self.keys})
+        low, high = self.env.action_spec
+        self.action_space = spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+
+    @staticmethod
+    def _box_for(sample: np.ndarray) -> spaces.Box:
+        if sample.dtype == np.uint8:
+            return spaces.Box(0, 255, shape=sample.shape, dtype=np.uint8)
+        if sample.ndim == 3:  # depth, m
+            return spaces.Box(0.0, np.inf, shape=sample.shape, dtype=np.float32)
+        return spaces.Box(-np.inf, np.inf, shape=sample.shape, dtype=np.float32)
+
+    @property
+    def robosuite_env(self) -> PegInHoleMultiShape:
+        """The wrapped robosuite env."""
+        return self.env
+
+    @property
+    def unwrapped(self):
+        return self
+
+    def _convert(self, ob_dict):
+        if self.flatten_obs:
+            return self._flatten_obs(ob_dict).astype(np.float32)
+        out = {}
+        for k in self.keys:
+            v = np.asarray(ob_dict[k])
+            out[k] = v if v.dtype == np.uint8 else v.astype(np.float32)
+        return out
+
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        """Reset; with ``seed`` the task's generator and the global ``np.random`` are re-seeded."""
+        gymnasium.Env.reset(self, seed=seed)
+        if seed is not None:
+            if not isinstance(seed, (int, np.integer)):
+                raise TypeError(f"seed={seed!r} must be an int")
+            np.random.seed(int(seed))
+            self.env.rng = np.random.default_rng(int(seed))
+        ob_dict = self.env.reset()
+        return self._convert(ob_dict), {"peg_shape": self.env.peg_shape, "start_pos": self.env.start_pos.copy()}
+
+    def step(self, action):
+        """Step; ``terminated`` on success or simulation error, ``truncated`` at the horizon."""
+        ob_dict, reward, done, info = self.env.step(np.asarray(action, dtype=np.float64))
+        terminated = bool(info.get("is_success", False) or "sim_error" in info)
+        truncated = bool(done and not terminated)
+        return self._convert(ob_dict), float(reward), terminated, truncated, info
+
+    def render(self):
+        """A ``render_camera`` frame (uint8, upright) when ``render_mode="rgb_array"``."""
+        if self.render_mode != "rgb_array":
+            return None
+        cam = (self.env.render_camera or ["frontview"])[0]
+        return self.env.sim.render(camera_name=cam, width=RENDER_SIZE, height=RENDER_SIZE)[::-1].copy()
+
+    def close(self):
+        self.env.close()
+
+
+def make_gym_env(**kwargs) -> PegInHoleGymEnv:
+    """``PegInHoleGymEnv(**kwargs)`` without Gymnasium's registry wrappers."""
+    return PegInHoleGymEnv(**kwargs)
+
+
+if GYM_ID not in gymnasium.registry:
+    gymnasium.register(id=GYM_ID, entry_point="robosuite_peg.environments.gym_env:PegInHoleGymEnv")

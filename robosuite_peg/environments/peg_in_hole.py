@@ -1,0 +1,580 @@
+"""PegInHoleMultiShape: the peg-in-hole task of Tang, Yuan & Li (Machines 2025, 13(7), 605).
+
+Task description:
+    A UR5e carries a peg on a 6-axis F/T sensor at its flange (no gripper), its posture fixed and
+    aligned with a hole in a block on the table. The policy moves the peg tip's set-point by
+    ``[dx, dy, dz] * action_scale_m`` (robot base frame) per 10 Hz step; the admittance controller
+    (:mod:`robosuite_peg.controllers`) smooths the set-point with a minimum-jerk trajectory and
+    yields to contact forces. The peg must be inserted more than 30 mm into the 50 mm deep hole.
+    Four cross-sections share one envelope: circle, triangle, square, hexagon (``peg_size`` is the
+    circumscribed diameter; the hole is the peg offset outward by ``clearance / 2``).
+
+Randomizations:
+    * start: the peg tip starts at ``hole entry + (dx, dy, dz)`` with ``|dx|, |dy|`` uniform in
+      ``initial_offset_range["xy"]`` (default [0.060, 0.100] m) with random signs and ``dz`` uniform
+      in ``initial_offset_range["z"]`` (default [0.060, 0.100] m above the entry), placed exactly by
+      inverse kinematics with the nominal orientation;
+    * shape: fixed, or drawn per episode from a list / ``"random"`` (all four);
+    * friction: sliding friction of the peg and the block walls, uniform in ``friction_range``
+      (default [0.3, 0.9]) per episode; ``None`` keeps 0.6;
+    * sensor noise (``sensor_noise``): additive Gaussian RGB (default sigma 2 of 255), depth (1 mm)
+      and F/T (0.05 N, 0.002 N m); ``None`` turns all noise off.
+
+Success conditions:
+    ``insertion_depth_mm > 30`` (peg tip more than 30 mm below the hole entry) and the
+    noise-free, compensated contact force ``< 2 N`` (paper Section 3.1 (4)). ``info["outcome"]`` is
+    the best outcome so far: failure < contact (touched block or table) < inserted (tip > 1 mm below
+    the entry and inside the hole's footprint) < success.
+
+Reward (paper Section 3.1): ``r = -v d + h`` if ``h < 0`` else ``-v d + 2 h`` with ``d`` the tip's
+distance to the target point 30 mm below the entry (mm), ``h`` the insertion depth (mm, 0 at the
+entry, 30 at the target) and ``v = reward_weight`` (default 1, any value > 0). From the default
+start volume the reward is about -260 .. -140 per step; at the target it is +60; the best possible
+(tip at the bottom of the peg's travel) is about +76 for the defaults. ``reward_scale`` multiplies it.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+from collections import OrderedDict
+
+import mujoco
+import numpy as np
+from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
+from robosuite.models.tasks import ManipulationTask
+from robosuite.utils.control_utils import orientation_error
+from robosuite.utils.observables import Observable, sensor
+from scipy.spatial.transform import Rotation
+
+from robosuite_peg.models import shapes
+from robosuite_peg.models.arenas import PegInHoleArena
+from robosuite_peg.models.objects import HIDDEN_GROUP, build_tool
+from robosuite_peg.sensors import SensorNoise, WrenchEstimator
+
+TARGET_DEPTH_M = 0.030
+"""Depth of the target point below the hole entry, m (the paper's ``+30`` in ``h``)."""
+SUCCESS_DEPTH_MM = 30.0
+"""Success needs the tip deeper than this below the entry, mm."""
+SUCCESS_FORCE_N = 2.0
+"""Success needs the contact force below this, N."""
+INSERTED_DEPTH_MM = 1.0
+"""'inserted' needs the tip deeper than this below the entry (and inside the hole footprint), mm."""
+ACTION_SCALE_M = 0.01
+"""Default set-point increment at full action, m."""
+DEFAULT_OFFSET_RANGE = {"xy": (0.060, 0.100), "z": (0.060, 0.100)}
+"""Default start offset of the tip from the hole entry, m (paper: > 60 mm on each axis)."""
+DEFAULT_FRICTION_RANGE = (0.3, 0.9)
+"""Default range of the randomised sliding friction."""
+NOMINAL_FRICTION = 0.6
+"""Sliding friction when friction randomisation is off."""
+OUTCOMES = ("failure", "contact", "inserted", "success")
+"""Outcome classes, worst to best."""
+NOMINAL_ROTATION = np.diag([1.0, -1.0, -1.0])
+"""Nominal peg orientation in the world: tool z (towards the tip) points down, tool x along world x."""
+CAMERA_GEOMGROUPS = (1, 0, 1, 0, 0, 0)
+"""Geom groups drawn by the workspace camera: collision meshes of the robot (0) and this task's geoms
+(2), not the robot's ~160k-triangle visual meshes (1). See :meth:`PegInHoleMultiShape._render_camera`."""
+# Colour of the robot's collision meshes in camera images (they stand in for the visual meshes).
+ROBOT_PROXY_RGBA = (0.55, 0.62, 0.7, 1.0)
+
+
+def _validate_range(name: str, value, lower: float, upper: float) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}={value!r} must be a (low, high) pair") from None
+    if not (np.isfinite(lo) and np.isfinite(hi)) or not lower <= lo <= hi <= upper:
+        raise ValueError(f"{name}={value!r} must satisfy {lower} <= low <= high <= {upper}")
+    return lo, hi
+
+
+class PegInHoleMultiShape(ManipulationEnv):
+    """Peg-in-hole with four peg shapes, F/T sensing and an RGB-D camera (see the module docstring).
+
+    Args:
+        robots: a single-arm robot name (default ``"UR5e"``, the paper's arm).
+        peg_shape: ``"circle" | "triangle" | "square" | "hexagon"``, a list of them, or ``"random"``.
+        peg_size: circumscribed diameter of every peg cross-section, m (default 0.030).
+        clearance: total peg/hole clearance, m, in (0, peg width) (default 0.002).
+        peg_length: m (default 0.046). hole_depth: m (default 0.050).
+        initial_offset_range: ``{"xy": (lo, hi), "z": (lo, hi)}`` start offset of the tip from the
+            entry, m; ``xy`` lo >= 0 and hi <= 0.11 (the block's top), ``z`` lo > 0 and hi <= 0.25.
+        sensor_noise: ``None``, ``"default"`` or ``{"rgb": sigma, "depth": sigma_m, "ft": (sigma_N, sigma_Nm)}``.
+        friction_range: (low, high) sliding friction, in [0.05, 2], or ``None`` for a fixed 0.6.
+        reward_weight: ``v`` in the reward, > 0 (default 1).
+        reward_scale: optional factor on the reward (default ``None``: the paper's units).
+        action_scale_m: set-point increment at full action, m, in (0, 0.02] (default 0.01).
+        controller_configs: default: the packaged admittance controller
+            (:func:`robosuite_peg.controllers.load_admittance_config`).
+        hard_reset: default ``False``: all shapes live in one model, so a reset needs no rebuild.
+        Other arguments: as robosuite's ``ManipulationEnv``; cameras default to ``"workspace"``,
+        128x128, depth on; ``control_freq`` 10; ``horizon`` 200.
+    """
+
+    def __init__(
+        self,
+        robots="UR5e",
+        env_configuration="default",
+        controller_configs=None,
+        base_types="default",
+        initialization_noise=None,
+        peg_shape="square",
+        peg_size=shapes.PEG_SIZE_M,
+        clearance=shapes.CLEARANCE_M,
+        peg_length=shapes.PEG_LENGTH_M,
+        hole_depth=shapes.HOLE_DEPTH_M,
+        initial_offset_range=None,
+        sensor_noise="default",
+        friction_range=DEFAULT_FRICTION_RANGE,
+        reward_weight=1.0,
+        reward_scale=None,
+        action_scale_m=ACTION_SCALE_M,
+        use_camera_obs=True,
+        has_renderer=False,
+        has_offscreen_renderer=True,
+        render_camera="frontview",
+        render_collision_mesh=False,
+        render_visual_mesh=True,
+        render_gpu_device_id=-1,
+        control_freq=10,
+        lite_physics=True,
+        horizon=200,
+        ignore_done=False,
+        hard_reset=False,
+        camera_names="workspace",
+        camera_heights=128,
+        camera_widths=128,
+        camera_depths=True,
+        camera_segmentations=None,
+        renderer="mjviewer",
+        renderer_config=None,
+        seed=None,
+    ):
+        # ---- task settings (validated before anything is built) ----
+        if isinstance(robots, (list, tuple)):
+            if len(robots) != 1:
+                raise ValueError(f"robots={robots!r}: this task takes exactly one single-arm robot")
+            robots = robots[0]
+        if isinstance(peg_shape, str) and peg_shape == "random":
+            choices = list(shapes.SHAPES)
+        elif isinstance(peg_shape, str):
+            choices = [shapes.validate_shape(peg_shape)]
+        else:
+            choices = [shapes.validate_shape(s) for s in peg_shape]
+            if not choices:
+                raise ValueError(f"peg_shape={peg_shape!r}: the list of shapes is empty; valid shapes are {list(shapes.SHAPES)}")
+        for shape in set(choices) | set(shapes.SHAPES):
+            shapes.validate_dimensions(shape, peg_size, clearance, peg_length, hole_depth)
+        offsets = dict(DEFAULT_OFFSET_RANGE if initial_offset_range is None else initial_offset_range)
+        unknown = set(offsets) - {"xy", "z"}
+        if unknown:
+            raise ValueError(f"initial_offset_range has unknown keys {sorted(unknown)}; valid keys are ['xy', 'z']")
+        self.offset_range_xy = _validate_range("initial_offset_range['xy']", offsets.get("xy", DEFAULT_OFFSET_RANGE["xy"]), 0.0, 0.11)
+        self.offset_range_z = _validate_range("initial_offset_range['z']", offsets.get("z", DEFAULT_OFFSET_RANGE["z"]), 0.0, 0.25)
+        if self.offset_range_z[0] <= 0.0:
+            raise ValueError(f"initial_offset_range['z']={offsets['z']!r}: the start must be above the entry (low > 0)")
+        self.friction_range = None if friction_range is None else _validate_range("friction_range", friction_range, 0.05, 2.0)
+        if not np.isfinite(reward_weight) or reward_weight <= 0:
+            raise ValueError(f"reward_weight={reward_weight!r} must be finite and > 0")
+        if reward_scale is not None and (not np.isfinite(reward_scale) or reward_scale <= 0):
+            raise ValueError(f"reward_scale={reward_scale!r} must be None or finite and > 0")
+        if not np.isfinite(action_scale_m) or not 0.0 < action_scale_m <= 0.02:
+            raise ValueError(f"action_scale_m={action_scale_m!r} must lie in (0, 0.02] m")
+        self.shape_choices = choices
+        self.peg_size = float(peg_size)
+        self.clearance = float(clearance)
+        self.peg_length = float(peg_length)
+        self.hole_depth = float(hole_depth)
+        self.noise = SensorNoise.from_spec(sensor_noise)
+        self.reward_weight = float(reward_weight)
+        self.reward_scale = reward_scale
+        self._action_scale_m = float(action_scale_m)
+        self._peg_shape = choices[0]
+        if controller_configs is None:
+            from robosuite_peg.controllers import load_admittance_config
+
+            controller_configs = load_admittance_config(
+                robot=robots, output_max=self._action_scale_m, output_min=-self._action_scale_m
+            )
+        self._episode = {}
+        self._wrench = np.zeros(6)
+        super().__init__(
+            robots=robots,
+            env_configuration=env_configuration,
+            controller_configs=controller_configs,
+            base_types=base_types,
+            gripper_types=None,
+            initialization_noise=initialization_noise,
+            use_camera_obs=use_camera_obs,
+            has_renderer=has_renderer,
+            has_offscreen_renderer=has_offscreen_renderer,
+            render_camera=render_camera,
+            render_collision_mesh=render_collision_mesh,
+            render_visual_mesh=render_visual_mesh,
+            render_gpu_device_id=render_gpu_device_id,
+            control_freq=control_freq,
+            lite_physics=lite_physics,
+            horizon=horizon,
+            ignore_done=ignore_done,
+            hard_reset=hard_reset,
+            camera_names=camera_names,
+            camera_heights=camera_heights,
+            camera_widths=camera_widths,
+            camera_depths=camera_depths,
+            camera_segmentations=camera_segmentations,
+            renderer=renderer,
+            renderer_config=renderer_config,
+            seed=seed,
+        )
+
+    # ------------------------------------------------------------------ public properties
+    @property
+    def peg_shape(self) -> str:
+        """Shape of the peg in the current episode."""
+        return self._peg_shape
+
+    @property
+    def action_scale_m(self) -> float:
+        """Set-point increment at full action, m."""
+        return self._action_scale_m
+
+    @property
+    def peg_tip_pos(self) -> np.ndarray:
+        """Peg tip centre, world frame, m."""
+        return np.array(self.sim.data.site_xpos[self._tip_site])
+
+    @property
+    def hole_entry_pos(self) -> np.ndarray:
+        """Centre of the hole entry (block top), world frame, m."""
+        return self.arena.entry_pos.copy()
+
+    @property
+    def hole_target_pos(self) -> np.ndarray:
+        """Target point inside the hole, 30 mm below the entry, world frame, m."""
+        return self.arena.entry_pos - np.array([0.0, 0.0, TARGET_DEPTH_M])
+
+    @property
+    def controller(self):
+        """The arm's part controller."""
+        return self.robots[0].part_controllers["right"]
+
+    # ------------------------------------------------------------------ model
+    def _load_model(self):
+        super()._load_model()
+        robot = self.robots[0]
+        robot.robot_model.set_base_xpos(robot.robot_model.base_xpos_offset["table"](0.8))
+        self.tool_names = build_tool(
+            robot.robot_model,
+            robot.gripper["right"].naming_prefix,
+            self.peg_size,
+            self.peg_length,
+            friction=NOMINAL_FRICTION,
+        )
+        self.arena = PegInHoleArena(self.peg_size, self.clearance, self.hole_depth, block_friction=NOMINAL_FRICTION)
+        self.arena.set_origin([0, 0, 0])
+        self.model = ManipulationTask(mujoco_arena=self.arena, mujoco_robots=[r.robot_model for r in self.robots])
+        # No MSAA in the offscreen buffer: ~2.5x faster camera at 128x128 (see benchmarks/env_speed.py).
+        visual = self.model.root.find("visual")
+        if visual is None:
+            visual = ET.SubElement(self.model.root, "visual")
+        quality = visual.find("quality")
+        if quality is None:
+            quality = ET.SubElement(visual, "quality")
+        quality.set("offsamples", "0")
+
+    def _setup_references(self):
+        super()._setup_references()
+        m = self.sim.model
+        self._tip_site = m.site_name2id(self.tool_names["tip_site"])
+        self._peg_geoms = {s: m.geom_name2id(self.tool_names[s]) for s in shapes.SHAPES}
+        self._housing_geom = m.geom_name2id(self.tool_names["housing_geom"])
+        self._block_bodies = {s: m.body_name2id(f"hole_block_{s}") for s in shapes.SHAPES}
+        self._block_geoms = {
+            s: [g for g in range(m.ngeom) if m.geom_bodyid[g] == self._block_bodies[s]] for s in shapes.SHAPES
+        }
+        self._table_geom = m.geom_name2id("table_collision")
+        self._base_body = m.body_name2id(self.robots[0].robot_model.root_body)
+        prefix = self.robots[0].gripper["right"].naming_prefix
+        self.wrench_estimator = WrenchEstimator(
+            m._model, self.sim.data._data, f"{prefix}ft_frame", f"{prefix}force_ee", f"{prefix}torque_ee"
+        )
+        self._arm_dofs = np.array(self.robots[0]._ref_joint_vel_indexes)
+        self._arm_qpos = np.array(self.robots[0]._ref_joint_pos_indexes)
+        self._arm_actuators = np.array(self.robots[0]._ref_arm_joint_actuator_indexes)
+        # The robot's collision meshes stand in for its visual meshes in camera images.
+        robot_geoms = [m.geom_name2id(n) for n in self.robots[0].robot_model.contact_geoms]
+        m.geom_rgba[robot_geoms] = ROBOT_PROXY_RGBA
+
+    # ------------------------------------------------------------------ observables
+    def _setup_observables(self):
+        observables = super()._setup_observables()
+
+        @sensor(modality="object")
+        def peg_pose(obs_cache):
+            return self.peg_pose()
+
+        @sensor(modality="object")
+        def ft(obs_cache):
+            return self.noise.apply_ft(self._wrench, self.rng).astype(np.float32)
+
+        for name, fn in (("peg_pose", peg_pose), ("ft", ft)):
+            observables[name] = Observable(name=name, sensor=fn, sampling_rate=self.control_freq)
+        return observables
+
+    def _create_camera_sensors(self, cam_name, cam_w, cam_h, cam_d, cam_segs, modality="image"):
+        if cam_segs is not None:
+            return super()._create_camera_sensors(cam_name, cam_w, cam_h, cam_d, cam_segs, modality)
+        rgb_name, depth_name = f"{cam_name}_image", f"{cam_name}_depth"
+
+        @sensor(modality=modality)
+        def camera_rgb(obs_cache):
+            rgb, depth = self._render_camera(cam_name, cam_w, cam_h)
+            if cam_d:
+                obs_cache[depth_name] = self.noise.apply_depth(depth, self.rng)[..., None]
+            return self.noise.apply_rgb(rgb, self.rng)
+
+        sensors, names = [camera_rgb], [rgb_name]
+        if cam_d:
+
+            @sensor(modality=modality)
+            def camera_depth(obs_cache):
+                return obs_cache.get(depth_name, np.zeros((cam_h, cam_w, 1), dtype=np.float32))
+
+            sensors.append(camera_depth)
+            names.append(depth_name)
+        return sensors, names
+
+    def _render_camera(self, cam_name: str, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+        """Upright RGB (uint8) and metric depth (float32, m) from one render of a fixed camera.
+
+        Draws the robot's collision meshes (~8k triangles) instead of its visual meshes (~160k),
+        with no shadows, reflections or MSAA: the same scene geometry at ~10x the frame rate.
+        """
+        ctx = self.sim._render_context_offscreen
+        saved_groups = np.array(ctx.vopt.geomgroup)
+        saved_sites = np.array(ctx.vopt.sitegroup)
+        flags = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_SKYBOX)
+        saved_flags = [ctx.scn.flags[f] for f in flags]
+        ctx.vopt.geomgroup[:] = CAMERA_GEOMGROUPS
+        ctx.vopt.sitegroup[:] = 0
+        for f in flags:
+            ctx.scn.flags[f] = 0
+        try:
+            ctx.render(width, height, camera_id=self.sim.model.camera_name2id(cam_name))
+            rgb, depth = ctx.read_pixels(width, height, depth=True)
+        finally:
+            ctx.vopt.geomgroup[:] = saved_groups
+            ctx.vopt.sitegroup[:] = saved_sites
+            for f, v in zip(flags, saved_flags):
+                ctx.scn.flags[f] = v
+        m = self.sim.model._model
+        extent = m.stat.extent
+        near, far = m.vis.map.znear * extent, m.vis.map.zfar * extent
+        depth_m = near / (1.0 - depth * (1.0 - near / far))
+        # OpenGL rows run bottom-up: flip to the usual top-down image convention.
+        return np.ascontiguousarray(rgb[::-1]), np.ascontiguousarray(depth_m[::-1].astype(np.float32))
+
+    def peg_pose(self) -> np.ndarray:
+        """(6,) float32: tip position in the robot base frame (m) and roll/pitch/yaw (rad) of the peg
+        relative to the nominal insertion orientation (aligned peg = 0, no +-pi wrap)."""
+        d = self.sim.data
+        base_rot = d.body_xmat[self._base_body].reshape(3, 3)
+        pos = base_rot.T @ (d.site_xpos[self._tip_site] - d.body_xpos[self._base_body])
+        rot = d.site_xmat[self._tip_site].reshape(3, 3)
+        rpy = Rotation.from_matrix(NOMINAL_ROTATION.T @ rot).as_euler("xyz")
+        return np.concatenate([pos, rpy]).astype(np.float32)
+
+    # ------------------------------------------------------------------ reset
+    def _apply_shape(self, shape: str) -> None:
+        """Activate one peg and its hole; park and hide the others (no model rebuild)."""
+        m = self.sim.model
+        for s in shapes.SHAPES:
+            active = s == shape
+            m.body_pos[self._block_bodies[s]] = self.arena.block_pos(s, active)
+            g = self._peg_geoms[s]
+            m.geom_contype[g] = m.geom_conaffinity[g] = 1 if active else 0
+            m.geom_group[g] = 2 if active else HIDDEN_GROUP
+        self._peg_shape = shape
+
+    def _apply_friction(self) -> None:
+        mu = NOMINAL_FRICTION if self.friction_range is None else float(self.rng.uniform(*self.friction_range))
+        m = self.sim.model
+        geoms = [self._peg_geoms[self._peg_shape], *self._block_geoms[self._peg_shape]]
+        m.geom_friction[geoms, 0] = mu
+        self._episode_friction = mu
+
+    def sample_start(self) -> np.ndarray:
+        """A start position of the tip (world frame, m) drawn from ``initial_offset_range``."""
+        lo, hi = self.offset_range_xy
+        dxy = self.rng.uniform(lo, hi, size=2) * self.rng.choice([-1.0, 1.0], size=2)
+        dz = self.rng.uniform(*self.offset_range_z)
+        return self.hole_entry_pos + np.array([dxy[0], dxy[1], dz])
+
+    def place_tip(self, target: np.ndarray, max_iter: int = 200, tol: float = 1e-6) -> float:
+        """Put the peg tip at ``target`` (world, m) with the nominal orientation by inverse kinematics.
+
+        Sets the arm's joints (velocities zero), applies holding torques so the arm starts static,
+        resets the controller to hold this pose, and returns the remaining position error (m).
+        """
+        m, d = self.sim.model._model, self.sim.data._data
+        scratch = mujoco.MjData(m)
+        scratch.qpos[:] = d.qpos
+        jacp = np.zeros((3, m.nv))
+        jacr = np.zeros((3, m.nv))
+        err = np.inf
+        for _ in range(max_iter):
+            mujoco.mj_kinematics(m, scratch)
+            mujoco.mj_comPos(m, scratch)
+            pos_err = target - scratch.site_xpos[self._tip_site]
+            rot_err = orientation_error(NOMINAL_ROTATION, scratch.site_xmat[self._tip_site].reshape(3, 3))
+            e = np.concatenate([pos_err, rot_err])
+            err = float(np.linalg.norm(pos_err))
+            if err < tol and np.linalg.norm(rot_err) < 1e-5:
+                break
+            mujoco.mj_jacSite(m, scratch, jacp, jacr, self._tip_site)
+            J = np.vstack([jacp, jacr])[:, self._arm_dofs]
+            dq = J.T @ np.linalg.solve(J @ J.T + 1e-6 * np.eye(6), e)
+            scratch.qpos[self._arm_qpos] += dq
+        d.qpos[self._arm_qpos] = scratch.qpos[self._arm_qpos]
+        d.qvel[:] = 0.0
+        d.qacc_warmstart[:] = 0.0
+        mujoco.mj_forward(m, d)
+        # Holding torques: the arm starts static, so the first F/T reading is not free fall.
+        d.ctrl[self._arm_actuators] = d.qfrc_bias[self._arm_dofs]
+        mujoco.mj_forward(m, d)
+        self.robots[0].composite_controller.update_state()
+        self.controller.update_initial_joints(d.qpos[self._arm_qpos])
+        self.controller.reset_goal()
+        return err
+
+    def _reset_internal(self):
+        super()._reset_internal()
+        shape = self.shape_choices[int(self.rng.integers(len(self.shape_choices)))]
+        self._apply_shape(shape)
+        self._apply_friction()
+        self.start_pos = self.sample_start()
+        self.place_tip(self.start_pos)
+        ctrl = self.controller
+        if hasattr(ctrl, "set_position_limits"):
+            # Keep the set-point over the block and above the hole's bottom.
+            entry = self.hole_entry_pos
+            margin = np.array([0.15, 0.15, 0.0])
+            ctrl.set_position_limits(
+                entry - margin - np.array([0, 0, self.hole_depth + 0.005]), entry + margin + np.array([0, 0, 0.25])
+            )
+            ctrl.wrench_source = lambda: self._wrench
+        self._wrench = self.wrench_estimator.wrench()
+        self._episode = {"outcome": 0, "step": 0, "touched": False, "peak": 0.0, "sim_error": None}
+        self._warnings = self._warning_count()
+
+    # ------------------------------------------------------------------ step
+    def _update_observables(self, force=False):
+        # Called after every MuJoCo step (and at reset): keep the F/T estimate and contact bookkeeping
+        # at the simulation rate, shared with the controller through ``wrench_source``.
+        self._wrench = self.wrench_estimator.wrench()
+        self._episode["peak"] = max(self._episode.get("peak", 0.0), float(np.linalg.norm(self._wrench[:3])))
+        if not self._episode.get("touched", True) and self._tool_in_contact():
+            self._episode["touched"] = True
+        super()._update_observables(force)
+
+    def _tool_in_contact(self) -> bool:
+        d = self.sim.data
+        tool = (self._peg_geoms[self._peg_shape], self._housing_geom)
+        env = self._env_geoms
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if (c.geom1 in tool and c.geom2 in env) or (c.geom2 in tool and c.geom1 in env):
+                return True
+        return False
+
+    @property
+    def _env_geoms(self) -> set:
+        return {*self._block_geoms[self._peg_shape], self._table_geom}
+
+    def _warning_count(self) -> int:
+        return int(sum(w.number for w in self.sim.data.warning))
+
+    def step(self, action):
+        """Step with a set-point increment ``action`` in [-1, 1]^3 (clipped); NaN/inf raises ``ValueError``."""
+        action = np.asarray(action, dtype=float)
+        if action.shape != (self.action_dim,):
+            raise ValueError(f"action has shape {action.shape}, expected ({self.action_dim},)")
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"action={action.tolist()} contains NaN or inf; the simulation was not stepped")
+        action = np.clip(action, -1.0, 1.0)
+        self._episode["peak"] = 0.0
+        self._episode["touched"] = False
+        obs, reward, done, info = super().step(action)
+        return obs, reward, done, info
+
+    def _post_action(self, action):
+        reward, done, info = super()._post_action(action)
+        ep = self._episode
+        ep["step"] += 1
+        error = self._check_sim_error()
+        tip = self.peg_tip_pos
+        depth_mm = (self.hole_entry_pos[2] - tip[2]) * 1000.0
+        force = float(np.linalg.norm(self._wrench[:3]))
+        inside = shapes.point_in_hole(self._peg_shape, self.peg_size, self.clearance, tip[:2] - self.hole_entry_pos[:2])
+        if error is not None:
+            ep["sim_error"] = error
+            now = 0
+            done = self.done = True
+            reward = 0.0
+        elif depth_mm > SUCCESS_DEPTH_MM and force < SUCCESS_FORCE_N:
+            now = 3
+        elif depth_mm > INSERTED_DEPTH_MM and inside:
+            now = 2
+        elif ep["touched"]:
+            now = 1
+        else:
+            now = 0
+        ep["outcome"] = 0 if error is not None else max(ep["outcome"], now)
+        info.update(
+            outcome=OUTCOMES[ep["outcome"]],
+            is_success=now == 3,
+            insertion_depth_mm=float(depth_mm),
+            distance_mm=float(np.linalg.norm(tip - self.hole_target_pos) * 1000.0),
+            contact_force_n=force,
+            peak_force_n=float(ep["peak"]),
+            step=ep["step"],
+            peg_shape=self._peg_shape,
+        )
+        if error is not None:
+            info["sim_error"] = error
+        return reward, done, info
+
+    def _check_sim_error(self) -> str | None:
+        d = self.sim.data
+        count = self._warning_count()
+        new, self._warnings = count > self._warnings, count
+        if new or not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+            names = [mujoco.mjtWarning(i).name for i, w in enumerate(d.warning) if w.number > 0]
+            return f"MuJoCo instability (warnings: {names or 'non-finite state'}) at step {self._episode['step']}"
+        return None
+
+    # ------------------------------------------------------------------ reward and success
+    def reward_at(self, tip_pos: np.ndarray) -> float:
+        """The paper's reward for a tip at ``tip_pos`` (world frame, m), without stepping anything."""
+        tip_pos = np.asarray(tip_pos, dtype=float)
+        d = np.linalg.norm(tip_pos - self.hole_target_pos, axis=-1) * 1000.0
+        h = (self.hole_entry_pos[2] - tip_pos[..., 2]) * 1000.0
+        r = -self.reward_weight * d + np.where(h < 0, h, 2.0 * h)
+        if self.reward_scale is not None:
+            r = r * self.reward_scale
+        return r if np.ndim(r) else float(r)
+
+    def reward(self, action=None) -> float:
+        """Reward of the current state (see the module docstring)."""
+        if self._episode.get("sim_error"):
+            return 0.0
+        return self.reward_at(self.peg_tip_pos)
+
+    def _check_success(self) -> bool:
+        depth_mm = (self.hole_entry_pos[2] - self.peg_tip_pos[2]) * 1000.0
+        return bool(depth_mm > SUCCESS_DEPTH_MM and np.linalg.norm(self._wrench[:3]) < SUCCESS_FORCE_N)
+
+    @property
+    def episode_info(self) -> OrderedDict:
+        """Randomised quantities of the current episode."""
+        return OrderedDict(peg_shape=self._peg_shape, start_pos=self.start_pos.copy(), friction=self._episode_friction)

@@ -1,0 +1,237 @@
+"""Pure geometry of the pegs and holes (no MuJoCo).
+
+Every peg is a prism whose cross-section is inscribed in a circle of diameter ``peg_size`` (the same
+envelope for all shapes). The hole's cross-section is the peg's cross-section offset outward by
+``clearance / 2`` on every side, so ``clearance`` is the total (diametral) play:
+
+* circle: hole diameter = peg diameter + clearance;
+* regular polygons: hole apothem = peg apothem + clearance / 2 (across-flats + clearance for the
+  square and the hexagon).
+
+The hole's walls are built from boxes only (no convex decomposition of a concave body): one box per
+side of the hole polygon, its inner face exactly on that side, extended along the side far enough to
+close the corner with its neighbours, and thick enough to cover a square of half-width
+``ring_half_width`` around the axis. Four slabs complete the block out to its outer half-width. The
+circular hole is a regular ``CIRCLE_SEGMENTS``-gon whose *inscribed* circle has the hole's diameter,
+so the radial play is exact at every face and at most ``(1/cos(pi/N) - 1) * R`` larger at the
+vertices (0.08 mm for the default 32 segments and a 16 mm hole radius).
+
+All lengths are metres. The hole axis is the z axis of the block frame, the entry at z = 0, and the
+polygon of every shape has a vertex-free side facing +x (a flat side whose normal is +x) so that the
+peg and hole are aligned when their frames are.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+SHAPES: tuple[str, ...] = ("circle", "triangle", "square", "hexagon")
+"""The peg cross-sections the task supports, in a fixed order (the order of the shape one-hot)."""
+
+SIDES: dict[str, int] = {"triangle": 3, "square": 4, "hexagon": 6}
+"""Number of sides of each polygonal cross-section."""
+
+CIRCLE_SEGMENTS = 32
+"""Number of wall boxes that approximate the circular hole (its inscribed circle is exact)."""
+
+PEG_SIZE_M = 0.030
+"""Default diameter of the circle that circumscribes every peg's cross-section, m."""
+
+CLEARANCE_M = 0.002
+"""Default total clearance between peg and hole (diametral / across-flats), m (the paper's ~2 mm)."""
+
+PEG_LENGTH_M = 0.046
+"""Default peg length, m (paper Section 3.1)."""
+
+HOLE_DEPTH_M = 0.050
+"""Default hole depth, m (paper Section 3.1)."""
+
+
+def validate_shape(shape: str) -> str:
+    """Return ``shape`` if it is a known cross-section, else raise ``ValueError`` naming the options."""
+    if shape not in SHAPES:
+        raise ValueError(f"unknown peg shape {shape!r}; valid shapes are {list(SHAPES)}")
+    return shape
+
+
+def peg_apothem(shape: str, peg_size: float) -> float:
+    """Distance from the peg axis to the middle of a side (circle: its radius), m."""
+    validate_shape(shape)
+    radius = peg_size / 2.0
+    if shape == "circle":
+        return radius
+    return radius * math.cos(math.pi / SIDES[shape])
+
+
+def peg_width(shape: str, peg_size: float) -> float:
+    """Smallest width of the peg cross-section (the narrowest slot it fits through), m.
+
+    Circle: its diameter; square and hexagon: across-flats; triangle: its height (apothem + circumradius).
+    """
+    validate_shape(shape)
+    if shape == "triangle":
+        return peg_apothem(shape, peg_size) + peg_size / 2.0
+    return 2.0 * peg_apothem(shape, peg_size)
+
+
+def validate_dimensions(
+    shape: str,
+    peg_size: float,
+    clearance: float,
+    peg_length: float,
+    hole_depth: float,
+) -> None:
+    """Raise ``ValueError`` naming the bad value and its valid range if the peg/hole cannot be built."""
+    validate_shape(shape)
+    for name, value in (("peg_size", peg_size), ("peg_length", peg_length), ("hole_depth", hole_depth)):
+        if not np.isfinite(value) or value <= 0:
+            raise ValueError(f"{name}={value!r} must be a finite positive length in metres (> 0)")
+    if not 0.005 <= peg_size <= 0.08:
+        raise ValueError(f"peg_size={peg_size!r} m is outside the supported range [0.005, 0.08] m")
+    width = peg_width(shape, peg_size)
+    if not np.isfinite(clearance) or not 0.0 < clearance < width:
+        raise ValueError(
+            f"clearance={clearance!r} m must lie in the open interval (0, {width:.4f}) m "
+            f"(0 < clearance < the {shape} peg's width)"
+        )
+    if not 0.01 <= peg_length <= 0.2:
+        raise ValueError(f"peg_length={peg_length!r} m is outside the supported range [0.01, 0.2] m")
+    if not 0.01 <= hole_depth <= 0.2:
+        raise ValueError(f"hole_depth={hole_depth!r} m is outside the supported range [0.01, 0.2] m")
+
+
+def polygon_sides(shape: str) -> int:
+    """Number of sides of the polygon used for the hole of ``shape`` (circle: ``CIRCLE_SEGMENTS``)."""
+    validate_shape(shape)
+    return CIRCLE_SEGMENTS if shape == "circle" else SIDES[shape]
+
+
+def side_normal_angles(n_sides: int) -> np.ndarray:
+    """Angles (rad) of the outward normals of a regular polygon's sides; the first normal is +x."""
+    return 2.0 * math.pi * np.arange(n_sides) / n_sides
+
+
+def polygon_vertices(n_sides: int, apothem: float) -> np.ndarray:
+    """(n, 2) vertices of a regular polygon with the given apothem, sides normal to ``side_normal_angles``."""
+    circumradius = apothem / math.cos(math.pi / n_sides)
+    angles = side_normal_angles(n_sides) + math.pi / n_sides
+    return np.stack([circumradius * np.cos(angles), circumradius * np.sin(angles)], axis=1)
+
+
+def peg_cross_section(shape: str, peg_size: float) -> np.ndarray:
+    """(n, 2) vertices of a polygonal peg's cross-section (circle: a 64-gon for plotting only), m."""
+    validate_shape(shape)
+    if shape == "circle":
+        angles = np.linspace(0.0, 2 * math.pi, 64, endpoint=False)
+        return np.stack([np.cos(angles), np.sin(angles)], axis=1) * peg_size / 2.0
+    return polygon_vertices(SIDES[shape], peg_apothem(shape, peg_size))
+
+
+def hole_apothem(shape: str, peg_size: float, clearance: float) -> float:
+    """Distance from the hole axis to each wall face, m (peg apothem + clearance / 2)."""
+    return peg_apothem(shape, peg_size) + clearance / 2.0
+
+
+def point_in_hole(shape: str, peg_size: float, clearance: float, xy: np.ndarray) -> bool:
+    """Whether the point ``xy`` (block frame, m) lies inside the hole's cross-section."""
+    xy = np.asarray(xy, dtype=float)
+    angles = side_normal_angles(polygon_sides(shape))
+    normals = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    return bool(np.all(normals @ xy <= hole_apothem(shape, peg_size, clearance)))
+
+
+@dataclass(frozen=True)
+class WallBox:
+    """One box of the hole block, in the block frame (entry plane at z = 0, block below it).
+
+    Attributes:
+        center: (x, y, z) centre, m.
+        half_size: (hx, hy, hz) half extents along the box's own axes, m.
+        yaw: rotation of the box about z, rad (its local +x is the outward normal for side walls).
+    """
+
+    center: tuple[float, float, float]
+    half_size: tuple[float, float, float]
+    yaw: float
+
+
+def hole_wall_boxes(
+    shape: str,
+    peg_size: float,
+    clearance: float,
+    hole_depth: float,
+    block_half_width: float,
+    ring_half_width: float | None = None,
+) -> list[WallBox]:
+    """Boxes that make a block of half-width ``block_half_width`` with the hole of ``shape`` through it.
+
+    The block spans z in [-hole_depth, 0]. The side walls are one box per polygon side; four slabs
+    fill the rest of the block outside the square ``|x|, |y| <= ring_half_width``.
+
+    Raises:
+        ValueError: if the block is too small to hold the hole.
+    """
+    n_sides = polygon_sides(shape)
+    apothem = hole_apothem(shape, peg_size, clearance)
+    circumradius = apothem / math.cos(math.pi / n_sides)
+    if ring_half_width is None:
+        ring_half_width = circumradius + 0.01
+    if ring_half_width <= circumradius:
+        raise ValueError(f"ring_half_width={ring_half_width} m must exceed the hole circumradius {circumradius:.4f} m")
+    if block_half_width <= ring_half_width:
+        raise ValueError(f"block_half_width={block_half_width} m must exceed ring_half_width={ring_half_width} m")
+    # The ring of side boxes must cover the square |x|,|y| <= ring_half_width: its inner boundary is the
+    # polygon (apothem a), its outer boundary the polygon offset by the thickness t, whose inscribed circle
+    # (radius a + t) must contain the square's corners.
+    thickness = ring_half_width * math.sqrt(2.0) - apothem + 0.002
+    side_length = 2.0 * apothem * math.tan(math.pi / n_sides)
+    # Extending each box past the vertices by t * tan(pi / n) (half the exterior angle) closes the corner.
+    half_length = side_length / 2.0 + thickness * math.tan(math.pi / n_sides) + 0.001
+    half_z = hole_depth / 2.0
+    boxes = []
+    for angle in side_normal_angles(n_sides):
+        r = apothem + thickness / 2.0
+        boxes.append(
+            WallBox(
+                center=(r * math.cos(angle), r * math.sin(angle), -half_z),
+                half_size=(thickness / 2.0, half_length, half_z),
+                yaw=float(angle),
+            )
+        )
+    # Outer slabs: +x and -x span the full width, +y and -y fill between them.
+    outer = (block_half_width - ring_half_width) / 2.0
+    mid = ring_half_width + outer
+    for sign in (1.0, -1.0):
+        boxes.append(WallBox((sign * mid, 0.0, -half_z), (outer, block_half_width, half_z), 0.0))
+        boxes.append(WallBox((0.0, sign * mid, -half_z), (ring_half_width, outer, half_z), 0.0))
+    return boxes
+
+
+def box_corners_xy(box: WallBox) -> np.ndarray:
+    """(4, 2) corners of a wall box's footprint in the block frame, m."""
+    c, s = math.cos(box.yaw), math.sin(box.yaw)
+    hx, hy = box.half_size[0], box.half_size[1]
+    local = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]])
+    rot = np.array([[c, -s], [s, c]])
+    return local @ rot.T + np.array(box.center[:2])
+
+
+def box_contains_xy(box: WallBox, xy: np.ndarray, tol: float = 0.0) -> bool:
+    """Whether the point ``xy`` lies inside the footprint of ``box`` (strictly, by more than ``tol``)."""
+    c, s = math.cos(box.yaw), math.sin(box.yaw)
+    d = np.asarray(xy, dtype=float) - np.array(box.center[:2])
+    local = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
+    return bool(abs(local[0]) < box.half_size[0] - tol and abs(local[1]) < box.half_size[1] - tol)
+
+
+def peg_mesh_vertices(shape: str, peg_size: float, peg_length: float) -> np.ndarray:
+    """(2n, 3) vertices of a polygonal peg prism, its tip face at z = peg_length, base at z = 0, m."""
+    if shape == "circle":
+        raise ValueError("the circular peg is a cylinder primitive, not a mesh")
+    xy = peg_cross_section(shape, peg_size)
+    bottom = np.concatenate([xy, np.zeros((len(xy), 1))], axis=1)
+    top = np.concatenate([xy, np.full((len(xy), 1), peg_length)], axis=1)
+    return np.concatenate([bottom, top], axis=0)
