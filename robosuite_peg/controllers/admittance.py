@@ -50,7 +50,7 @@ _ROBOSUITE_KEYS = {
 PARAMETERS = {
     "input_max", "input_min", "output_max", "output_min", "kp", "damping_ratio", "kp_ori", "nullspace_kp",
     "admittance_mass", "admittance_stiffness", "admittance_damping_ratio", "force_deadband", "force_limit",
-    "position_limits", "control_mode", "ft_site", "ft_force_sensor", "ft_torque_sensor", "use_admittance",
+    "max_tracking_error", "force_cutoff_hz", "position_limits", "control_mode", "ft_site", "ft_force_sensor", "ft_torque_sensor", "use_admittance",
 }
 """The controller's own configuration keys (see :class:`AdmittanceController`)."""
 
@@ -75,9 +75,9 @@ def validate_config(config: dict) -> None:
         raise ValueError(f"control_mode={mode!r}; valid modes are {list(CONTROL_MODES)}")
     dim = 3 if mode == "position" else 6
     for key in ("kp", "damping_ratio", "kp_ori", "admittance_mass", "admittance_stiffness",
-                "admittance_damping_ratio", "force_limit"):
+                "admittance_damping_ratio", "force_limit", "max_tracking_error", "force_cutoff_hz"):
         if key in config:
-            _positive_vector(key, config[key], 3 if key != "force_limit" else 1)
+            _positive_vector(key, config[key], 1 if key in ("force_limit", "max_tracking_error", "force_cutoff_hz") else 3)
     for key in ("force_deadband", "nullspace_kp"):
         if key in config:
             _positive_vector(key, config[key], 1, allow_zero=True)
@@ -103,16 +103,20 @@ class AdmittanceController(Controller):
         input_max, input_min: action range (default +-1).
         output_max, output_min: set-point increment at full action, m (pose mode: then rad), default 0.01.
         kp: inner-loop position stiffness per axis, 1/s^2 (operational-space, so N/m per kg of
-            end-effector inertia), default 1500.
+            end-effector inertia), default 400.
         damping_ratio: inner-loop damping ratio per axis, default 1 (critical).
-        kp_ori: inner-loop orientation stiffness per axis, default 1500.
+        kp_ori: inner-loop orientation stiffness per axis, default 300.
         nullspace_kp: posture stiffness of the nullspace term, 1/s^2, default 10.
-        admittance_mass: ``M`` per axis, kg, default 1.
+        admittance_mass: ``M`` per axis, kg, default 2.
         admittance_stiffness: ``K`` per axis, N/m, default 200 (10 mm into a wall ~ 2 N, the paper's
             ~1 N contact scale).
         admittance_damping_ratio: ``D = 2 zeta sqrt(M K)``, default 1.
         force_deadband: forces below this magnitude (N) are ignored by the admittance law, default 0.3.
         force_limit: above this contact force (N) the reference stops pushing, default 20.
+        max_tracking_error: the inner loop's position error is clipped to this norm, m (default
+            0.01), which bounds the force it can push with.
+        force_cutoff_hz: cut-off of the first-order low-pass on the force the admittance law uses, Hz
+            (default 20).
         position_limits: optional [[lo xyz], [hi xyz]] box (world frame, m) for the set-point.
         control_mode: ``"position"`` (3-d action) or ``"pose"`` (6-d action).
         ft_site, ft_force_sensor, ft_torque_sensor: the F/T sensor; default robosuite's gripper
@@ -130,15 +134,17 @@ class AdmittanceController(Controller):
         input_min=-1.0,
         output_max=0.01,
         output_min=-0.01,
-        kp=1500.0,
+        kp=400.0,
         damping_ratio=1.0,
-        kp_ori=1500.0,
+        kp_ori=300.0,
         nullspace_kp=10.0,
-        admittance_mass=1.0,
+        admittance_mass=2.0,
         admittance_stiffness=200.0,
         admittance_damping_ratio=1.0,
         force_deadband=0.3,
         force_limit=20.0,
+        max_tracking_error=0.01,
+        force_cutoff_hz=20.0,
         position_limits=None,
         control_mode="position",
         ft_site=None,
@@ -177,6 +183,8 @@ class AdmittanceController(Controller):
             * np.sqrt(self.adm_mass * self.adm_stiffness)
         )
         self.force_deadband = float(force_deadband)
+        self.max_tracking_error = float(max_tracking_error)
+        self.force_cutoff_hz = float(force_cutoff_hz)
         self.force_limit = float(force_limit)
         self.use_admittance = bool(use_admittance)
         self.position_limits = None if position_limits is None else np.array(position_limits, dtype=float)
@@ -245,6 +253,7 @@ class AdmittanceController(Controller):
         self.offset_pos[:] = 0.0
         self.offset_vel[:] = 0.0
         self.last_force_world[:] = 0.0
+        self.filtered_force = np.zeros(3)
         self.limited = False
 
     def update_initial_joints(self, initial_joints):
@@ -263,7 +272,12 @@ class AdmittanceController(Controller):
         self.update()
         dt = self.model_timestep
         force = self.external_force_world()
-        self.last_force_world = force
+        # First-order low-pass of the measured force: contact onsets in a rigid simulation are 2 ms
+        # impulses of hundreds of N that would otherwise kick the reference (and trip the limit).
+        alpha = dt / (dt + 1.0 / (2.0 * np.pi * self.force_cutoff_hz))
+        self.filtered_force += alpha * (force - self.filtered_force)
+        force = self.filtered_force
+        self.last_force_world = force.copy()
         magnitude = float(np.linalg.norm(force))
         was_limited, self.limited = self.limited, magnitude > self.force_limit
         if self.limited and not was_limited:
@@ -286,7 +300,13 @@ class AdmittanceController(Controller):
         v_r = v_d + self.offset_vel
         a_r = a_d + acc_c
 
-        acc_pos = a_r + self.kp * (x_r - self.ref_pos) + self.kd * (v_r - self.ref_pos_vel)
+        # Bounding the tracking error bounds the force the inner loop can push with (about
+        # lambda * kp * max_tracking_error), so a jammed peg cannot wind the arm up.
+        err = x_r - self.ref_pos
+        norm = float(np.linalg.norm(err))
+        if norm > self.max_tracking_error:
+            err *= self.max_tracking_error / norm
+        acc_pos = a_r + self.kp * err + self.kd * (v_r - self.ref_pos_vel)
         ori_err = orientation_error(self.goal_ori, self.ref_ori_mat)
         acc_ori = self.kp_ori * ori_err - self.kd_ori * self.ref_ori_vel
 
