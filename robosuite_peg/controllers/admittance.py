@@ -110,13 +110,13 @@ class AdmittanceController(Controller):
         admittance_mass: ``M`` per axis, kg, default 2.
         admittance_stiffness: ``K`` per axis, N/m, default 200 (10 mm into a wall ~ 2 N, the paper's
             ~1 N contact scale).
-        admittance_damping_ratio: ``D = 2 zeta sqrt(M K)``, default 1.
+        admittance_damping_ratio: ``D = 2 zeta sqrt(M K)``, default 4 (overdamped: no lift-off chatter on rigid contact).
         force_deadband: forces below this magnitude (N) are ignored by the admittance law, default 0.3.
         force_limit: above this contact force (N) the reference stops pushing, default 20.
         max_tracking_error: the inner loop's position error is clipped to this norm, m (default
             0.01), which bounds the force it can push with.
         force_cutoff_hz: cut-off of the first-order low-pass on the force the admittance law uses, Hz
-            (default 20).
+            (default 10).
         position_limits: optional [[lo xyz], [hi xyz]] box (world frame, m) for the set-point.
         control_mode: ``"position"`` (3-d action) or ``"pose"`` (6-d action).
         ft_site, ft_force_sensor, ft_torque_sensor: the F/T sensor; default robosuite's gripper
@@ -140,11 +140,11 @@ class AdmittanceController(Controller):
         nullspace_kp=10.0,
         admittance_mass=2.0,
         admittance_stiffness=200.0,
-        admittance_damping_ratio=1.0,
+        admittance_damping_ratio=4.0,
         force_deadband=0.3,
         force_limit=20.0,
         max_tracking_error=0.01,
-        force_cutoff_hz=20.0,
+        force_cutoff_hz=10.0,
         position_limits=None,
         control_mode="position",
         ft_site=None,

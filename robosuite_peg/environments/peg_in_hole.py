@@ -315,7 +315,11 @@ class PegInHoleMultiShape(ManipulationEnv):
 
         @sensor(modality="object")
         def ft(obs_cache):
-            return self.noise.apply_ft(self._wrench, self.rng).astype(np.float32)
+            # Mean over the control period's substeps (a 10 Hz read-out of the 500 Hz sensor through
+            # a box filter): single-substep contact impulses would otherwise alias into the sample.
+            n = self._episode.get("n_sub", 0)
+            mean = self._episode["wrench_sum"] / n if n else self._wrench
+            return self.noise.apply_ft(mean, self.rng).astype(np.float32)
 
         for name, fn in (("peg_pose", peg_pose), ("ft", ft)):
             observables[name] = Observable(name=name, sensor=fn, sampling_rate=self.control_freq)
@@ -464,7 +468,8 @@ class PegInHoleMultiShape(ManipulationEnv):
             )
             ctrl.wrench_source = lambda: self._wrench
         self._wrench = self.wrench_estimator.wrench()
-        self._episode = {"outcome": 0, "step": 0, "touched": False, "peak": 0.0, "sim_error": None}
+        self._episode = {"outcome": 0, "step": 0, "touched": False, "peak": 0.0, "sim_error": None,
+                         "wrench_sum": np.zeros(6), "n_sub": 0}
         self._warnings = self._warning_count()
 
     # ------------------------------------------------------------------ step
@@ -472,6 +477,8 @@ class PegInHoleMultiShape(ManipulationEnv):
         # Called after every MuJoCo step (and at reset): keep the F/T estimate and contact bookkeeping
         # at the simulation rate, shared with the controller through ``wrench_source``.
         self._wrench = self.wrench_estimator.wrench()
+        self._episode["wrench_sum"] = self._episode.get("wrench_sum", 0.0) + self._wrench
+        self._episode["n_sub"] = self._episode.get("n_sub", 0) + 1
         self._episode["peak"] = max(self._episode.get("peak", 0.0), float(np.linalg.norm(self._wrench[:3])))
         if not self._episode.get("touched", True) and self._tool_in_contact():
             self._episode["touched"] = True
@@ -504,6 +511,8 @@ class PegInHoleMultiShape(ManipulationEnv):
         action = np.clip(action, -1.0, 1.0)
         self._episode["peak"] = 0.0
         self._episode["touched"] = False
+        self._episode["wrench_sum"] = np.zeros(6)
+        self._episode["n_sub"] = 0
         obs, reward, done, info = super().step(action)
         return obs, reward, done, info
 
