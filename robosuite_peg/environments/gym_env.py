@@ -25,7 +25,7 @@ from __future__ import annotations
 import gymnasium
 import numpy as np
 from gymnasium import spaces
-from robosuite.wrappers import GymWrapper
+from robosuite.wrappers import GymWrapper, Wrapper
 
 from robosuite_peg.environments.peg_in_hole import PegInHoleMultiShape
 
@@ -66,7 +66,13 @@ class PegInHoleGymEnv(GymWrapper):
                     keys.append(f"{cam}_image")
                     if has_depth:
                         keys.append(f"{cam}_depth")
-        super().__init__(env, keys=list(keys), flatten_obs=obs_mode == "flat")
+        # GymWrapper.__init__ would build float64 Boxes (a cast warning each) and reset once more;
+        # set up what it sets up ourselves, then build the spaces correctly below.
+        Wrapper.__init__(self, env=env)
+        self.name = "".join(type(r.robot_model).__name__ for r in env.robots) + "_" + type(env).__name__
+        self.keys = list(keys)
+        self.flatten_obs = obs_mode == "flat"
+        self.env.spec = None
         self.reward_range = (-np.inf, np.inf)
         obs = self.env.reset()
         missing = [k for k in self.keys if k not in obs]
@@ -87,6 +93,12 @@ class PegInHoleGymEnv(GymWrapper):
         if sample.ndim == 3:  # depth, m
             return spaces.Box(0.0, np.inf, shape=sample.shape, dtype=np.float32)
         return spaces.Box(-np.inf, np.inf, shape=sample.shape, dtype=np.float32)
+
+    @property
+    def compute_reward(self):
+        # GymWrapper's dummy compute_reward makes SB3's checker treat the env as a GoalEnv (and
+        # fail it); this is not a goal-conditioned env, so the attribute is hidden.
+        raise AttributeError("PegInHoleGymEnv is not goal-conditioned; use env.unwrapped.robosuite_env.reward_at")
 
     @property
     def robosuite_env(self) -> PegInHoleMultiShape:
