@@ -93,6 +93,11 @@ class SensorNoise:
         return wrench + rng.normal(0.0, 1.0, size=6) * sigma
 
 
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """3-vector cross product (np.cross costs ~40 us a call; this runs every simulation step)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 class WrenchEstimator:
     """Gravity- and inertia-compensated wrench at an F/T site (see the module docstring).
 
@@ -162,8 +167,8 @@ class WrenchEstimator:
             # Angular-momentum rate about the body's COM, world frame: I a + w x I w.
             xi = d.ximat[b].reshape(3, 3)
             inertia = xi @ np.diag(m.body_inertia[b]) @ xi.T
-            h_dot = inertia @ alpha + np.cross(omega, inertia @ omega)
-            torque += np.cross(d.xipos[b] - origin, f_b) + h_dot
+            h_dot = inertia @ alpha + _cross(omega, inertia @ omega)
+            torque += _cross(d.xipos[b] - origin, f_b) + h_dot
         raw = self.raw()
         # MuJoCo's sensor gives the parent's wrench on the subtree in the site frame.
         env_force = rot.T @ force - raw[:3]

@@ -29,11 +29,11 @@ from collections.abc import Callable
 
 import numpy as np
 from robosuite.controllers.parts.controller import Controller
-from robosuite.utils.control_utils import nullspace_torques, opspace_matrices, orientation_error
+from robosuite.utils.control_utils import nullspace_torques, opspace_matrices
 from scipy.spatial.transform import Rotation
 
 from robosuite_peg.controllers.trajectory import MinJerkTrajectory
-from robosuite_peg.sensors import WrenchEstimator
+from robosuite_peg.sensors import WrenchEstimator, _cross
 
 PART_TYPE = "ADMITTANCE_POSITION"
 """Part-controller type name, as used in the ``"type"`` field of an arm's JSON config."""
@@ -63,6 +63,13 @@ def _positive_vector(name: str, value, dim: int, allow_zero: bool = False) -> np
         bound = ">= 0" if allow_zero else "> 0"
         raise ValueError(f"{name}={value!r} must be finite and {bound}")
     return arr
+
+
+def orientation_error(desired: np.ndarray, current: np.ndarray) -> np.ndarray:
+    """robosuite's ``control_utils.orientation_error`` (same formula) without np.cross's overhead."""
+    return 0.5 * (
+        _cross(current[:, 0], desired[:, 0]) + _cross(current[:, 1], desired[:, 1]) + _cross(current[:, 2], desired[:, 2])
+    )
 
 
 def validate_config(config: dict) -> None:
