@@ -141,6 +141,7 @@ class PegInHoleGymEnv(GymWrapper):
         if self.render_mode != "rgb_array":
             return None
         cam = (self.env.render_camera or ["frontview"])[0]
+        self.env.sim._render_context_offscreen.gl_ctx.make_current()
         return self.env.sim.render(camera_name=cam, width=RENDER_SIZE, height=RENDER_SIZE)[::-1].copy()
 
     def close(self):

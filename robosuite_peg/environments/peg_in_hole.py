@@ -355,6 +355,9 @@ class PegInHoleMultiShape(ManipulationEnv):
         with no shadows, reflections or MSAA: the same scene geometry at ~10x the frame rate.
         """
         ctx = self.sim._render_context_offscreen
+        # robosuite never re-selects its GL context before rendering: with two envs in a process the
+        # other env's context may be current, and this one would read back garbage.
+        ctx.gl_ctx.make_current()
         saved_groups = np.array(ctx.vopt.geomgroup)
         saved_sites = np.array(ctx.vopt.sitegroup)
         flags = (mujoco.mjtRndFlag.mjRND_SHADOW, mujoco.mjtRndFlag.mjRND_REFLECTION, mujoco.mjtRndFlag.mjRND_SKYBOX)
