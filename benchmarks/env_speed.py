@@ -45,11 +45,11 @@ def main() -> None:
     for _ in range(n):
         mujoco.mj_step(m, d)
     r_mj = n / (time.perf_counter() - t)
-    # A reset that switches the peg shape (no model rebuild).
-    task.shape_choices = ["circle", "triangle", "square", "hexagon"]
+    # A reset that switches the peg shape every time (no model rebuild).
+    shapes = ["circle", "triangle", "square", "hexagon"]
     times = []
     for i in range(40):
-        task.shape_choices = [task.shape_choices[(i + 1) % 4]] * 1 if False else task.shape_choices
+        task.shape_choices = [shapes[i % 4]]
         t = time.perf_counter()
         task.reset()
         times.append(time.perf_counter() - t)

@@ -175,7 +175,7 @@ def test_same_seed_same_episode():
         env = make_env(peg_shape="random", seed=11)
         obs = env.reset()
         traj = [obs["peg_pose"].copy(), obs["ft"].copy()]
-        for k in range(5):
+        for _ in range(5):
             obs, r, _, _ = env.step(np.array([0.3, -0.2, -0.5]))
             traj += [obs["peg_pose"].copy(), obs["ft"].copy(), np.array([r])]
         runs.append((env.peg_shape, np.concatenate(traj)))

@@ -15,7 +15,6 @@ Nothing else in robosuite changes: stock controllers and tasks behave as before.
 from __future__ import annotations
 
 import copy
-import json
 from pathlib import Path
 
 from robosuite.controllers import PART_CONTROLLER_INFO, controller_factory
@@ -78,11 +77,6 @@ def load_admittance_config(robot: str = "UR5e", **overrides) -> dict:
     arm.update(overrides)
     validate_config(arm)
     return config
-
-
-def read_config_file(path: str = CONFIG_PATH) -> dict:
-    """The raw JSON of a config file (for documentation and tests)."""
-    return json.loads(Path(path).read_text())
 
 
 __all__ = [

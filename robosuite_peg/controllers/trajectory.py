@@ -100,10 +100,6 @@ class MinJerkTrajectory:
                 self.pos, self.vel, self.acc = self.goal.copy(), np.zeros(self.ndim), np.zeros(self.ndim)
         return self.pos.copy(), self.vel.copy(), self.acc.copy()
 
-    def hold(self) -> None:
-        """Stop where the reference is now (used when the force limit is exceeded)."""
-        self.reset(self.pos)
-
     @property
     def finished(self) -> bool:
         """Whether the current segment has reached its goal."""

@@ -62,7 +62,7 @@ class PegInHoleGymEnv(GymWrapper):
         if keys is None:
             keys = list(DEFAULT_FLAT_KEYS)
             if obs_mode == "dict" and env.use_camera_obs:
-                for cam, has_depth in zip(env.camera_names, env.camera_depths):
+                for cam, has_depth in zip(env.camera_names, env.camera_depths, strict=True):
                     keys.append(f"{cam}_image")
                     if has_depth:
                         keys.append(f"{cam}_depth")

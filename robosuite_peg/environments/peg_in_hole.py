@@ -372,7 +372,7 @@ class PegInHoleMultiShape(ManipulationEnv):
         finally:
             ctx.vopt.geomgroup[:] = saved_groups
             ctx.vopt.sitegroup[:] = saved_sites
-            for f, v in zip(flags, saved_flags):
+            for f, v in zip(flags, saved_flags, strict=True):
                 ctx.scn.flags[f] = v
         m = self.sim.model._model
         extent = m.stat.extent
@@ -402,6 +402,8 @@ class PegInHoleMultiShape(ManipulationEnv):
             m.geom_contype[g] = m.geom_conaffinity[g] = 1 if active else 0
             m.geom_group[g] = 2 if active else HIDDEN_GROUP
         self._peg_shape = shape
+        self._tool_geom_set = {self._peg_geoms[shape], self._housing_geom}
+        self._env_geom_set = {*self._block_geoms[shape], self._table_geom}
 
     def _apply_friction(self) -> None:
         mu = NOMINAL_FRICTION if self.friction_range is None else float(self.rng.uniform(*self.friction_range))
@@ -489,17 +491,12 @@ class PegInHoleMultiShape(ManipulationEnv):
 
     def _tool_in_contact(self) -> bool:
         d = self.sim.data
-        tool = (self._peg_geoms[self._peg_shape], self._housing_geom)
-        env = self._env_geoms
+        tool, env = self._tool_geom_set, self._env_geom_set
         for i in range(d.ncon):
             c = d.contact[i]
             if (c.geom1 in tool and c.geom2 in env) or (c.geom2 in tool and c.geom1 in env):
                 return True
         return False
-
-    @property
-    def _env_geoms(self) -> set:
-        return {*self._block_geoms[self._peg_shape], self._table_geom}
 
     def _warning_count(self) -> int:
         return int(sum(w.number for w in self.sim.data.warning))
@@ -533,7 +530,7 @@ class PegInHoleMultiShape(ManipulationEnv):
             now = 0
             done = self.done = True
             reward = 0.0
-        elif depth_mm > SUCCESS_DEPTH_MM and force < SUCCESS_FORCE_N:
+        elif self._check_success():
             now = 3
         elif depth_mm > INSERTED_DEPTH_MM and inside:
             now = 2
