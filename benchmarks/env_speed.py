@@ -60,7 +60,7 @@ def main() -> None:
     print(f"raw mj_step of task model: {r_mj:8.0f} steps/s (= {r_mj / 50:.0f} env steps/s at 50 substeps)")
     print(f"ratio task / Lift        : {r_task / r_lift:6.2f}  (target >= 1.0)")
     print(f"ratio camera / no camera : {r_cam / r_task:6.2f}  (target >= 0.75)")
-    print(f"reset with random shape : {reset_ms:6.1f} ms median (target <= 20 ms)")
+    print(f"reset switching shape   : {reset_ms:6.1f} ms median (target <= 20 ms)")
 
 
 if __name__ == "__main__":
