@@ -31,14 +31,19 @@ def steps_per_s(env, steps: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--steps", type=int, default=200)
+    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds; the median of each is reported")
     args = parser.parse_args()
     common = dict(robots="UR5e", control_freq=10, horizon=10_000)
     task = robosuite.make("PegInHoleMultiShape", use_camera_obs=False, has_offscreen_renderer=False, **common)
     task_cam = robosuite.make("PegInHoleMultiShape", use_camera_obs=True, **common)
     lift = robosuite.make("Lift", use_camera_obs=False, has_offscreen_renderer=False, **common)
-    r_task = steps_per_s(task, args.steps)
-    r_cam = steps_per_s(task_cam, args.steps // 2)
-    r_lift = steps_per_s(lift, args.steps)
+    # Interleaved rounds, median of each: the machine is shared and its speed drifts within a run.
+    rates = {"task": [], "cam": [], "lift": []}
+    for _ in range(args.rounds):
+        rates["task"].append(steps_per_s(task, args.steps))
+        rates["cam"].append(steps_per_s(task_cam, args.steps // 2))
+        rates["lift"].append(steps_per_s(lift, args.steps))
+    r_task, r_cam, r_lift = (float(np.median(rates[k])) for k in ("task", "cam", "lift"))
     m, d = task.sim.model._model, task.sim.data._data
     n = 5000
     t = time.perf_counter()

@@ -16,6 +16,8 @@ Result: force (N) and torque (N m) the *environment* exerts on the tool, in the 
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass
 
 import mujoco
@@ -29,6 +31,17 @@ DEFAULT_DEPTH_NOISE_M = 0.001
 
 DEFAULT_FT_NOISE = (0.05, 0.002)
 """Default std of additive Gaussian F/T noise: (force N, torque N m)."""
+
+
+@functools.lru_cache(maxsize=8)
+def _rounded_gaussian_table(sigma: float) -> np.ndarray:
+    """Inverse-CDF table of ``rint(N(0, sigma))``: entry ``i`` is the integer whose CDF interval holds
+    ``(i + 0.5) / 65536``. Indexing it with uniform uint16s samples the rounded Gaussian exactly, except
+    that the tails beyond the 2^-16 quantile (about 4.2 sigma) are folded into the outermost values."""
+    ks = np.arange(-int(np.ceil(8 * sigma)) - 1, int(np.ceil(8 * sigma)) + 2)
+    cdf = np.array([0.5 * (1.0 + math.erf((k + 0.5) / (sigma * math.sqrt(2.0)))) for k in ks])
+    u = (np.arange(65536) + 0.5) / 65536
+    return ks[np.minimum(np.searchsorted(cdf, u), ks.size - 1)].astype(np.int16)
 
 
 @dataclass(frozen=True)
@@ -75,15 +88,23 @@ class SensorNoise:
         """Noisy copy of a uint8 image."""
         if self.rgb <= 0:
             return rgb
-        noisy = rgb.astype(np.float32) + rng.normal(0.0, self.rgb, size=rgb.shape).astype(np.float32)
-        return np.clip(np.rint(noisy), 0, 255).astype(np.uint8)
+        # Rounded Gaussian noise, sampled by inverse CDF from a 65536-entry table (see
+        # _rounded_gaussian_table): the same distribution as rint(N(0, sigma)) up to a 2^-16 quantile
+        # resolution, at a third of the cost of drawing float normals (this runs on every frame).
+        table = _rounded_gaussian_table(self.rgb)
+        noisy = table[rng.integers(0, table.size, size=rgb.shape, dtype=np.uint16)]
+        noisy += rgb
+        np.clip(noisy, 0, 255, out=noisy)
+        return noisy.astype(np.uint8)
 
     def apply_depth(self, depth: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Noisy copy of a metric depth map (kept >= 0)."""
         if self.depth <= 0:
             return depth
-        noisy = depth + rng.normal(0.0, self.depth, size=depth.shape).astype(np.float32)
-        return np.maximum(noisy, 0.0).astype(np.float32)
+        noisy = rng.standard_normal(size=depth.shape, dtype=np.float32)
+        noisy *= np.float32(self.depth)
+        noisy += depth
+        return np.maximum(noisy, np.float32(0.0), out=noisy)
 
     def apply_ft(self, wrench: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Noisy copy of a 6-d wrench."""
@@ -129,6 +150,9 @@ class WrenchEstimator:
         self.mass = float(model.body_subtreemass[self.body_id])
         self._acc = np.zeros(6)
         self._vel = np.zeros(6)
+        self._t1 = np.zeros(3)
+        self._t2 = np.zeros(3)
+        self._setup_rigid()
 
     @staticmethod
     def _descends(body: int, root: int, parent: np.ndarray) -> bool:
@@ -145,6 +169,76 @@ class WrenchEstimator:
 
     def wrench(self) -> np.ndarray:
         """(6,) force N and torque N m that the environment exerts on the tool, sensor frame, about the site."""
+        if self._rigid:
+            return self._wrench_rigid()
+        return self._wrench_bodies()
+
+    def _setup_rigid(self) -> None:
+        """Lump the welded subtree into one rigid body (mass, COM and inertia in the root body's frame).
+
+        A subtree without joints moves as one rigid body, so one acceleration query replaces one per
+        body; this runs at the simulation rate and is the task's largest per-substep Python cost.
+        """
+        m, d = self.model, self.data
+        bodies = [b for b in self.subtree if m.body_mass[b] > 0]
+        self._rigid = bool(bodies) and all(m.body_jntnum[b] == 0 for b in self.subtree if b != self.body_id)
+        self._rigid = self._rigid and m.body_jntnum[self.body_id] == 0
+        if not self._rigid:
+            return
+        mujoco.mj_kinematics(m, d)
+        root_rot = d.xmat[self.body_id].reshape(3, 3)
+        root_pos = d.xpos[self.body_id]
+        masses = np.array([m.body_mass[b] for b in bodies])
+        coms = np.array([root_rot.T @ (d.xipos[b] - root_pos) for b in bodies])
+        com = masses @ coms / masses.sum()
+        inertia = np.zeros((3, 3))
+        for b, mb, c in zip(bodies, masses, coms, strict=True):
+            rb = root_rot.T @ d.ximat[b].reshape(3, 3)  # body inertial frame in root frame
+            r = c - com
+            inertia += rb @ np.diag(m.body_inertia[b]) @ rb.T + mb * (r @ r * np.eye(3) - np.outer(r, r))
+        self._com_local = com
+        self._inertia_local = inertia
+        self._lump_body = bodies[0]
+        # Live views into MjData (its arrays are never reallocated), read at the simulation rate.
+        fa, ta = self._force_adr, self._torque_adr
+        self._root_pos = d.xpos[self.body_id]
+        self._views = (
+            d.xmat[self.body_id].reshape(3, 3),
+            d.site_xmat[self.site_id].reshape(3, 3),
+            d.site_xpos[self.site_id],
+            d.xipos[self._lump_body],
+            d.sensordata[fa : fa + 3],
+            d.sensordata[ta : ta + 3],
+        )
+
+    def _wrench_rigid(self) -> np.ndarray:
+        # Runs at the simulation rate: preallocated buffers and mju_cross keep it to ~10 us.
+        m, d = self.model, self.data
+        b, acc, vel, t1, t2 = self._lump_body, self._acc, self._vel, self._t1, self._t2
+        root_rot, site_rot, site_pos, body_com, f_raw, t_raw = self._views
+        com = self._root_pos + root_rot @ self._com_local
+        # mjOBJ_BODY gives the motion of the body's COM (world orientation; MuJoCo's acceleration
+        # carries -g). All bodies share omega and alpha; the lumped COM's acceleration is
+        # a + alpha x r + omega x (omega x r).
+        mujoco.mj_objectAcceleration(m, d, mujoco.mjtObj.mjOBJ_BODY, b, acc, 0)
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, b, vel, 0)
+        alpha, omega = acc[:3], vel[:3]
+        r = com - body_com
+        mujoco.mju_cross(t1, omega, r)
+        mujoco.mju_cross(t2, omega, t1)
+        mujoco.mju_cross(t1, alpha, r)
+        force = self.mass * (acc[3:] + t1 + t2)
+        inertia = root_rot @ self._inertia_local @ root_rot.T
+        mujoco.mju_cross(t1, omega, inertia @ omega)
+        mujoco.mju_cross(t2, com - site_pos, force)
+        torque = t2 + inertia @ alpha + t1
+        out = np.empty(6)
+        out[:3] = force @ site_rot - f_raw
+        out[3:] = torque @ site_rot - t_raw
+        return out
+
+    def _wrench_bodies(self) -> np.ndarray:
+        """Reference implementation: Newton-Euler summed body by body (used when the subtree has joints)."""
         m, d = self.model, self.data
         rot = d.site_xmat[self.site_id].reshape(3, 3)
         origin = d.site_xpos[self.site_id]

@@ -17,6 +17,7 @@ from __future__ import annotations
 import copy
 from pathlib import Path
 
+import numpy as np
 from robosuite.controllers import PART_CONTROLLER_INFO, controller_factory
 from robosuite.controllers.composite.composite_controller import CompositeController, register_composite_controller
 
@@ -43,6 +44,22 @@ class AdmittanceCompositeController(CompositeController):
     """
 
     name = COMPOSITE_TYPE
+
+    def update_state(self):
+        """Stock ``update_state`` (each arm's origin = its ``{prefix}{arm}_center`` site) with cached ids.
+
+        robosuite calls it twice per simulation step and looks the site up by name each time.
+        """
+        cache = getattr(self, "_center_sites", None)
+        if cache is None or cache[0] is not self.sim.data._data:
+            ids = {}
+            for arm in self.arms:
+                c = self.part_controllers[arm]
+                ids[arm] = self.sim.model.site_name2id(f"{c.naming_prefix}{c.part_name}_center")
+            cache = self._center_sites = (self.sim.data._data, ids)
+        d = cache[0]
+        for arm, sid in cache[1].items():
+            self.part_controllers[arm].update_origin(np.array(d.site_xpos[sid]), d.site_xmat[sid].reshape(3, 3).copy())
 
     def _init_controllers(self):
         for part_name, params in self.part_controller_config.items():

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import mujoco
 import numpy as np
 from robosuite.controllers.parts.controller import Controller
 from robosuite.utils.control_utils import nullspace_torques, opspace_matrices
@@ -266,6 +267,47 @@ class AdmittanceController(Controller):
     def update_initial_joints(self, initial_joints):
         super().update_initial_joints(initial_joints)
         self.reset_goal()
+
+    # ------------------------------------------------------------------ state
+    def update(self, force: bool = False) -> None:
+        """Same state as robosuite's ``Controller.update`` (pose, velocity, Jacobians, joint state, mass
+        matrix), computed with one ``mj_jacSite`` and cached ids and buffers.
+
+        The stock version looks every site up by name and computes the site Jacobian three times; it
+        runs at the simulation rate and was the largest single cost of a step. Only the single
+        reference site case is specialised; anything else uses the stock code.
+        """
+        if not (self.new_update or force):
+            return
+        if not isinstance(self.ref_name, str):
+            return super().update(force)
+        if not (self.lite_physics and not force):
+            self.sim.forward()
+        m, d = self.sim.model._model, self.sim.data._data
+        cache = getattr(self, "_update_cache", None)
+        if cache is None or cache[0] is not d:
+            nv = m.nv
+            idx = np.asarray(self.qvel_index)
+            contiguous = idx.size > 0 and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size))
+            sel = slice(int(idx[0]), int(idx[0]) + idx.size) if contiguous else idx
+            cache = (d, self.sim.model.site_name2id(self.ref_name), np.zeros((3, nv)), np.zeros((3, nv)),
+                     np.zeros((nv, nv)), sel, np.asarray(self.qpos_index))
+            self._update_cache = cache
+        _, sid, jacp, jacr, full_m, sel, qpos_idx = cache
+        mujoco.mj_jacSite(m, d, jacp, jacr, sid)
+        self.ref_pos[:] = d.site_xpos[sid]
+        self.ref_ori_mat[:, :] = d.site_xmat[sid].reshape(3, 3)
+        self.ref_pos_vel[:] = jacp @ d.qvel
+        self.ref_ori_vel[:] = jacr @ d.qvel
+        self.J_pos[:, :] = jacp[:, sel]
+        self.J_ori[:, :] = jacr[:, sel]
+        self.J_full[:3] = self.J_pos
+        self.J_full[3:] = self.J_ori
+        self.joint_pos = d.qpos[qpos_idx]
+        self.joint_vel = np.array(d.qvel[sel])
+        mujoco.mj_fullM(m, full_m, d.qM)
+        self.mass_matrix = full_m[sel, sel].copy() if isinstance(sel, slice) else full_m[np.ix_(sel, sel)]
+        self.new_update = False
 
     # ------------------------------------------------------------------ control
     def external_force_world(self) -> np.ndarray:

@@ -68,6 +68,10 @@ class MinJerkTrajectory:
         self.goal = goal
         self._coef = self.quintic(self.pos, self.vel, self.acc, goal, self.duration)
         self._tick = 0
+        # The whole segment, tick by tick, in one vectorised evaluation: next() runs at the simulation
+        # rate and only indexes these rows.
+        t = (np.arange(1, self.n_ticks + 1) * self.dt)[:, None]
+        self._table = self._evaluate(self._coef, t)
 
     @staticmethod
     def quintic(x0: np.ndarray, v0: np.ndarray, a0: np.ndarray, xg: np.ndarray, duration: float) -> np.ndarray:
@@ -83,7 +87,10 @@ class MinJerkTrajectory:
     def sample(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Position, velocity and acceleration of the current segment at time ``t`` in [0, duration]."""
         t = float(np.clip(t, 0.0, self.duration))
-        c = self._coef
+        return self._evaluate(self._coef, t)
+
+    @staticmethod
+    def _evaluate(c: np.ndarray, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         pos = c[0] + t * (c[1] + t * (c[2] + t * (c[3] + t * (c[4] + t * c[5]))))
         vel = c[1] + t * (2 * c[2] + t * (3 * c[3] + t * (4 * c[4] + t * 5 * c[5])))
         acc = 2 * c[2] + t * (6 * c[3] + t * (12 * c[4] + t * 20 * c[5]))
@@ -95,7 +102,8 @@ class MinJerkTrajectory:
             self.pos, self.vel, self.acc = self.goal.copy(), np.zeros(self.ndim), np.zeros(self.ndim)
         else:
             self._tick += 1
-            self.pos, self.vel, self.acc = self.sample(self._tick * self.dt)
+            k = self._tick - 1
+            self.pos, self.vel, self.acc = self._table[0][k], self._table[1][k], self._table[2][k]
             if self._tick == self.n_ticks:  # land exactly, free of round-off
                 self.pos, self.vel, self.acc = self.goal.copy(), np.zeros(self.ndim), np.zeros(self.ndim)
         return self.pos.copy(), self.vel.copy(), self.acc.copy()

@@ -44,7 +44,6 @@ from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
 from robosuite.models.tasks import ManipulationTask
 from robosuite.utils.control_utils import orientation_error
 from robosuite.utils.observables import Observable, sensor
-from scipy.spatial.transform import Rotation
 
 from robosuite_peg.models import shapes
 from robosuite_peg.models.arenas import PegInHoleArena
@@ -87,6 +86,15 @@ def _validate_range(name: str, value, lower: float, upper: float) -> tuple[float
         raise ValueError(f"{name}={value!r} must satisfy {lower} <= low <= high <= {upper}")
     return lo, hi
 
+
+
+def rpy_from_matrix(rot: np.ndarray) -> np.ndarray:
+    """Roll, pitch, yaw (rad) with ``rot = Rz(yaw) Ry(pitch) Rx(roll)`` (scipy's extrinsic ``"xyz"``).
+
+    Closed form: scipy's ``Rotation.from_matrix(...).as_euler`` costs ~1 ms a call here.
+    """
+    pitch = -np.arcsin(np.clip(rot[2, 0], -1.0, 1.0))
+    return np.array([np.arctan2(rot[2, 1], rot[2, 2]), pitch, np.arctan2(rot[1, 0], rot[0, 0])])
 
 class PegInHoleMultiShape(ManipulationEnv):
     """Peg-in-hole with four peg shapes, F/T sensing and an RGB-D camera (see the module docstring).
@@ -388,7 +396,7 @@ class PegInHoleMultiShape(ManipulationEnv):
         base_rot = d.body_xmat[self._base_body].reshape(3, 3)
         pos = base_rot.T @ (d.site_xpos[self._tip_site] - d.body_xpos[self._base_body])
         rot = d.site_xmat[self._tip_site].reshape(3, 3)
-        rpy = Rotation.from_matrix(NOMINAL_ROTATION.T @ rot).as_euler("xyz")
+        rpy = rpy_from_matrix(NOMINAL_ROTATION.T @ rot)
         return np.concatenate([pos, rpy]).astype(np.float32)
 
     # ------------------------------------------------------------------ reset
@@ -401,9 +409,17 @@ class PegInHoleMultiShape(ManipulationEnv):
             g = self._peg_geoms[s]
             m.geom_contype[g] = m.geom_conaffinity[g] = 1 if active else 0
             m.geom_group[g] = 2 if active else HIDDEN_GROUP
+            # Parked blocks are out of sight under the floor, but drawing them still costs a third of
+            # the camera's render time: hide them too.
+            m.geom_group[self._block_geoms[s]] = 2 if active else HIDDEN_GROUP
         self._peg_shape = shape
         self._tool_geom_set = {self._peg_geoms[shape], self._housing_geom}
         self._env_geom_set = {*self._block_geoms[shape], self._table_geom}
+        # Per-geom masks so the per-substep contact test is two array lookups, not a Python loop.
+        self._tool_geom_mask = np.zeros(m.ngeom, dtype=bool)
+        self._tool_geom_mask[list(self._tool_geom_set)] = True
+        self._env_geom_mask = np.zeros(m.ngeom, dtype=bool)
+        self._env_geom_mask[list(self._env_geom_set)] = True
 
     def _apply_friction(self) -> None:
         mu = NOMINAL_FRICTION if self.friction_range is None else float(self.rng.uniform(*self.friction_range))
@@ -490,16 +506,15 @@ class PegInHoleMultiShape(ManipulationEnv):
         super()._update_observables(force)
 
     def _tool_in_contact(self) -> bool:
-        d = self.sim.data
-        tool, env = self._tool_geom_set, self._env_geom_set
-        for i in range(d.ncon):
-            c = d.contact[i]
-            if (c.geom1 in tool and c.geom2 in env) or (c.geom2 in tool and c.geom1 in env):
-                return True
-        return False
+        d = self.sim.data._data
+        if d.ncon == 0:
+            return False
+        g1, g2 = d.contact.geom1, d.contact.geom2
+        tool, env = self._tool_geom_mask, self._env_geom_mask
+        return bool(np.any((tool[g1] & env[g2]) | (tool[g2] & env[g1])))
 
     def _warning_count(self) -> int:
-        return int(sum(w.number for w in self.sim.data.warning))
+        return int(self.sim.data._data.warning.number.sum())
 
     def step(self, action):
         """Step with a set-point increment ``action`` in [-1, 1]^3 (clipped); NaN/inf raises ``ValueError``."""
