@@ -11,8 +11,10 @@ Per policy step the controller receives a displacement of the set-point (the act
    dead-band of ``force_deadband`` N. ``xc`` is a compliant offset added to the reference, so in
    contact the tool yields until ``K xc`` balances the contact force: pressing ``delta`` into a rigid
    surface settles at ``F ~ K delta`` (less the small share taken by the finite inner-loop stiffness).
-   Above ``force_limit`` N the reference stops pushing: the trajectory holds and the set-point's
-   component into the contact is dropped.
+   Above ``force_limit`` N (on the low-passed force) the reference stops pushing: the trajectory's
+   advance into the contact is cancelled tick by tick, the set-point backs off along the force at a
+   rate proportional to the excess (``limit_retreat_speed``), and new increments into the contact are
+   dropped, so even a stiff ``K`` settles at the limit.
 3. **Inner loop**: operational-space control (Khatib 1987) of the reference site towards
    ``x_d + xc`` with feed-forward acceleration, with the orientation held at the goal orientation,
    gravity compensation and a nullspace posture term. Operational space (rather than joint space)
@@ -51,7 +53,7 @@ _ROBOSUITE_KEYS = {
 PARAMETERS = {
     "input_max", "input_min", "output_max", "output_min", "kp", "damping_ratio", "kp_ori", "nullspace_kp",
     "admittance_mass", "admittance_stiffness", "admittance_damping_ratio", "force_deadband", "force_limit",
-    "max_tracking_error", "force_cutoff_hz", "position_limits", "control_mode", "ft_site", "ft_force_sensor", "ft_torque_sensor", "use_admittance",
+    "max_tracking_error", "force_cutoff_hz", "limit_retreat_speed", "position_limits", "control_mode", "ft_site", "ft_force_sensor", "ft_torque_sensor", "use_admittance",
 }
 """The controller's own configuration keys (see :class:`AdmittanceController`)."""
 
@@ -83,9 +85,11 @@ def validate_config(config: dict) -> None:
         raise ValueError(f"control_mode={mode!r}; valid modes are {list(CONTROL_MODES)}")
     dim = 3 if mode == "position" else 6
     for key in ("kp", "damping_ratio", "kp_ori", "admittance_mass", "admittance_stiffness",
-                "admittance_damping_ratio", "force_limit", "max_tracking_error", "force_cutoff_hz"):
+                "admittance_damping_ratio", "force_limit", "max_tracking_error", "force_cutoff_hz",
+                "limit_retreat_speed"):
         if key in config:
-            _positive_vector(key, config[key], 1 if key in ("force_limit", "max_tracking_error", "force_cutoff_hz") else 3)
+            scalar = key in ("force_limit", "max_tracking_error", "force_cutoff_hz", "limit_retreat_speed")
+            _positive_vector(key, config[key], 1 if scalar else 3)
     for key in ("force_deadband", "nullspace_kp"):
         if key in config:
             _positive_vector(key, config[key], 1, allow_zero=True)
@@ -120,7 +124,10 @@ class AdmittanceController(Controller):
             ~1 N contact scale).
         admittance_damping_ratio: ``D = 2 zeta sqrt(M K)``, default 4 (overdamped: no lift-off chatter on rigid contact).
         force_deadband: forces below this magnitude (N) are ignored by the admittance law, default 0.3.
-        force_limit: above this contact force (N) the reference stops pushing, default 20.
+        force_limit: above this contact force (N) the reference stops pushing and backs off, default 20.
+        limit_retreat_speed: how fast the set-point backs off along the force while the force is over
+            the limit, m/s per 100 % of excess (default 0.05): a stiff admittance (``K d`` above the
+            limit) settles at the limit instead of above it.
         max_tracking_error: the inner loop's position error is clipped to this norm, m (default
             0.01), which bounds the force it can push with.
         force_cutoff_hz: cut-off of the first-order low-pass on the force the admittance law uses, Hz
@@ -151,6 +158,7 @@ class AdmittanceController(Controller):
         admittance_damping_ratio=4.0,
         force_deadband=0.3,
         force_limit=20.0,
+        limit_retreat_speed=0.05,
         max_tracking_error=0.01,
         force_cutoff_hz=10.0,
         position_limits=None,
@@ -194,6 +202,7 @@ class AdmittanceController(Controller):
         self.max_tracking_error = float(max_tracking_error)
         self.force_cutoff_hz = float(force_cutoff_hz)
         self.force_limit = float(force_limit)
+        self.limit_retreat_speed = float(limit_retreat_speed)
         self.use_admittance = bool(use_admittance)
         self.position_limits = None if position_limits is None else np.array(position_limits, dtype=float)
         self.control_freq = policy_freq
@@ -336,7 +345,20 @@ class AdmittanceController(Controller):
             if excess < 0:
                 self.goal_pos = self.goal_pos - excess * n
                 self.trajectory.set_goal(self.goal_pos)
+        x_prev = self.trajectory.pos
         x_d, v_d, a_d = self.trajectory.next()
+        if self.limited:
+            # Over the limit the reference stops pushing: cancel this tick's advance into the contact
+            # and back off along the force, faster the larger the excess (a stiff K would otherwise
+            # hold K d above the limit).
+            n = force / magnitude
+            advance = float((x_d - x_prev) @ n)
+            excess = (magnitude - self.force_limit) / self.force_limit
+            shift = (max(0.0, -advance) + min(excess, 2.0) * self.limit_retreat_speed * dt) * n
+            self.goal_pos = self.goal_pos + shift
+            self.trajectory.shift(shift)
+            x_d = x_d + shift
+            v_d = v_d - min(0.0, float(v_d @ n)) * n
 
         if self.use_admittance:
             f = force * max(0.0, 1.0 - self.force_deadband / magnitude) if magnitude > 0 else force

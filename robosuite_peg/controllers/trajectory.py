@@ -73,6 +73,16 @@ class MinJerkTrajectory:
         t = (np.arange(1, self.n_ticks + 1) * self.dt)[:, None]
         self._table = self._evaluate(self._coef, t)
 
+    def shift(self, delta: np.ndarray) -> None:
+        """Translate the whole segment (current state, goal and the rest of the table) by ``delta``."""
+        delta = np.asarray(delta, dtype=float)
+        self.pos = self.pos + delta
+        self.goal = self.goal + delta
+        self._coef = self._coef.copy()
+        self._coef[0] = self._coef[0] + delta
+        if self._tick < self.n_ticks:
+            self._table = (self._table[0] + delta, self._table[1], self._table[2])
+
     @staticmethod
     def quintic(x0: np.ndarray, v0: np.ndarray, a0: np.ndarray, xg: np.ndarray, duration: float) -> np.ndarray:
         """(6, ndim) polynomial coefficients c0..c5 from (x0, v0, a0) to (xg, 0, 0) in ``duration``."""
