@@ -32,6 +32,7 @@ lint: setup
 
 bench: setup
 	$(BIN)/python benchmarks/env_speed.py
+	$(BIN)/python benchmarks/controller_speed.py
 
 clean:
 	rm -rf $(VENV) outputs

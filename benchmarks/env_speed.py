@@ -4,16 +4,17 @@ Run: ``python benchmarks/env_speed.py [--steps 200]``. All figures come from one
 what to compare across machines (they are shared and noisy).
 """
 
+# ruff: noqa: I001  (robosuite_peg is imported first on purpose)
 from __future__ import annotations
 
 import argparse
 import time
 
+import robosuite_peg  # noqa: F401  (first: it picks the GL backend and llvmpipe threading)
+
 import mujoco
 import numpy as np
 import robosuite
-
-import robosuite_peg  # noqa: F401
 
 
 def steps_per_s(env, steps: int) -> float:

@@ -3,6 +3,11 @@
 Unless ``MUJOCO_GL`` is set, EGL is used when an EGL display can be initialised, else OSMesa when
 its library loads. ``PYOPENGL_PLATFORM`` follows. If neither works, ``MUJOCO_GL`` is left unset and
 :func:`require_backend` (called before any rendering) raises a clear error.
+
+Unless ``LP_NUM_THREADS`` is set, it is set to ``0``: Mesa's software rasteriser (llvmpipe) then
+draws in the calling thread. Its default worker threads keep running after ``mjr_render`` returns
+and compete with the simulation for the cores; on a 2-core machine that made a camera step cost
+4.5 ms instead of 2 ms for our 128x128 frames (``benchmarks/env_speed.py``). Hardware GL ignores it.
 """
 
 from __future__ import annotations
@@ -56,6 +61,7 @@ def _osmesa_works() -> bool:
 def select_backend() -> str | None:
     """Pick and export the GL backend (see the module docstring); returns it, or None."""
     global _CHOSEN, _REASON
+    os.environ.setdefault("LP_NUM_THREADS", "0")  # before any GL library initialises (module docstring)
     if os.environ.get("MUJOCO_GL"):
         _CHOSEN = os.environ["MUJOCO_GL"].lower()
     elif _egl_works():
