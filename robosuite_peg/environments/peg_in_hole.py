@@ -470,6 +470,11 @@ class PegInHoleMultiShape(ManipulationEnv):
         self.robots[0].composite_controller.update_state()
         self.controller.update_initial_joints(d.qpos[self._arm_qpos])
         self.controller.reset_goal()
+        # The F/T state follows the teleport (the next ``ft`` observation reads the new pose's wrench).
+        self._wrench = self.wrench_estimator.wrench()
+        if self._episode:
+            self._episode["wrench_sum"] = np.zeros(6)
+            self._episode["n_sub"] = 0
         return err
 
     def _reset_internal(self):
@@ -504,6 +509,11 @@ class PegInHoleMultiShape(ManipulationEnv):
         if not self._episode.get("touched", True) and self._tool_in_contact():
             self._episode["touched"] = True
         super()._update_observables(force)
+
+    @property
+    def in_contact(self) -> bool:
+        """Whether the peg (or its sensor housing) touches the hole block or the table now."""
+        return self._tool_in_contact()
 
     def _tool_in_contact(self) -> bool:
         d = self.sim.data._data

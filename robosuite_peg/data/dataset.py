@@ -1,0 +1,162 @@
+"""Reader: a lazily opened ``torch.utils.data.Dataset`` over the shards of one split.
+
+Nothing is loaded up front except the small per-sample index arrays; images are read chunk by chunk
+when a sample is asked for, and each process (DataLoader workers included) opens its own HDF5 handles.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from pathlib import Path
+
+import h5py
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from robosuite_peg.data.schema import SCENARIOS, shard_name
+from robosuite_peg.data.shards import DatasetError, read_manifest, validate_shard
+
+SPLITS = ("train", "test", "all")
+
+
+def split_episodes(episodes: list[int], seed: int, test_fraction: float) -> tuple[set[int], set[int]]:
+    """Deterministic split by episode: a seeded permutation of the sorted ids, ``test_fraction`` to test.
+
+    With two or more episodes, both splits get at least one.
+    """
+    ids = np.array(sorted(set(int(e) for e in episodes)), dtype=np.int64)
+    if ids.size == 0:
+        return set(), set()
+    perm = np.random.default_rng([int(seed), 0x5EED]).permutation(ids.size)
+    n_test = int(round(test_fraction * ids.size))
+    if ids.size >= 2:
+        n_test = min(max(n_test, 1), ids.size - 1)
+    test = set(ids[perm[:n_test]].tolist())
+    return set(ids.tolist()) - test, test
+
+
+class MultimodalDataset(Dataset):
+    """Samples of one split as dicts of tensors (see :func:`load_dataset`)."""
+
+    def __init__(self, root: Path, split: str = "train", strict: bool = False):
+        if split not in SPLITS:
+            raise ValueError(f"split={split!r}; valid splits are {list(SPLITS)}")
+        self.root = Path(root)
+        self.split = split
+        self.manifest = read_manifest(self.root)
+        config = self.manifest["config"]
+        self.shapes = tuple(config["shapes_all"])
+        self.action_scale_m = float(config["env"]["action_scale_m"])
+        shards = self.manifest.get("shards", {})
+        all_episodes = [e for info in shards.values() for e in info["episodes"]]
+        train, test = split_episodes(all_episodes, config["seed"], config["test_fraction"])
+        wanted = {"train": train, "test": test, "all": train | test}[split]
+        self.skipped_shards: dict[str, str] = {}
+        files, rows = [], []
+        for name in sorted(shards):
+            path = self.root / name
+            try:
+                validate_shard(path, shards[name]["n_samples"])
+            except DatasetError as exc:
+                if strict:
+                    raise
+                warnings.warn(f"skipping shard: {exc}", stacklevel=2)
+                self.skipped_shards[name] = str(exc)
+                continue
+            with h5py.File(path, "r") as f:
+                episode = f["samples/episode"][:]
+            keep = np.flatnonzero(np.isin(episode, np.fromiter(wanted, dtype=np.int64, count=len(wanted))))
+            files.append(path)
+            rows.append(np.stack([np.full(keep.size, len(files) - 1), keep], axis=1))
+        self.files = files
+        self.index = np.concatenate(rows) if rows else np.zeros((0, 2), dtype=np.int64)
+        self._handles: dict[int, h5py.File] = {}
+        self._pid = None
+
+    def __len__(self) -> int:
+        return int(self.index.shape[0])
+
+    def _file(self, i: int) -> h5py.File:
+        if self._pid != os.getpid():  # a forked DataLoader worker must not reuse the parent's handles
+            self._handles, self._pid = {}, os.getpid()
+        if i not in self._handles:
+            self._handles[i] = h5py.File(self.files[i], "r")
+        return self._handles[i]
+
+    def __getitem__(self, idx: int) -> dict[str, torch.Tensor]:
+        if not -len(self) <= idx < len(self):
+            raise IndexError(f"index {idx} out of range for {len(self)} samples")
+        shard, row = (int(v) for v in self.index[idx])
+        try:
+            f = self._file(shard)
+            s = f["samples"]
+            t = int(s["frame"][row])
+            fr = f["frames"]
+            rgb = fr["rgb"][t : t + 2]
+            depth = fr["depth"][t : t + 2]
+            pose = fr["pose"][t : t + 2]
+            ft = fr["ft"][t : t + 2]
+            out = {
+                "rgb": _image(rgb[0]),
+                "depth": torch.from_numpy(np.ascontiguousarray(depth[0].transpose(2, 0, 1))),
+                "pose": torch.from_numpy(pose[0]),
+                "ft": torch.from_numpy(ft[0]),
+                "action": torch.from_numpy(np.asarray(s["action"][row], dtype=np.float32)),
+                "next_rgb": _image(rgb[1]),
+                "next_depth": torch.from_numpy(np.ascontiguousarray(depth[1].transpose(2, 0, 1))),
+                "next_pose": torch.from_numpy(pose[1]),
+                "next_ft": torch.from_numpy(ft[1]),
+                "reward": torch.tensor(float(s["reward"][row])),
+                "episode": torch.tensor(int(s["episode"][row])),
+                "step": torch.tensor(int(s["step"][row])),
+                "shape": torch.tensor(int(s["shape"][row])),
+                "scenario": torch.tensor(int(s["scenario"][row])),
+                "contact": torch.tensor(bool(s["contact"][row])),
+                "target_offset": torch.from_numpy(np.asarray(s["target_offset"][row], dtype=np.float32)),
+            }
+        except (OSError, KeyError, ValueError) as exc:
+            raise DatasetError(f"shard {self.files[shard]} failed to read sample {row} ({exc})") from exc
+        return out
+
+    def labels(self) -> dict[str, np.ndarray]:
+        """Per-sample label arrays of this split (no images): reward, episode, shape, scenario, contact, ..."""
+        keys = ("reward", "episode", "step", "shape", "scenario", "contact", "target_offset", "action", "command")
+        out = {k: [] for k in keys}
+        for i in range(len(self.files)):
+            rows = self.index[self.index[:, 0] == i, 1]
+            s = self._file(i)["samples"]
+            for k in keys:
+                out[k].append(s[k][:][rows])
+        return {k: np.concatenate(v) if v else np.zeros(0) for k, v in out.items()}
+
+    def __repr__(self) -> str:
+        return (f"MultimodalDataset({str(self.root)!r}, split={self.split!r}, samples={len(self)}, "
+                f"shards={len(self.files)}, skipped={len(self.skipped_shards)}, scenarios={SCENARIOS})")
+
+
+def _image(rgb: np.ndarray) -> torch.Tensor:
+    """(H, W, 3) uint8 -> (3, H, W) float32 in [0, 1]."""
+    return torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1))).float().div_(255.0)
+
+
+def load_dataset(path: str | Path, split: str = "train", strict: bool = False) -> MultimodalDataset:
+    """The ``split`` (``"train"``, ``"test"`` or ``"all"``) of the dataset collected at ``path``.
+
+    Each item is a dict of tensors: ``rgb`` / ``next_rgb`` (3, 128, 128) float32 in [0, 1], ``depth`` /
+    ``next_depth`` (1, 128, 128) float32 metres, ``pose`` / ``next_pose`` (6,), ``ft`` / ``next_ft`` (6,),
+    ``action`` (3,) executed displacement in metres, and the labels ``reward, episode, step, shape,
+    scenario, contact, target_offset``. The split is by episode (80/20 by default), deterministic
+    from the collection seed.
+
+    A shard that is unreadable, truncated or inconsistent is skipped with a warning naming it (listed
+    in ``dataset.skipped_shards``); with ``strict=True`` it raises :class:`DatasetError` instead.
+
+    Raises:
+        DatasetError: ``path`` is not a dataset, or was written with another schema version.
+    """
+    return MultimodalDataset(Path(path), split=split, strict=strict)
+
+
+__all__ = ["DatasetError", "MultimodalDataset", "load_dataset", "shard_name", "split_episodes"]

@@ -1,0 +1,426 @@
+"""Parallel, resumable collector of the multimodal (o_t, a_t, o_t+1) dataset.
+
+The requested ``samples`` are planned up front as shards of ``shard_size`` samples (the last one
+takes the remainder). Shard ``i`` is generated from its own seed stream ``(seed, i, episode)``, so its
+contents do not depend on which worker makes it, in what order, or how many workers there are: the
+dataset for a seed is the same with 1 or N workers. A shard is written atomically (temporary file,
+then rename) and recorded in ``manifest.json`` afterwards; re-running the same command skips the
+shards that are complete and valid and makes the rest, so an interrupted run finishes with exactly
+the requested number of samples and none twice.
+
+Episodes (up to ``episode_steps`` steps, ending early on success) start in one of three scenarios
+(paper Section 2.2.3), drawn with probabilities ``scenario_mix``:
+
+* ``workspace``: the task's own random start (tip > 60 mm from the hole entry on every axis);
+* ``around``: the tip within ``around_xy_m`` of the hole axis, ``around_z_m`` above the entry;
+* ``inside``: the tip in the hole, ``inside_depth_m`` below the entry, laterally within
+  ``inside_xy_fraction`` of the clearance (so the peg starts free of the walls).
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing as mp
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from robosuite_peg.data.schema import EPISODE_STRIDE, FORMAT, IMAGE_SIZE, SCENARIOS, SCHEMA_VERSION, shard_name
+from robosuite_peg.data.shards import DatasetError, read_manifest, validate_shard, write_manifest, write_shard
+from robosuite_peg.exploration.strategy import ExplorationConfig, RewardExplorer
+from robosuite_peg.models.shapes import SHAPES
+
+CAMERA = "workspace"
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    """Everything that determines a dataset's contents (saved in its manifest).
+
+    ``workers`` is deliberately not here: it changes only how fast the same dataset is made.
+    """
+
+    samples: int
+    """Samples to collect in total (>= 1)."""
+    seed: int = 0
+    """Seed of every episode's stream and of the train/test split."""
+    shard_size: int = 500
+    """Samples per shard (the unit of atomic writes and of resuming)."""
+    shapes: tuple[str, ...] = SHAPES
+    """Peg shapes, one drawn per episode."""
+    scenario_mix: tuple[float, float, float] = (0.5, 0.3, 0.2)
+    """Probabilities of the workspace / around / inside scenarios (normalised)."""
+    episode_steps: int = 50
+    """Steps per episode at most (episodes end early on success), 1..200."""
+    test_fraction: float = 0.2
+    """Fraction of episodes in the test split (paper: 80/20)."""
+    around_xy_m: float = 0.02
+    """'around' start: lateral offset from the hole axis, uniform in +-this, m."""
+    around_z_m: tuple[float, float] = (0.005, 0.03)
+    """'around' start: height above the hole entry, m."""
+    inside_depth_m: tuple[float, float] = (0.002, 0.03)
+    """'inside' start: depth below the hole entry, m."""
+    inside_xy_fraction: float = 0.7
+    """'inside' start: lateral offset up to this fraction of clearance / 2."""
+    sensor_noise: str | None = "default"
+    """The task's ``sensor_noise`` (``"default"`` or ``None``)."""
+    exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
+    """Constants of the reward-based random exploration strategy."""
+
+    def __post_init__(self):
+        if isinstance(self.samples, bool) or int(self.samples) != self.samples or self.samples < 1:
+            raise ValueError(f"samples={self.samples!r} must be an integer >= 1")
+        if int(self.shard_size) != self.shard_size or self.shard_size < 1:
+            raise ValueError(f"shard_size={self.shard_size!r} must be an integer >= 1")
+        if not self.shapes:
+            raise ValueError(f"shapes={self.shapes!r} must name at least one of {list(SHAPES)}")
+        for s in self.shapes:
+            if s not in SHAPES:
+                raise ValueError(f"unknown shape {s!r}; valid shapes are {list(SHAPES)}")
+        mix = np.asarray(self.scenario_mix, dtype=float)
+        if mix.shape != (len(SCENARIOS),) or np.any(mix < 0) or not np.isfinite(mix).all() or mix.sum() <= 0:
+            raise ValueError(f"scenario_mix={self.scenario_mix!r} must be {len(SCENARIOS)} non-negative weights "
+                             f"for {list(SCENARIOS)} with a positive sum")
+        if not 1 <= self.episode_steps <= 200:
+            raise ValueError(f"episode_steps={self.episode_steps!r} must be in [1, 200]")
+        if not 0.0 <= self.test_fraction < 1.0:
+            raise ValueError(f"test_fraction={self.test_fraction!r} must be in [0, 1)")
+        for name in ("around_z_m", "inside_depth_m"):
+            lo, hi = getattr(self, name)
+            if not 0 <= lo <= hi:
+                raise ValueError(f"{name}={getattr(self, name)!r} must be (low, high) with 0 <= low <= high")
+        if not 0 < self.inside_xy_fraction < 1:
+            raise ValueError(f"inside_xy_fraction={self.inside_xy_fraction!r} must be in (0, 1)")
+        if self.sensor_noise not in (None, "default"):
+            raise ValueError(f"sensor_noise={self.sensor_noise!r} must be 'default' or None")
+
+    @property
+    def shard_sizes(self) -> list[int]:
+        n = math.ceil(self.samples / self.shard_size)
+        return [min(self.shard_size, self.samples - i * self.shard_size) for i in range(n)]
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["shapes"] = list(self.shapes)
+        d["scenario_mix"] = list(self.scenario_mix)
+        d["around_z_m"] = list(self.around_z_m)
+        d["inside_depth_m"] = list(self.inside_depth_m)
+        d["shapes_all"] = list(SHAPES)  # what samples/shape indexes into
+        d["env"] = {"camera": CAMERA, "image_size": IMAGE_SIZE, "action_scale_m": None}
+        return d
+
+
+# ---------------------------------------------------------------------------------------- one shard
+
+
+def make_collection_env(config: CollectConfig):
+    """The task as the collector runs it: camera on, the configured noise, all configured shapes."""
+    import robosuite
+
+    import robosuite_peg  # noqa: F401  (registers the task)
+
+    return robosuite.make(
+        "PegInHoleMultiShape", robots="UR5e", peg_shape=list(config.shapes), sensor_noise=config.sensor_noise,
+        camera_names=CAMERA, camera_heights=IMAGE_SIZE, camera_widths=IMAGE_SIZE, horizon=200, seed=config.seed,
+    )
+
+
+def _start(env, scenario: str, config: CollectConfig, rng: np.random.Generator) -> np.ndarray | None:
+    entry = env.hole_entry_pos
+    if scenario == "around":
+        a = config.around_xy_m
+        return entry + np.array([rng.uniform(-a, a), rng.uniform(-a, a), rng.uniform(*config.around_z_m)])
+    if scenario == "inside":
+        r = config.inside_xy_fraction * env.clearance / 2 * math.sqrt(rng.random())
+        theta = rng.uniform(0, 2 * math.pi)
+        return entry + np.array([r * math.cos(theta), r * math.sin(theta), -rng.uniform(*config.inside_depth_m)])
+    return None  # workspace: the task's own start
+
+
+def collect_shard(env, config: CollectConfig, index: int, n_samples: int,
+                  progress: Callable[[int], None] | None = None) -> tuple[dict, dict, dict]:
+    """Run episodes until shard ``index`` has ``n_samples`` samples; returns (frames, samples, stats)."""
+    frames = {k: [] for k in ("rgb", "depth", "pose", "ft")}
+    samples = {k: [] for k in ("frame", "action", "command", "reward", "episode", "step", "shape", "scenario",
+                               "contact", "target_offset")}
+    mix = np.asarray(config.scenario_mix, dtype=float)
+    mix = mix / mix.sum()
+    scale = env.action_scale_m
+    episode = 0
+    while len(samples["frame"]) < n_samples:
+        rng = np.random.default_rng([config.seed, index, episode])
+        # robosuite still draws from the global np.random (init noise): seed it per episode too.
+        np.random.seed(int(rng.integers(2**31)))
+        env.rng = np.random.default_rng(int(rng.integers(2**63)))
+        obs = env.reset()
+        scenario = int(rng.choice(len(SCENARIOS), p=mix))
+        start = _start(env, SCENARIOS[scenario], config, rng)
+        if start is not None:
+            env.place_tip(start)
+            obs = env._get_observations(force_update=True)
+        explorer = RewardExplorer(config.exploration, rng, action_dim=env.action_dim)
+        shape = SHAPES.index(env.peg_shape)
+        gid = index * EPISODE_STRIDE + episode
+
+        def add_frame(o):
+            frames["rgb"].append(o[f"{CAMERA}_image"])
+            frames["depth"].append(o[f"{CAMERA}_depth"])
+            frames["pose"].append(o["peg_pose"])
+            frames["ft"].append(o["ft"])
+
+        add_frame(obs)
+        for t in range(config.episode_steps):
+            if len(samples["frame"]) >= n_samples:
+                break
+            tip = env.peg_tip_pos
+            command, _ = explorer.select(tip, lambda c, tip=tip: env.reward_at(tip + c * scale))
+            contact, offset = env.in_contact, tip - env.hole_target_pos
+            next_obs, reward, done, info = env.step(command)
+            samples["frame"].append(len(frames["rgb"]) - 1)
+            samples["action"].append(next_obs["peg_pose"][:3] - obs["peg_pose"][:3])
+            samples["command"].append(command)
+            samples["reward"].append(reward)
+            samples["episode"].append(gid)
+            samples["step"].append(t)
+            samples["shape"].append(shape)
+            samples["scenario"].append(scenario)
+            samples["contact"].append(contact)
+            samples["target_offset"].append(offset)
+            add_frame(next_obs)
+            obs = next_obs
+            if progress is not None:
+                progress(1)
+            if done or info["is_success"] or "sim_error" in info:
+                break
+        episode += 1
+    dtypes = {"rgb": np.uint8, "depth": np.float32, "pose": np.float32, "ft": np.float32}
+    frames = {k: np.asarray(v, dtype=dtypes[k]) for k, v in frames.items()}
+    sdt = {"frame": np.int64, "action": np.float32, "command": np.float32, "reward": np.float32, "episode": np.int64,
+           "step": np.int32, "shape": np.uint8, "scenario": np.uint8, "contact": bool, "target_offset": np.float32}
+    samples = {k: np.asarray(v, dtype=sdt[k]) for k, v in samples.items()}
+    r = samples["reward"].astype(float)
+    stats = {
+        "n_samples": int(len(r)),
+        "episodes": sorted(int(e) for e in np.unique(samples["episode"])),
+        "scenario_counts": {s: int((samples["scenario"] == i).sum()) for i, s in enumerate(SCENARIOS)},
+        "shape_counts": {s: int((samples["shape"] == i).sum()) for i, s in enumerate(SHAPES)},
+        "reward": {"sum": float(r.sum()), "sq_sum": float((r**2).sum()), "min": float(r.min()), "max": float(r.max())},
+        "contact": int(samples["contact"].sum()),
+    }
+    return frames, samples, stats
+
+
+# ---------------------------------------------------------------------------------------- workers
+
+_WORKER: dict = {}
+
+
+def _worker_init(config_dict: dict, queue) -> None:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    config = _config_from_dict(config_dict)
+    _WORKER.update(config=config, env=make_collection_env(config), queue=queue)
+
+
+def _worker_run(task: tuple[int, int, str]) -> dict:
+    index, n, root = task
+    config, env, queue = _WORKER["config"], _WORKER["env"], _WORKER["queue"]
+    pending = [0]
+
+    def progress(k: int) -> None:
+        pending[0] += k
+        if pending[0] >= 10:
+            queue.put(pending[0])
+            pending[0] = 0
+
+    stats = _make_shard(env, config, index, n, Path(root), progress)
+    if pending[0]:
+        queue.put(pending[0])
+    return stats
+
+
+def _make_shard(env, config: CollectConfig, index: int, n: int, root: Path, progress) -> dict:
+    frames, samples, stats = collect_shard(env, config, index, n, progress)
+    write_shard(root / shard_name(index), frames, samples,
+                attrs={"shard_index": index, "seed": config.seed, "action_scale_m": env.action_scale_m})
+    stats["index"] = index
+    return stats
+
+
+def _config_from_dict(d: dict) -> CollectConfig:
+    d = dict(d)
+    d.pop("shapes_all", None)
+    d.pop("env", None)
+    d["exploration"] = ExplorationConfig(**d["exploration"])
+    for k in ("shapes", "scenario_mix", "around_z_m", "inside_depth_m"):
+        d[k] = tuple(d[k])
+    return CollectConfig(**d)
+
+
+# ---------------------------------------------------------------------------------------- driver
+
+
+def _comparable(config: dict) -> dict:
+    c = dict(config)
+    c.pop("env", None)
+    return c
+
+
+def collect(out: str | Path, config: CollectConfig, workers: int = 1, progress: bool = True) -> dict:
+    """Collect (or finish collecting) the dataset ``config`` describes into ``out``; returns the summary.
+
+    Args:
+        out: dataset directory (created; must not be a file). Re-running with the same config resumes.
+        config: what to collect.
+        workers: processes, each with its own environment (>= 1). Does not change the result.
+        progress: show a progress bar (samples/s, ETA).
+
+    Raises:
+        ValueError: bad arguments, ``out`` is a file, or ``out`` holds a dataset with another config.
+        DatasetError: ``out`` holds a dataset of another schema version.
+    """
+    if isinstance(workers, bool) or int(workers) != workers or workers < 1:
+        raise ValueError(f"workers={workers!r} must be an integer >= 1")
+    root = Path(out)
+    if root.exists() and not root.is_dir():
+        raise ValueError(f"--out {root} is a file; give a directory for the dataset")
+    root.mkdir(parents=True, exist_ok=True)
+    for stray in root.glob(".shard_*.tmp"):
+        stray.unlink()  # left by a killed run; the shard itself is redone below
+    wanted = config.to_dict()
+    if (root / "manifest.json").exists():
+        manifest = read_manifest(root)
+        have = manifest["config"]
+        if _comparable(have) != _comparable(wanted):
+            diff = sorted(k for k in set(have) | set(wanted) if k != "env" and have.get(k) != wanted.get(k))
+            raise ValueError(f"{root} holds a dataset collected with different settings ({', '.join(diff)}); "
+                             "re-run with the same settings to resume, or choose another --out")
+        wanted = have
+    else:
+        manifest = {"format": FORMAT, "schema_version": SCHEMA_VERSION, "config": wanted, "shards": {},
+                    "complete": False}
+    sizes = config.shard_sizes
+    todo, redone = [], []
+    for i, n in enumerate(sizes):
+        name = shard_name(i)
+        path = root / name
+        if path.exists():
+            try:
+                info = validate_shard(path, n)
+                if name not in manifest["shards"]:  # written, but the run died before the manifest update
+                    manifest["shards"][name] = _stats_from_shard(path) | {"n_samples": info["n_samples"]}
+                continue
+            except DatasetError as exc:
+                redone.append(f"{name}: {exc}")
+                path.unlink()
+        manifest["shards"].pop(name, None)
+        todo.append((i, n))
+    manifest["complete"] = False
+    write_manifest(root, manifest)
+    done_samples = sum(manifest["shards"][shard_name(i)]["n_samples"] for i in range(len(sizes))
+                       if shard_name(i) in manifest["shards"])
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=config.samples, initial=done_samples, unit="sample", desc="collect", smoothing=0.1)
+    t0 = time.perf_counter()
+
+    def finished(stats: dict) -> None:
+        name = shard_name(stats.pop("index"))
+        manifest["shards"][name] = stats
+        write_manifest(root, manifest)
+
+    try:
+        if todo and workers == 1:
+            env = make_collection_env(config)
+            env_scale = env.action_scale_m
+            try:
+                for i, n in todo:
+                    finished(_make_shard(env, config, i, n, root, bar.update if bar else None))
+            finally:
+                env.close()
+        elif todo:
+            env_scale = None
+            ctx = mp.get_context("spawn")  # fresh interpreters: no forked MuJoCo / GL state
+            queue = ctx.Queue()
+            with ctx.Pool(min(workers, len(todo)), initializer=_worker_init, initargs=(config.to_dict(), queue)) as pool:
+                results = pool.imap_unordered(_worker_run, [(i, n, str(root)) for i, n in todo])
+                pending = len(todo)
+                while pending:
+                    try:
+                        stats = results.next(timeout=0.2)
+                        finished(stats)
+                        pending -= 1
+                    except mp.TimeoutError:
+                        pass
+                    while not queue.empty():
+                        k = queue.get()
+                        if bar:
+                            bar.update(k)
+                while not queue.empty():
+                    k = queue.get()
+                    if bar:
+                        bar.update(k)
+        else:
+            env_scale = None
+    finally:
+        if bar:
+            bar.close()
+    if env_scale is None:
+        env_scale = _shard_attr(root / shard_name(0), "action_scale_m")
+    manifest["config"]["env"]["action_scale_m"] = float(env_scale)
+    manifest["complete"] = True
+    write_manifest(root, manifest)
+    summary = summarize(manifest)
+    summary["wall_s"] = time.perf_counter() - t0
+    summary["collected_now"] = config.samples - done_samples
+    summary["redone_shards"] = redone
+    return summary
+
+
+def _shard_attr(path: Path, key: str):
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        return f.attrs[key]
+
+
+def _stats_from_shard(path: Path) -> dict:
+    """Stats of a shard recomputed from its file (for a shard the manifest missed)."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        s = {k: f["samples"][k][:] for k in ("reward", "episode", "scenario", "shape", "contact")}
+    r = s["reward"].astype(float)
+    return {
+        "episodes": sorted(int(e) for e in np.unique(s["episode"])),
+        "scenario_counts": {n: int((s["scenario"] == i).sum()) for i, n in enumerate(SCENARIOS)},
+        "shape_counts": {n: int((s["shape"] == i).sum()) for i, n in enumerate(SHAPES)},
+        "reward": {"sum": float(r.sum()), "sq_sum": float((r**2).sum()), "min": float(r.min()), "max": float(r.max())},
+        "contact": int(s["contact"].sum()),
+    }
+
+
+def summarize(manifest: dict) -> dict:
+    """Per-scenario and per-shape sample counts, episodes, contact fraction and reward statistics."""
+    shards = manifest["shards"].values()
+    n = sum(s["n_samples"] for s in shards)
+    total = sum(s["reward"]["sum"] for s in shards)
+    sq = sum(s["reward"]["sq_sum"] for s in shards)
+    mean = total / n if n else float("nan")
+    return {
+        "samples": n,
+        "shards": len(manifest["shards"]),
+        "episodes": sum(len(s["episodes"]) for s in shards),
+        "scenario_counts": {k: sum(s["scenario_counts"][k] for s in shards) for k in SCENARIOS},
+        "shape_counts": {k: sum(s["shape_counts"][k] for s in shards) for k in SHAPES},
+        "contact_fraction": sum(s["contact"] for s in shards) / n if n else float("nan"),
+        "reward": {"mean": mean, "std": math.sqrt(max(0.0, sq / n - mean**2)) if n else float("nan"),
+                   "min": min((s["reward"]["min"] for s in shards), default=float("nan")),
+                   "max": max((s["reward"]["max"] for s in shards), default=float("nan"))},
+    }

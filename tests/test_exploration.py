@@ -1,0 +1,225 @@
+"""Exploration strategy (no MuJoCo), the collector (real, small), resume after a kill, the reader."""
+
+import shutil
+import signal
+import subprocess
+import sys
+import time
+import warnings
+
+import h5py
+import numpy as np
+import pytest
+
+from robosuite_peg.cli import main as cli_main
+from robosuite_peg.data import DatasetError, load_dataset, read_manifest, shard_name, split_episodes, write_manifest
+from robosuite_peg.exploration import CollectConfig, ExperiencePool, ExplorationConfig, RewardExplorer, collect
+
+TARGET = np.array([0.3, -0.2, 0.5])
+
+
+def fake_reward(cands):
+    """Higher the closer the candidate is to TARGET."""
+    return -np.linalg.norm(cands - TARGET, axis=1)
+
+
+# ---------------------------------------------------------------------------- strategy alone
+
+
+@pytest.mark.parametrize("threshold, expect_best", [(0.0, 1.0), (1.0, 0.0), (0.65, 0.35)])
+def test_threshold_picks_best_above_and_uniform_below(threshold, expect_best):
+    explorer = RewardExplorer(ExplorationConfig(threshold=threshold), np.random.default_rng(0))
+    modes, best_hits = [], 0
+    for i in range(1500):
+        explorer.reset()
+        rng_state = explorer.rng.bit_generator.state
+        cands = explorer.candidates()
+        explorer.rng.bit_generator.state = rng_state  # select() draws the same candidates
+        action, info = explorer.select(np.array([i * 1.0, 0, 0]), fake_reward)
+        modes.append(info["mode"])
+        best_hits += bool(np.array_equal(action, cands[np.argmax(fake_reward(cands))]))
+    frac_best = np.mean([m == "best" for m in modes])
+    assert abs(frac_best - expect_best) < 0.04
+    # "best" really is the arg-max of the evaluator; "uniform" hits it only ~1/50 of the time.
+    assert abs(best_hits / 1500 - (expect_best + (1 - expect_best) / 50)) < 0.04
+
+
+def test_candidates_stay_within_the_limits():
+    cfg = ExplorationConfig(n_candidates=500, action_low=-0.3, action_high=0.6)
+    cands = RewardExplorer(cfg, np.random.default_rng(1)).candidates()
+    assert cands.shape == (500, 3)
+    assert cands.min() >= -0.3 and cands.max() <= 0.6
+    assert cands.min() < -0.25 and cands.max() > 0.55  # spread over the whole range
+
+
+def test_pool_prevents_repeating_a_move_from_the_same_place():
+    # One action cell per axis half: 8 distinct moves from a position; the pool must use all 8 first.
+    cfg = ExplorationConfig(n_candidates=50, threshold=0.0, pool_action_cell=1.0)
+    explorer = RewardExplorer(cfg, np.random.default_rng(2))
+    pos = np.array([0.1, 0.2, 0.3])
+    keys = [tuple(np.floor(explorer.select(pos, fake_reward)[0]).astype(int)) for _ in range(8)]
+    assert len(set(keys)) == 8  # greedy (threshold 0) would otherwise repeat the best cell 8 times
+    pool = ExperiencePool(0.002, 0.25)
+    pool.add(pos, np.array([0.1, 0.1, 0.1]))
+    assert pool.contains(pos, np.array([[0.12, 0.2, 0.05], [0.3, 0.1, 0.1]])).tolist() == [True, False]
+    assert not pool.contains(pos + 0.01, np.array([[0.1, 0.1, 0.1]]))[0]
+
+
+@pytest.mark.parametrize("kwargs, match", [({"n_candidates": 0}, "n_candidates"), ({"threshold": 1.5}, "threshold"),
+                                           ({"action_low": 1.0}, "action limits"), ({"pool_action_cell": 0}, "pool_action_cell")])
+def test_bad_exploration_config(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        ExplorationConfig(**kwargs)
+
+
+@pytest.mark.parametrize("kwargs, match", [({"samples": 0}, "samples"), ({"shapes": ("oval",)}, "oval"),
+                                           ({"scenario_mix": (0, 0, 0)}, "scenario_mix"), ({"episode_steps": 500}, "episode_steps")])
+def test_bad_collect_config(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        CollectConfig(**{"samples": 10, **kwargs})
+
+
+# ---------------------------------------------------------------------------- a real collection
+
+SMALL = dict(samples=160, seed=5, shard_size=40, episode_steps=20)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    root = tmp_path_factory.mktemp("data") / "ds"
+    summary = collect(root, CollectConfig(**SMALL), workers=2, progress=False)
+    return root, summary
+
+
+def test_collection_schema_shapes_dtypes_ranges(dataset):
+    root, summary = dataset
+    assert summary["samples"] == 160 and summary["shards"] == 4
+    assert sum(summary["scenario_counts"].values()) == 160 and sum(summary["shape_counts"].values()) == 160
+    ds = load_dataset(root, split="all")
+    assert len(ds) == 160
+    item = ds[0]
+    for key in ("rgb", "next_rgb"):
+        assert item[key].shape == (3, 128, 128) and item[key].dtype.is_floating_point
+    for key in ("depth", "next_depth"):
+        assert item[key].shape == (1, 128, 128)
+    for key in ("pose", "next_pose", "ft", "next_ft"):
+        assert item[key].shape == (6,)
+    assert item["action"].shape == (3,)
+    with h5py.File(root / shard_name(0)) as f:
+        assert f["frames/rgb"].dtype == np.uint8 and f["frames/depth"].dtype == np.float32
+        assert f["frames/rgb"].compression == "lzf"
+        rgb, depth = f["frames/rgb"][:], f["frames/depth"][:]
+        s = {k: f["samples"][k][:] for k in f["samples"]}
+    assert rgb.std() > 10  # real pictures, not blank
+    assert 0.2 < depth.min() and depth.max() < 5.0  # metric metres from a camera ~0.4 m above the table
+    assert np.all(np.abs(s["command"]) <= 1.0)
+    # The executed displacement is at most a 10 mm set-point step (plus a little tracking overshoot).
+    assert np.all(np.linalg.norm(s["action"], axis=1) < 0.02) and np.abs(s["action"]).max() > 0.003
+    assert np.all(np.isfinite(s["reward"])) and np.all(np.isfinite(s["target_offset"]))
+    labels = ds.labels()
+    assert set(np.unique(labels["scenario"])) <= {0, 1, 2} and len(np.unique(labels["episode"])) >= 4
+
+
+def test_frames_pair_up_with_next_state(dataset):
+    root, _ = dataset
+    ds = load_dataset(root, split="all")
+    a, b = ds[0], ds[1]
+    if int(a["episode"]) == int(b["episode"]) and int(b["step"]) == int(a["step"]) + 1:
+        assert np.array_equal(a["next_rgb"].numpy(), b["rgb"].numpy())
+        assert np.array_equal(a["next_pose"].numpy(), b["pose"].numpy())
+    np.testing.assert_allclose(a["action"].numpy(), (a["next_pose"] - a["pose"]).numpy()[:3], atol=1e-6)
+
+
+def test_same_dataset_with_one_worker(dataset, tmp_path):
+    root, _ = dataset
+    collect(tmp_path / "one", CollectConfig(**SMALL), workers=1, progress=False)
+    for i in range(4):
+        with h5py.File(root / shard_name(i)) as a, h5py.File(tmp_path / "one" / shard_name(i)) as b:
+            for group in ("frames", "samples"):
+                for key in a[group]:
+                    assert np.array_equal(a[group][key][:], b[group][key][:]), f"{group}/{key} of shard {i}"
+
+
+def test_split_by_episode_reproducible(dataset):
+    root, _ = dataset
+    train, test = load_dataset(root, "train"), load_dataset(root, "test")
+    e_train, e_test = set(train.labels()["episode"].tolist()), set(test.labels()["episode"].tolist())
+    assert e_train and e_test and not e_train & e_test
+    assert len(train) + len(test) == 160
+    assert set(load_dataset(root, "test").labels()["episode"].tolist()) == e_test  # reproducible
+    episodes = sorted(e_train | e_test)
+    tr, te = split_episodes(episodes, seed=SMALL["seed"], test_fraction=0.2)
+    assert te == e_test and len(te) == round(0.2 * len(episodes))
+    assert split_episodes(episodes, seed=SMALL["seed"] + 1, test_fraction=0.2)[1] != te or len(episodes) < 4
+
+
+def test_corrupted_shard_is_reported_and_the_rest_loads(dataset, tmp_path):
+    root, _ = dataset
+    copy = tmp_path / "copy"
+    shutil.copytree(root, copy)
+    bad = copy / shard_name(2)
+    bad.write_bytes(bad.read_bytes()[: bad.stat().st_size // 3])  # truncated
+    with pytest.warns(UserWarning, match=shard_name(2)):
+        ds = load_dataset(copy, split="all")
+    assert len(ds) == 120 and shard_name(2) in ds.skipped_shards
+    ds[len(ds) - 1]  # the others read fine
+    with pytest.raises(DatasetError, match=shard_name(2)):
+        load_dataset(copy, split="all", strict=True)
+    # Resuming the collection redoes exactly the bad shard.
+    summary = collect(copy, CollectConfig(**SMALL), workers=1, progress=False)
+    assert summary["collected_now"] == 40 and summary["samples"] == 160
+    assert any(shard_name(2) in line for line in summary["redone_shards"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert len(load_dataset(copy, split="all")) == 160
+
+
+def test_schema_version_and_foreign_settings_are_refused(dataset, tmp_path):
+    root, _ = dataset
+    copy = tmp_path / "copy"
+    shutil.copytree(root, copy)
+    with pytest.raises(ValueError, match="seed"):
+        collect(copy, CollectConfig(**{**SMALL, "seed": 6}), workers=1, progress=False)
+    manifest = read_manifest(copy)
+    manifest["schema_version"] = 99
+    write_manifest(copy, manifest)
+    with pytest.raises(DatasetError, match="schema version 99"):
+        load_dataset(copy)
+    with pytest.raises(DatasetError, match="not a dataset"):
+        load_dataset(tmp_path)
+
+
+def test_cli_bad_input(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        cli_main(["collect", "--out", str(tmp_path / "x"), "--samples", "0"])
+    assert "--samples" in capsys.readouterr().err
+    afile = tmp_path / "afile"
+    afile.write_text("not a dir")
+    assert cli_main(["collect", "--out", str(afile), "--samples", "5", "--quiet"]) == 2
+    assert "is a file" in capsys.readouterr().err
+    assert afile.read_text() == "not a dir"  # untouched
+
+
+def test_kill_and_resume_gives_exactly_n_unique_samples(tmp_path):
+    out = tmp_path / "killed"
+    args = ["collect", "--out", str(out), "--samples", "90", "--shard-size", "30", "--episode-steps", "20",
+            "--seed", "9", "--quiet"]
+    proc = subprocess.Popen([sys.executable, "-m", "robosuite_peg", *args], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while not (out / shard_name(0)).exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert (out / shard_name(0)).exists() and not (out / shard_name(2)).exists(), "the kill came too late to test"
+    assert cli_main(args) == 0
+    ds = load_dataset(out, split="all")
+    labels = ds.labels()
+    pairs = set(zip(labels["episode"].tolist(), labels["step"].tolist(), strict=True))
+    assert len(ds) == 90 and len(pairs) == 90
+    reference = tmp_path / "reference"
+    collect(reference, CollectConfig(samples=90, seed=9, shard_size=30, episode_steps=20), progress=False)
+    for i in range(3):
+        with h5py.File(out / shard_name(i)) as a, h5py.File(reference / shard_name(i)) as b:
+            assert np.array_equal(a["frames/rgb"][:], b["frames/rgb"][:])
+            assert np.array_equal(a["samples/action"][:], b["samples/action"][:])
