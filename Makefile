@@ -33,6 +33,7 @@ lint: setup
 bench: setup
 	$(BIN)/python benchmarks/env_speed.py
 	$(BIN)/python benchmarks/controller_speed.py
+	$(BIN)/python benchmarks/collect_speed.py
 
 clean:
 	rm -rf $(VENV) outputs

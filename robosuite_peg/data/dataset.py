@@ -73,6 +73,8 @@ class MultimodalDataset(Dataset):
         self.files = files
         self.index = np.concatenate(rows) if rows else np.zeros((0, 2), dtype=np.int64)
         self._handles: dict[int, h5py.File] = {}
+        self._small: dict[int, dict[str, np.ndarray]] = {}
+        self._image_datasets: dict[int, tuple] = {}
         self._pid = None
 
     def __len__(self) -> int:
@@ -80,24 +82,35 @@ class MultimodalDataset(Dataset):
 
     def _file(self, i: int) -> h5py.File:
         if self._pid != os.getpid():  # a forked DataLoader worker must not reuse the parent's handles
-            self._handles, self._pid = {}, os.getpid()
+            self._handles, self._small, self._image_datasets, self._pid = {}, {}, {}, os.getpid()
         if i not in self._handles:
             self._handles[i] = h5py.File(self.files[i], "r")
         return self._handles[i]
+
+    def _sample_arrays(self, i: int) -> dict[str, np.ndarray]:
+        """The shard's per-sample arrays and its pose/F-T frames (a few bytes per sample), read once:
+        an h5py read per field per item would cost more than the images."""
+        if i not in self._small or self._pid != os.getpid():
+            f = self._file(i)
+            small = {k: f["samples"][k][:] for k in f["samples"]}
+            small["_pose"] = f["frames/pose"][:]
+            small["_ft"] = f["frames/ft"][:]
+            self._small[i] = small
+            self._image_datasets[i] = (f["frames/rgb"], f["frames/depth"])
+        return self._small[i]
 
     def __getitem__(self, idx: int) -> dict[str, torch.Tensor]:
         if not -len(self) <= idx < len(self):
             raise IndexError(f"index {idx} out of range for {len(self)} samples")
         shard, row = (int(v) for v in self.index[idx])
         try:
-            f = self._file(shard)
-            s = f["samples"]
+            s = self._sample_arrays(shard)
+            rgb_ds, depth_ds = self._image_datasets[shard]
             t = int(s["frame"][row])
-            fr = f["frames"]
-            rgb = fr["rgb"][t : t + 2]
-            depth = fr["depth"][t : t + 2]
-            pose = fr["pose"][t : t + 2]
-            ft = fr["ft"][t : t + 2]
+            rgb = rgb_ds[t : t + 2]
+            depth = depth_ds[t : t + 2]
+            pose = s["_pose"][t : t + 2]
+            ft = s["_ft"][t : t + 2]
             out = {
                 "rgb": _image(rgb[0]),
                 "depth": torch.from_numpy(np.ascontiguousarray(depth[0].transpose(2, 0, 1))),

@@ -243,10 +243,13 @@ def _worker_run(task: tuple[int, int, str]) -> dict:
 
 
 def _make_shard(env, config: CollectConfig, index: int, n: int, root: Path, progress) -> dict:
+    started = time.time()
     frames, samples, stats = collect_shard(env, config, index, n, progress)
     write_shard(root / shard_name(index), frames, samples,
                 attrs={"shard_index": index, "seed": config.seed, "action_scale_m": env.action_scale_m})
     stats["index"] = index
+    # Wall-clock span of making the shard (informational: benchmarks/collect_speed.py uses it).
+    stats["made"] = [started, time.time(), os.getpid()]
     return stats
 
 
