@@ -26,6 +26,8 @@ setup(
         "imageio>=2.31",
         "matplotlib>=3.7",
         "tqdm>=4.65",
+        # TensorBoard scalars of the fusion and SAC training runs.
+        "tensorboard>=2.14",
     ],
     extras_require={"dev": ["pytest>=8", "ruff>=0.5"]},
     entry_points={"console_scripts": ["robosuite-peg=robosuite_peg.cli:main"]},

@@ -14,4 +14,13 @@ from robosuite_peg.environments.gym_env import GYM_ID, PegInHoleGymEnv, make_gym
 
 __version__ = "0.1.0"
 
-__all__ = ["GL_BACKEND", "GYM_ID", "PegInHoleGymEnv", "PegInHoleMultiShape", "controllers", "make_gym_env"]
+__all__ = ["GL_BACKEND", "GYM_ID", "PegInHoleGymEnv", "PegInHoleMultiShape", "controllers", "make_fusion_env", "make_gym_env"]
+
+
+def __getattr__(name: str):
+    # Lazy: the fusion wrapper imports torch, which plain task users do not need to load.
+    if name == "make_fusion_env":
+        from robosuite_peg.wrappers import make_fusion_env
+
+        return make_fusion_env
+    raise AttributeError(f"module 'robosuite_peg' has no attribute {name!r}")

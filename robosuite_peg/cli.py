@@ -4,6 +4,8 @@ Subcommands:
 
 * ``collect --out DIR --samples N --workers W --seed S [--shapes ...]``: the multimodal dataset
   (reward-based random exploration), resumable: re-run the same command to finish an interrupted run.
+* ``train-fusion --data DIR --out RUN [--epochs --batch-size --lr --device auto|cpu|cuda --seed --resume]``:
+  the fusion network; writes ``RUN/fusion.pt``, ``metrics.json``, ``config.json`` and plots.
 """
 
 from __future__ import annotations
@@ -38,6 +40,22 @@ def _collect(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train_fusion(args: argparse.Namespace) -> int:
+    from robosuite_peg.fusion import TrainConfig, train_fusion
+
+    config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, device=args.device, seed=args.seed,
+                         patience=args.patience, num_workers=args.num_workers)
+    metrics = train_fusion(args.data, args.out, config, resume=args.resume, progress=not args.quiet)
+    t, p = metrics["test"], metrics["probe"]
+    print(f"fusion run {args.out}: best epoch {metrics['best_epoch']}, test total {t['total']:.4g} "
+          f"(rgb {t['rgb']:.4g}, depth {t['depth']:.4g}, pose {t['pose']:.4g})")
+    print(f"  linear probe of the frozen code: tip offset R^2 {p['target_offset_r2']:.3f} "
+          f"(RMSE {p['target_offset_rmse_mm']:.1f} mm), contact accuracy {p['contact_accuracy']:.3f} "
+          f"(majority class {p['contact_majority_accuracy']:.3f})")
+    print(f"  wrote {Path(args.out) / 'fusion.pt'}, metrics.json, loss_curves.png, predictions.png")
+    return 0
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -67,6 +85,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-noise", action="store_true", help="collect without sensor noise")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_collect)
+
+    p = sub.add_parser("train-fusion", help="train the visual-tactile fusion network on a collected dataset")
+    p.add_argument("--data", type=Path, required=True, help="dataset directory (robosuite-peg collect --out)")
+    p.add_argument("--out", type=Path, required=True, help="run directory: fusion.pt, metrics.json, plots, tb/")
+    p.add_argument("--epochs", type=_positive_int, default=20)
+    p.add_argument("--batch-size", type=_positive_int, default=32)
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--patience", type=_positive_int, default=5, help="early stopping on the test split")
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--num-workers", type=int, default=0, help="DataLoader worker processes")
+    p.add_argument("--resume", action="store_true", help="continue from RUN/last.pt")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_train_fusion)
     return parser
 
 

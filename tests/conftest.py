@@ -44,3 +44,23 @@ def push_down(env, target_xy, depth_below_entry, steps=30):
         # Steer the controller's set-point (not the tip) so the push depth is exact.
         obs, _, _, info = env.step(np.clip((goal - env.controller.goal_pos) / env.action_scale_m, -0.3, 0.3))
     return obs, info
+
+
+@pytest.fixture(scope="session")
+def small_dataset(tmp_path_factory):
+    """A real 120-sample dataset (1 worker, ~6 s), shared by the fusion and wrapper tests."""
+    from robosuite_peg.exploration import CollectConfig, collect
+
+    root = tmp_path_factory.mktemp("fusion_data") / "ds"
+    collect(root, CollectConfig(samples=120, seed=1, shard_size=40, episode_steps=20), workers=1, progress=False)
+    return root
+
+
+@pytest.fixture(scope="session")
+def fusion_run(small_dataset, tmp_path_factory):
+    """A fusion network trained for 3 short epochs on ``small_dataset``: (run dir, metrics)."""
+    from robosuite_peg.fusion import TrainConfig, train_fusion
+
+    run = tmp_path_factory.mktemp("fusion_run") / "run"
+    metrics = train_fusion(small_dataset, run, TrainConfig(epochs=3, batch_size=16, seed=0), progress=False)
+    return run, metrics

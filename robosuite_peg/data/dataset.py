@@ -111,16 +111,12 @@ class MultimodalDataset(Dataset):
             depth = depth_ds[t : t + 2]
             pose = s["_pose"][t : t + 2]
             ft = s["_ft"][t : t + 2]
+            now = frame_tensors(rgb[0], depth[0], pose[0], ft[0])
+            nxt = frame_tensors(rgb[1], depth[1], pose[1], ft[1])
             out = {
-                "rgb": _image(rgb[0]),
-                "depth": torch.from_numpy(np.ascontiguousarray(depth[0].transpose(2, 0, 1))),
-                "pose": torch.from_numpy(pose[0]),
-                "ft": torch.from_numpy(ft[0]),
+                **now,
                 "action": torch.from_numpy(np.asarray(s["action"][row], dtype=np.float32)),
-                "next_rgb": _image(rgb[1]),
-                "next_depth": torch.from_numpy(np.ascontiguousarray(depth[1].transpose(2, 0, 1))),
-                "next_pose": torch.from_numpy(pose[1]),
-                "next_ft": torch.from_numpy(ft[1]),
+                **{f"next_{k}": v for k, v in nxt.items()},
                 "reward": torch.tensor(float(s["reward"][row])),
                 "episode": torch.tensor(int(s["episode"][row])),
                 "step": torch.tensor(int(s["step"][row])),
@@ -154,6 +150,22 @@ def _image(rgb: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1))).float().div_(255.0)
 
 
+def _depth(depth: np.ndarray) -> torch.Tensor:
+    """(H, W, 1) float32 metres -> (1, H, W) float32 metres."""
+    return torch.from_numpy(np.ascontiguousarray(np.asarray(depth, dtype=np.float32).transpose(2, 0, 1)))
+
+
+def frame_tensors(rgb: np.ndarray, depth: np.ndarray, pose: np.ndarray, ft: np.ndarray) -> dict[str, torch.Tensor]:
+    """One observation frame (as the env and the shards hold it) as the tensors the reader returns.
+
+    ``rgb`` (H, W, 3) uint8, ``depth`` (H, W, 1) m, ``pose`` (6,), ``ft`` (6,) -> ``rgb`` (3, H, W) float
+    in [0, 1], ``depth`` (1, H, W) m, ``pose`` and ``ft`` float32. The reader and the fusion wrapper
+    both go through this function, so training and serving see identical tensors.
+    """
+    return {"rgb": _image(rgb), "depth": _depth(depth), "pose": torch.from_numpy(np.asarray(pose, dtype=np.float32)),
+            "ft": torch.from_numpy(np.asarray(ft, dtype=np.float32))}
+
+
 def load_dataset(path: str | Path, split: str = "train", strict: bool = False) -> MultimodalDataset:
     """The ``split`` (``"train"``, ``"test"`` or ``"all"``) of the dataset collected at ``path``.
 
@@ -172,4 +184,4 @@ def load_dataset(path: str | Path, split: str = "train", strict: bool = False) -
     return MultimodalDataset(Path(path), split=split, strict=strict)
 
 
-__all__ = ["DatasetError", "MultimodalDataset", "load_dataset", "shard_name", "split_episodes"]
+__all__ = ["DatasetError", "MultimodalDataset", "frame_tensors", "load_dataset", "shard_name", "split_episodes"]

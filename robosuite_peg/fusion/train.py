@@ -1,0 +1,448 @@
+"""Training, evaluation, linear probes and checkpoints of the fusion network.
+
+``train_fusion(data_dir, run_dir, config)`` writes into ``run_dir``:
+
+* ``config.json``: the resolved :class:`TrainConfig`, the architecture and the dataset it used;
+* ``last.pt`` every epoch (model, optimiser, history: what ``resume=True`` continues from) and
+  ``fusion.pt``, the best epoch on the test split (model weights, architecture, preprocessing
+  stats): the frozen encoder the RL stage loads with :func:`load_encoder`;
+* ``metrics.json``: test-split losses of the best epoch (the paper's Table 1 analogue), the history,
+  and linear probes of the frozen code;
+* ``loss_curves.png`` (Fig. 5 analogue), ``predictions.png`` (current / true next / predicted next
+  RGB and depth), and TensorBoard scalars under ``tb/``.
+
+Checkpoints hold only tensors and plain Python values, so they load with
+``torch.load(path, weights_only=True)``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+
+from robosuite_peg.fusion.model import ARCH_VERSION, ArchConfig, FusionEncoder, FusionModel, fusion_losses
+from robosuite_peg.fusion.preprocess import PREPROCESS_VERSION, pose_stats, preprocess
+
+CHECKPOINT_FORMAT = "robosuite_peg.fusion"
+LOSS_KEYS = ("total", "rgb", "depth", "pose")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training settings (saved in ``config.json`` beside the checkpoints)."""
+
+    epochs: int = 20
+    """Maximum epochs."""
+    batch_size: int = 32
+    """Samples per optimiser step."""
+    lr: float = 1e-3
+    """Adam learning rate."""
+    weight_decay: float = 0.0
+    """Adam weight decay."""
+    patience: int = 5
+    """Early stopping: stop after this many epochs without a better test loss."""
+    seed: int = 0
+    """Seed of initialisation and batch order."""
+    device: str = "auto"
+    """``auto`` (CUDA when available), ``cpu`` or ``cuda``."""
+    num_workers: int = 0
+    """DataLoader worker processes."""
+    rgb_weight: float = 1.0
+    """Weight of the RGB loss in the total."""
+    depth_weight: float = 1.0
+    """Weight of the depth loss in the total."""
+    pose_weight: float = 1.0
+    """Weight of the pose loss in the total."""
+    max_batches: int | None = None
+    """Cap on training batches per epoch (``None``: the whole split); for smoke tests."""
+
+    def __post_init__(self):
+        for name in ("epochs", "batch_size", "patience"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or int(value) != value or value < 1:
+                raise ValueError(f"{name}={value!r} must be an integer >= 1")
+        if not (math.isfinite(self.lr) and self.lr > 0):
+            raise ValueError(f"lr={self.lr!r} must be > 0")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise ValueError(f"device={self.device!r}; valid devices are ['auto', 'cpu', 'cuda']")
+        for name in ("rgb_weight", "depth_weight", "pose_weight", "weight_decay"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name}={getattr(self, name)!r} must be >= 0")
+
+    @property
+    def weights(self) -> dict[str, float]:
+        return {"rgb": self.rgb_weight, "depth": self.depth_weight, "pose": self.pose_weight}
+
+
+def resolve_device(device: str) -> torch.device:
+    """``auto`` -> CUDA when available, else CPU; ``cuda`` without a GPU is an error."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device='cuda' but torch sees no CUDA device; use --device cpu or auto")
+    if device not in ("cpu", "cuda"):
+        raise ValueError(f"device={device!r}; valid devices are ['auto', 'cpu', 'cuda']")
+    return torch.device(device)
+
+
+# ---------------------------------------------------------------------------------------- checkpoints
+
+
+def save_checkpoint(path: Path, model: FusionModel, stats: dict, action_scale_m: float, extra: dict | None = None) -> None:
+    payload = {
+        "format": CHECKPOINT_FORMAT,
+        "arch_version": ARCH_VERSION,
+        "preprocess_version": PREPROCESS_VERSION,
+        "arch": model.arch.to_dict(),
+        "stats": stats,
+        "action_scale_m": float(action_scale_m),
+        "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
+        **(extra or {}),
+    }
+    tmp = Path(path).with_suffix(".tmp")
+    torch.save(payload, tmp)
+    tmp.replace(path)
+
+
+def read_checkpoint(path: str | Path) -> dict:
+    """Load a fusion checkpoint (``weights_only=True``) and check its format and versions.
+
+    Raises:
+        ValueError: the file is missing, not a fusion checkpoint, or was written for another
+            architecture or preprocessing version (the message says which).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"fusion checkpoint {path} does not exist")
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001  (torch raises several types for a bad file)
+        raise ValueError(f"{path} is not a loadable checkpoint ({type(exc).__name__}: {exc})") from exc
+    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path} is not a robosuite_peg fusion checkpoint")
+    for key, want in (("arch_version", ARCH_VERSION), ("preprocess_version", PREPROCESS_VERSION)):
+        if ckpt.get(key) != want:
+            raise ValueError(f"{path} has {key}={ckpt.get(key)}; this robosuite_peg needs {key}={want} "
+                             "(retrain the fusion network)")
+    return ckpt
+
+
+def build_model(ckpt: dict) -> FusionModel:
+    arch = ArchConfig(**{**ckpt["arch"], "channels": tuple(ckpt["arch"]["channels"])})
+    model = FusionModel(arch)
+    try:
+        model.load_state_dict(ckpt["model"])
+    except RuntimeError as exc:
+        raise ValueError(f"checkpoint weights do not match the architecture {ckpt['arch']}: {exc}") from exc
+    return model
+
+
+class FrozenEncoder(torch.nn.Module):
+    """The trained :class:`FusionEncoder` in ``eval()`` with gradients off, plus its preprocessing stats."""
+
+    def __init__(self, encoder: FusionEncoder, stats: dict, action_scale_m: float):
+        super().__init__()
+        self.encoder = encoder.eval()
+        for p in self.encoder.parameters():
+            p.requires_grad_(False)
+        self.stats = stats
+        self.action_scale_m = action_scale_m
+        self.eval()
+
+    def train(self, mode: bool = True):  # stays in eval mode
+        return super().train(False)
+
+    @property
+    def device(self) -> torch.device:
+        return next(self.encoder.parameters()).device
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Reader-format ``rgb, depth, pose`` (batched) -> (B, 128) code."""
+        x = preprocess({k: batch[k].to(self.device) for k in ("rgb", "depth", "pose")}, self.stats)
+        return self.encoder(x["rgb"], x["depth"], x["pose"])
+
+
+def load_encoder(checkpoint: str | Path, device: str = "auto") -> FrozenEncoder:
+    """The frozen encoder of a ``fusion.pt`` (``eval()``, ``requires_grad=False``) on ``device``."""
+    ckpt = read_checkpoint(checkpoint)
+    model = build_model(ckpt)
+    return FrozenEncoder(model.encoder, ckpt["stats"], ckpt["action_scale_m"]).to(resolve_device(device))
+
+
+# ---------------------------------------------------------------------------------------- training
+
+
+def _batches(loader, device, stats, scale):
+    for batch in loader:
+        raw = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
+        yield raw, preprocess(raw, stats, scale)
+
+
+@torch.no_grad()
+def evaluate(model: FusionModel, loader, device, stats, scale, weights) -> dict[str, float]:
+    """Mean losses over ``loader`` (sample-weighted)."""
+    model.eval()
+    sums = dict.fromkeys(LOSS_KEYS, 0.0)
+    n = 0
+    for _, x in _batches(loader, device, stats, scale):
+        losses = fusion_losses(model(x), x, weights)
+        b = x["rgb"].shape[0]
+        for k in LOSS_KEYS:
+            sums[k] += float(losses[k]) * b
+        n += b
+    return {k: v / max(n, 1) for k, v in sums.items()}
+
+
+@torch.no_grad()
+def codes_and_labels(encoder: FrozenEncoder, dataset, batch_size: int = 64) -> tuple[np.ndarray, dict]:
+    loader = DataLoader(dataset, batch_size=batch_size, shuffle=False)
+    codes, offsets, contacts = [], [], []
+    for batch in loader:
+        codes.append(encoder(batch).cpu().numpy())
+        offsets.append(batch["target_offset"].numpy())
+        contacts.append(batch["contact"].numpy())
+    return np.concatenate(codes), {"target_offset": np.concatenate(offsets), "contact": np.concatenate(contacts)}
+
+
+def ridge_fit(x: np.ndarray, y: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Ridge regression on standardised inputs: returns (mean, std, weights, bias)."""
+    mean, std = x.mean(0), x.std(0) + 1e-8
+    z = (x - mean) / std
+    y_mean = y.mean(0)
+    w = np.linalg.solve(z.T @ z + alpha * np.eye(z.shape[1]), z.T @ (y - y_mean))
+    return mean, std, w, y_mean
+
+
+def ridge_predict(model, x: np.ndarray) -> np.ndarray:
+    mean, std, w, b = model
+    return ((x - mean) / std) @ w + b
+
+
+def linear_probes(train_x, train_y, test_x, test_y, alpha: float = 1.0) -> dict:
+    """Ridge probes from the frozen code: R^2 of the tip's offset from the hole target, accuracy of contact."""
+    off_model = ridge_fit(train_x, train_y["target_offset"], alpha)
+    pred = ridge_predict(off_model, test_x)
+    y = test_y["target_offset"]
+    ss_res = ((y - pred) ** 2).sum(0)
+    ss_tot = ((y - y.mean(0)) ** 2).sum(0) + 1e-12
+    r2_axes = 1 - ss_res / ss_tot
+    out = {"target_offset_r2": float(1 - ss_res.sum() / ss_tot.sum()), "target_offset_r2_xyz": r2_axes.tolist(),
+           "target_offset_rmse_mm": float(1000 * np.sqrt(((y - pred) ** 2).sum(1).mean()))}
+    c_train = train_y["contact"].astype(float) * 2 - 1
+    c_test = test_y["contact"].astype(bool)
+    majority = bool(c_train.mean() > 0)
+    out["contact_majority_accuracy"] = float((c_test == majority).mean()) if c_test.size else float("nan")
+    if np.unique(c_train).size > 1:
+        c_model = ridge_fit(train_x, c_train[:, None], alpha)
+        out["contact_accuracy"] = float(((ridge_predict(c_model, test_x)[:, 0] > 0) == c_test).mean())
+    else:
+        out["contact_accuracy"] = out["contact_majority_accuracy"]  # one class only in train: nothing to learn
+    out["contact_fraction_test"] = float(c_test.mean()) if c_test.size else float("nan")
+    return out
+
+
+def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig | None = None,
+                 arch: ArchConfig | None = None, resume: bool = False, progress: bool = True) -> dict:
+    """Train on ``data_dir``'s train split, early-stop on its test split, write ``run_dir`` (module docstring).
+
+    Returns the metrics written to ``metrics.json``.
+    """
+    from robosuite_peg.data import load_dataset
+
+    config = config or TrainConfig()
+    arch = arch or ArchConfig()
+    run = Path(run_dir)
+    if run.exists() and not run.is_dir():
+        raise ValueError(f"--out {run} is a file; give a directory for the run")
+    run.mkdir(parents=True, exist_ok=True)
+    device = resolve_device(config.device)
+    train_set, test_set = load_dataset(data_dir, "train"), load_dataset(data_dir, "test")
+    if len(train_set) == 0 or len(test_set) == 0:
+        raise ValueError(f"dataset {data_dir} has {len(train_set)} train and {len(test_set)} test samples; both must be > 0")
+    scale = train_set.action_scale_m
+    resolved = {"train": asdict(config), "arch": arch.to_dict(), "data": str(Path(data_dir).resolve()),
+                "train_samples": len(train_set), "test_samples": len(test_set), "device": str(device),
+                "arch_version": ARCH_VERSION, "preprocess_version": PREPROCESS_VERSION}
+    last = run / "last.pt"
+    torch.manual_seed(config.seed)
+    model = FusionModel(arch).to(device)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    history: list[dict] = []
+    best, best_epoch, start_epoch = math.inf, -1, 0
+    if resume and last.exists():
+        ckpt = read_checkpoint(last)
+        # Extending the run (more epochs, other patience, device or loader workers) is allowed.
+        free = ("epochs", "patience", "device", "num_workers")
+        same = {k: v for k, v in ckpt.get("resolved", {}).get("train", {}).items() if k not in free}
+        if same != {k: v for k, v in resolved["train"].items() if k not in free} or ckpt["arch"] != resolved["arch"]:
+            raise ValueError(f"{last} was trained with other settings; resume with the same ones or use another --out")
+        model = build_model(ckpt).to(device)
+        optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+        optimizer.load_state_dict(ckpt["optimizer"])
+        history, best, best_epoch = ckpt["history"], ckpt["best"], ckpt["best_epoch"]
+        start_epoch = len(history)
+        stats = ckpt["stats"]
+    else:
+        # Pose standardisation from the training split (no images read: labels only).
+        frames = torch.as_tensor(np.asarray(_train_poses(train_set)), dtype=torch.float32)
+        stats = pose_stats(frames)
+    (run / "config.json").write_text(json.dumps(resolved, indent=2) + "\n")
+
+    gen = torch.Generator().manual_seed(config.seed)
+    train_loader = DataLoader(train_set, batch_size=config.batch_size, shuffle=True, generator=gen,
+                              num_workers=config.num_workers, drop_last=len(train_set) > config.batch_size)
+    test_loader = DataLoader(test_set, batch_size=64, shuffle=False, num_workers=config.num_workers)
+    from torch.utils.tensorboard import SummaryWriter
+
+    writer = SummaryWriter(str(run / "tb"))
+    if not history:  # epoch 0 = the untrained network, so the curves show the drop
+        history.append({"epoch": 0, "train": evaluate(model, train_loader, device, stats, scale, config.weights),
+                        "test": evaluate(model, test_loader, device, stats, scale, config.weights), "seconds": 0.0})
+        start_epoch = 1
+    stale = (len(history) - 1 - best_epoch) if best_epoch >= 0 else 0
+    for epoch in range(max(start_epoch, 1), config.epochs + 1):
+        if best_epoch >= 0 and stale >= config.patience:
+            break
+        model.train()
+        t0 = time.perf_counter()
+        sums, n = dict.fromkeys(LOSS_KEYS, 0.0), 0
+        n_batches = len(train_loader) if config.max_batches is None else min(len(train_loader), config.max_batches)
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=n_batches, desc=f"epoch {epoch}/{config.epochs}", unit="batch", leave=False)
+        for i, (_, x) in enumerate(_batches(train_loader, device, stats, scale)):
+            if i >= n_batches:
+                break
+            losses = fusion_losses(model(x), x, config.weights)
+            optimizer.zero_grad(set_to_none=True)
+            losses["total"].backward()
+            optimizer.step()
+            b = x["rgb"].shape[0]
+            for k in LOSS_KEYS:
+                sums[k] += float(losses[k].detach()) * b
+            n += b
+            if bar:
+                bar.update(1)
+                bar.set_postfix(loss=f"{float(losses['total'].detach()):.4f}", sps=f"{n / (time.perf_counter() - t0):.0f}")
+        if bar:
+            bar.close()
+        train_losses = {k: v / max(n, 1) for k, v in sums.items()}
+        test_losses = evaluate(model, test_loader, device, stats, scale, config.weights)
+        seconds = time.perf_counter() - t0
+        history.append({"epoch": epoch, "train": train_losses, "test": test_losses, "seconds": seconds,
+                        "train_samples_per_s": n / seconds})
+        for split, losses in (("train", train_losses), ("test", test_losses)):
+            for k, v in losses.items():
+                writer.add_scalar(f"{split}/{k}", v, epoch)
+        if test_losses["total"] < best:
+            best, best_epoch, stale = test_losses["total"], epoch, 0
+            save_checkpoint(run / "fusion.pt", model, stats, scale, {"epoch": epoch, "test_losses": test_losses})
+        else:
+            stale += 1
+        save_checkpoint(last, model, stats, scale, {"optimizer": optimizer.state_dict(), "history": history,
+                                                     "best": best, "best_epoch": best_epoch, "resolved": resolved})
+        if progress:
+            print(f"epoch {epoch}: train {train_losses['total']:.4f}  test {test_losses['total']:.4f} "
+                  f"(rgb {test_losses['rgb']:.4f} depth {test_losses['depth']:.4f} pose {test_losses['pose']:.4f})"
+                  f"  {n / seconds:.0f} samples/s")
+    writer.close()
+    if best_epoch < 0:
+        raise ValueError("no epoch was trained (epochs already reached?)")
+    return _finish(run, data_dir, history, best_epoch, config, device)
+
+
+def _train_poses(train_set) -> np.ndarray:
+    """The current-frame poses of the training split, from the shards' small arrays."""
+    out = []
+    for i in range(len(train_set.files)):
+        small = train_set._sample_arrays(i)
+        rows = train_set.index[train_set.index[:, 0] == i, 1]
+        out.append(small["_pose"][small["frame"][rows]])
+    return np.concatenate(out)
+
+
+def _finish(run: Path, data_dir, history, best_epoch, config: TrainConfig, device) -> dict:
+    from robosuite_peg.data import load_dataset
+
+    encoder = load_encoder(run / "fusion.pt", device=str(device.type))
+    train_set, test_set = load_dataset(data_dir, "train"), load_dataset(data_dir, "test")
+    tr_x, tr_y = codes_and_labels(encoder, train_set)
+    te_x, te_y = codes_and_labels(encoder, test_set)
+    best = next(h for h in history if h["epoch"] == best_epoch)
+    metrics = {
+        "best_epoch": best_epoch,
+        "test": best["test"],
+        "history": history,
+        "probe": linear_probes(tr_x, tr_y, te_x, te_y),
+        "paper_test": {"total": 1.5e-3, "rgb": 8.7e-4, "depth": 6.3e-4, "pose": 1.05e-5},
+        "train_samples_per_s": float(np.median([h["train_samples_per_s"] for h in history if "train_samples_per_s" in h])),
+    }
+    (run / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    plot_curves(history, run / "loss_curves.png")
+    plot_predictions(run / "fusion.pt", test_set, run / "predictions.png", device)
+    return metrics
+
+
+def plot_curves(history: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 4, figsize=(14, 3.2))
+    epochs = [h["epoch"] for h in history]
+    for ax, k in zip(axes, LOSS_KEYS, strict=True):
+        ax.plot(epochs, [h["train"][k] for h in history], label="train")
+        ax.plot(epochs, [h["test"][k] for h in history], label="test")
+        ax.set_title(k)
+        ax.set_xlabel("epoch")
+        ax.set_yscale("log")
+    axes[0].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+@torch.no_grad()
+def plot_predictions(checkpoint: Path, dataset, path: Path, device, n: int = 4) -> None:
+    """Rows of current / true next / predicted next RGB and depth for ``n`` test samples."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ckpt = read_checkpoint(checkpoint)
+    model = build_model(ckpt).to(device).eval()
+    idx = np.linspace(0, len(dataset) - 1, n).astype(int)
+    batch = {k: torch.stack([dataset[int(i)][k] for i in idx]).to(device)
+             for k in ("rgb", "depth", "pose", "action", "next_rgb", "next_depth", "next_pose")}
+    x = preprocess(batch, ckpt["stats"], ckpt["action_scale_m"])
+    out = model(x)
+    cols = [("rgb", x["rgb"], "current RGB"), ("rgb", x["next_rgb"], "true next RGB"),
+            ("rgb", out["next_rgb"], "predicted next RGB"), ("depth", x["depth"], "current depth"),
+            ("depth", x["next_depth"], "true next depth"), ("depth", out["next_depth"], "predicted next depth")]
+    fig, axes = plt.subplots(n, len(cols), figsize=(2 * len(cols), 2 * n))
+    for r in range(n):
+        for c, (kind, t, title) in enumerate(cols):
+            ax = axes[r, c]
+            img = t[r].cpu().numpy()
+            if kind == "rgb":
+                ax.imshow(np.clip(img.transpose(1, 2, 0), 0, 1))
+            else:
+                ax.imshow(img[0], cmap="viridis", vmin=0, vmax=1)
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if r == 0:
+                ax.set_title(title, fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)

@@ -1,0 +1,209 @@
+"""Fusion network: module shapes and losses on tensors (no MuJoCo), a small real fit, checkpoints,
+train/serve preprocessing identity, and the FusionObservation wrapper under SB3 SAC."""
+
+import json
+
+import gymnasium
+import h5py
+import numpy as np
+import pytest
+import torch
+
+from robosuite_peg.data import frame_tensors, load_dataset, shard_name
+from robosuite_peg.fusion import ArchConfig, FusionModel, endpoint_error, fusion_losses, load_encoder, preprocess
+from robosuite_peg.fusion.model import ConvDecoder, ConvEncoder
+from robosuite_peg.fusion.preprocess import normalize_depth, pose_stats, scale_ft
+from robosuite_peg.fusion.train import read_checkpoint
+
+B = 3
+
+
+def random_inputs(b=B):
+    g = torch.Generator().manual_seed(0)
+    return {"rgb": torch.rand(b, 3, 128, 128, generator=g), "depth": torch.rand(b, 1, 128, 128, generator=g),
+            "pose": torch.randn(b, 6, generator=g), "action": torch.randn(b, 3, generator=g)}
+
+
+def test_every_module_shapes():
+    arch = ArchConfig()
+    enc = ConvEncoder(3, arch)
+    feat, skips = enc(torch.rand(B, 3, 128, 128))
+    assert feat.shape == (B, 256)
+    c = arch.channels
+    assert [tuple(s.shape) for s in skips] == [(B, c[0], 64, 64), (B, c[1], 32, 32), (B, c[2], 16, 16), (B, c[3], 8, 8)]
+    dec = ConvDecoder(1, arch)
+    out = dec(torch.randn(B, 160), torch.randn(B, 32), skips=[torch.randn(B, *s.shape[1:]) for s in skips])
+    assert out.shape == (B, 1, 128, 128) and 0 < out.min() and out.max() < 1
+    model = FusionModel(arch)
+    assert list(model.encoder.encoders.keys()) == ["rgb", "depth", "pose"]  # fixed key order
+    assert model.encoder.encoders["pose"](torch.randn(B, 6)).shape == (B, 256)
+    assert model.action_encoder(torch.randn(B, 3)).shape == (B, 32)
+    outputs = model(random_inputs())
+    assert outputs["code"].shape == (B, 128)
+    assert outputs["next_rgb"].shape == (B, 3, 128, 128) and outputs["next_depth"].shape == (B, 1, 128, 128)
+    assert outputs["next_pose"].shape == (B, 6)
+    # Counting layers as the paper does: 6 strided convolutions, 4 transposed ones per image decoder.
+    assert sum(isinstance(m, torch.nn.Conv2d) for m in model.encoder.encoders["rgb"].modules()) == 6
+    assert sum(isinstance(m, torch.nn.ConvTranspose2d) for m in model.decoders["depth"].modules()) == 4
+    assert sum(isinstance(m, torch.nn.Linear) for m in model.decoders["pose"].modules()) == 4
+
+
+def test_losses_on_hand_computed_cases():
+    pred = torch.zeros(1, 3, 2, 2)
+    target = torch.zeros(1, 3, 2, 2)
+    target[0, :, 0, 0] = torch.tensor([3.0, 4.0, 0.0])  # one pixel off by a (3, 4, 0) vector: EPE 5
+    assert float(endpoint_error(pred, target)) == pytest.approx(5.0 / 4)
+    d_pred, d_target = torch.zeros(1, 1, 2, 2), torch.tensor([[[[0.5, -0.5], [0.0, 1.0]]]])
+    assert float(endpoint_error(d_pred, d_target)) == pytest.approx(2.0 / 4)
+    outputs = {"next_rgb": pred, "next_depth": d_pred, "next_pose": torch.zeros(1, 6)}
+    targets = {"next_rgb": target, "next_depth": d_target, "next_pose": torch.tensor([[1.0, 0, 0, 0, 0, 2.0]])}
+    losses = fusion_losses(outputs, targets, {"rgb": 2.0, "pose": 0.5})
+    assert float(losses["pose"]) == pytest.approx(5.0 / 6)
+    assert float(losses["total"]) == pytest.approx(2.0 * 1.25 + 1.0 * 0.5 + 0.5 * 5.0 / 6)
+
+
+def test_preprocess_mappings():
+    stats = pose_stats(torch.tensor([[0.0] * 6, [2.0] * 6]))
+    out = preprocess({"rgb": torch.ones(1, 3, 4, 4), "depth": torch.tensor([0.2, 0.9, 1.6, 5.0]).view(1, 1, 2, 2),
+                      "pose": torch.ones(1, 6), "action": torch.tensor([[0.01, -0.005, 0.0]])}, stats, action_scale_m=0.01)
+    np.testing.assert_allclose(out["depth"].flatten().numpy(), [0.0, 0.5, 1.0, 1.0], atol=1e-6)
+    np.testing.assert_allclose(out["pose"].numpy(), 0.0, atol=1e-6)
+    np.testing.assert_allclose(out["action"].numpy(), [[1.0, -0.5, 0.0]], atol=1e-6)
+    np.testing.assert_allclose(scale_ft(torch.tensor([10.0, 0, -20, 0.5, 0, 0])).numpy(), [1, 0, -2, 1, 0, 0])
+    assert torch.equal(normalize_depth(torch.tensor([0.0])), torch.tensor([0.0]))
+
+
+def test_small_fit_lowers_the_test_loss(fusion_run):
+    run, metrics = fusion_run
+    history = metrics["history"]
+    assert history[0]["epoch"] == 0  # the untrained network
+    assert metrics["test"]["total"] < 0.8 * history[0]["test"]["total"], [h["test"]["total"] for h in history]
+    for name in ("fusion.pt", "last.pt", "config.json", "metrics.json", "loss_curves.png", "predictions.png"):
+        assert (run / name).stat().st_size > 0, name
+    on_disk = json.loads((run / "metrics.json").read_text())
+    assert set(on_disk["test"]) == {"total", "rgb", "depth", "pose"}
+    probe = on_disk["probe"]
+    assert -10 < probe["target_offset_r2"] <= 1 and 0 <= probe["contact_accuracy"] <= 1
+    assert any((run / "tb").iterdir())
+
+
+def test_checkpoint_round_trip_and_mismatch(fusion_run, tmp_path):
+    run, _ = fusion_run
+    ckpt = torch.load(run / "fusion.pt", weights_only=True)  # plain tensors and values only
+    encoder = load_encoder(run / "fusion.pt", device="cpu")
+    assert not encoder.training and not any(p.requires_grad for p in encoder.parameters())
+    encoder.train()
+    assert not encoder.encoder.training  # stays frozen
+    model = FusionModel(ArchConfig(**{**ckpt["arch"], "channels": tuple(ckpt["arch"]["channels"])}))
+    model.load_state_dict(ckpt["model"])
+    x = random_inputs(2)
+    batch = {"rgb": x["rgb"], "depth": torch.rand(2, 1, 128, 128) + 0.3, "pose": torch.randn(2, 6) * 0.05}
+    p = preprocess(batch, ckpt["stats"])
+    with torch.no_grad():
+        assert torch.allclose(encoder(batch), model.encoder(p["rgb"], p["depth"], p["pose"]))
+    for key, value, match in (("arch_version", 99, "arch_version=99"), ("preprocess_version", 0, "preprocess_version=0"),
+                              ("format", "other", "not a robosuite_peg fusion checkpoint")):
+        bad = dict(ckpt, **{key: value})
+        torch.save(bad, tmp_path / "bad.pt")
+        with pytest.raises(ValueError, match=match):
+            read_checkpoint(tmp_path / "bad.pt")
+    wrong = dict(ckpt, arch={**ckpt["arch"], "hidden": 64})
+    torch.save(wrong, tmp_path / "wrong.pt")
+    with pytest.raises(ValueError, match="do not match the architecture"):
+        load_encoder(tmp_path / "wrong.pt")
+    with pytest.raises(ValueError, match="does not exist"):
+        load_encoder(tmp_path / "missing.pt")
+
+
+def test_train_and_serve_see_identical_inputs(small_dataset, fusion_run):
+    """The reader's tensors and the wrapper's (from the raw frame as the env gives it) are identical."""
+    from robosuite_peg.wrappers import FusionObservation
+
+    run, _ = fusion_run
+    ds = load_dataset(small_dataset, split="all")
+    item = ds[5]
+    shard, row = (int(v) for v in ds.index[5])
+    with h5py.File(ds.files[shard]) as f:
+        t = int(f["samples/frame"][row])
+        raw = {k: f[f"frames/{k}"][t] for k in ("rgb", "depth", "pose", "ft")}
+    served = frame_tensors(raw["rgb"], raw["depth"], raw["pose"], raw["ft"])
+    for k in ("rgb", "depth", "pose", "ft"):
+        assert torch.equal(served[k], item[k]), k
+    encoder = load_encoder(run / "fusion.pt", device="cpu")
+    obs = {"workspace_image": raw["rgb"], "workspace_depth": raw["depth"], "peg_pose": raw["pose"], "ft": raw["ft"]}
+
+    class Fake(gymnasium.Env):
+        observation_space = gymnasium.spaces.Dict({k: gymnasium.spaces.Box(-np.inf, np.inf, shape=np.shape(v))
+                                                   for k, v in obs.items()})
+        action_space = gymnasium.spaces.Box(-1, 1, (3,))
+
+    state = FusionObservation(Fake(), encoder).observation(obs)
+    with torch.no_grad():
+        code = encoder({k: item[k][None] for k in ("rgb", "depth", "pose")})[0].numpy()
+    np.testing.assert_array_equal(state[:128], code)
+    np.testing.assert_allclose(state[128:], scale_ft(item["ft"]).numpy())
+
+
+@pytest.fixture(scope="module")
+def fusion_env(fusion_run):
+    import robosuite_peg
+
+    run, _ = fusion_run
+    env = robosuite_peg.make_fusion_env(run / "fusion.pt", device="cpu", horizon=30)
+    yield env
+    env.close()
+
+
+def test_wrapper_space_dtype_determinism(fusion_env, fusion_run):
+    import robosuite_peg
+
+    env = fusion_env
+    assert env.observation_space == gymnasium.spaces.Box(-np.inf, np.inf, (134,), np.float32)
+    obs, _ = env.reset(seed=4)
+    assert obs.shape == (134,) and obs.dtype == np.float32 and np.all(np.isfinite(obs))
+    assert env.observation_space.contains(obs)
+    step_obs, *_ = env.step(np.array([0.2, -0.1, -0.3], dtype=np.float32))
+    again, _ = env.reset(seed=4)
+    np.testing.assert_array_equal(obs, again)
+    other = robosuite_peg.make_fusion_env(fusion_run[0] / "fusion.pt", device="cpu", horizon=30)
+    try:
+        np.testing.assert_array_equal(other.reset(seed=4)[0], obs)
+    finally:
+        other.close()
+    assert not np.array_equal(step_obs, obs)
+
+
+def test_wrapper_rejects_flat_observations(fusion_run):
+    from robosuite_peg.wrappers import FusionObservation
+
+    class Flat(gymnasium.Env):
+        observation_space = gymnasium.spaces.Box(-1, 1, (12,))
+        action_space = gymnasium.spaces.Box(-1, 1, (3,))
+
+    with pytest.raises(ValueError, match="obs_mode='dict'"):
+        FusionObservation(Flat(), fusion_run[0] / "fusion.pt", device="cpu")
+
+
+def test_encoder_frozen_under_stepping_and_sac_updates(fusion_env):
+    from stable_baselines3 import SAC
+
+    env = fusion_env
+    before = {k: v.clone() for k, v in env.encoder.state_dict().items()}
+    env.reset(seed=0)
+    for _ in range(5):
+        env.step(env.action_space.sample())
+    model = SAC("MlpPolicy", env, learning_starts=8, batch_size=8, train_freq=1, gradient_steps=2, seed=0,
+                policy_kwargs={"net_arch": [32, 32]}, device="cpu")
+    actor_before = [p.clone() for p in model.actor.parameters()]
+    model.learn(total_timesteps=20)
+    assert any(not torch.equal(a, b) for a, b in zip(actor_before, model.actor.parameters(), strict=True))  # SAC trained
+    for k, v in env.encoder.state_dict().items():
+        assert torch.equal(v, before[k]), k
+    assert not any(p.requires_grad for p in env.encoder.parameters())
+
+
+def test_shard_frames_match_what_the_reader_returns(small_dataset):
+    ds = load_dataset(small_dataset, split="all")
+    with h5py.File(small_dataset / shard_name(0)) as f:
+        rgb0 = f["frames/rgb"][int(f["samples/frame"][0])]
+    assert torch.equal(ds[0]["rgb"], torch.from_numpy(rgb0.transpose(2, 0, 1).copy()).float() / 255)
