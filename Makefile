@@ -34,6 +34,7 @@ bench: setup
 	$(BIN)/python benchmarks/env_speed.py
 	$(BIN)/python benchmarks/controller_speed.py
 	$(BIN)/python benchmarks/collect_speed.py
+	$(BIN)/python benchmarks/fusion_speed.py
 
 clean:
 	rm -rf $(VENV) outputs

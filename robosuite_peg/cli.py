@@ -110,6 +110,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:  # bad input: one clear line, no traceback (DatasetError is a ValueError)
         print(f"robosuite-peg {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except RuntimeError as exc:  # e.g. a collector worker died: say so, keep what is finished
+        print(f"robosuite-peg {args.command}: failed: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(f"robosuite-peg {args.command}: interrupted; re-run the same command to resume", file=sys.stderr)
         return 130

@@ -212,6 +212,8 @@ def test_kill_and_resume_gives_exactly_n_unique_samples(tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert (out / shard_name(0)).exists() and not (out / shard_name(2)).exists(), "the kill came too late to test"
+    with pytest.raises(DatasetError, match="not finished"):
+        load_dataset(out)  # a partial dataset would give another split than the finished one
     assert cli_main(args) == 0
     ds = load_dataset(out, split="all")
     labels = ds.labels()
@@ -223,3 +225,21 @@ def test_kill_and_resume_gives_exactly_n_unique_samples(tmp_path):
         with h5py.File(out / shard_name(i)) as a, h5py.File(reference / shard_name(i)) as b:
             assert np.array_equal(a["frames/rgb"][:], b["frames/rgb"][:])
             assert np.array_equal(a["samples/action"][:], b["samples/action"][:])
+
+
+def test_dead_worker_raises_instead_of_hanging(tmp_path, monkeypatch):
+    monkeypatch.setenv("MUJOCO_GL", "bogus")  # inherited by the spawned workers: their env cannot be built
+    t = time.time()
+    with pytest.raises(RuntimeError, match="collector worker died"):
+        collect(tmp_path / "d", CollectConfig(samples=20, shard_size=10, episode_steps=5), workers=2, progress=False)
+    assert time.time() - t < 60
+
+
+def test_dataset_pickles_after_reading(dataset):
+    import pickle
+
+    root, _ = dataset
+    ds = load_dataset(root, split="train")
+    first = ds[0]
+    clone = pickle.loads(pickle.dumps(ds))  # spawn/forkserver DataLoader workers do this
+    assert bool((clone[0]["rgb"] == first["rgb"]).all())

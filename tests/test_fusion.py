@@ -207,3 +207,19 @@ def test_shard_frames_match_what_the_reader_returns(small_dataset):
     with h5py.File(small_dataset / shard_name(0)) as f:
         rgb0 = f["frames/rgb"][int(f["samples/frame"][0])]
     assert torch.equal(ds[0]["rgb"], torch.from_numpy(rgb0.transpose(2, 0, 1).copy()).float() / 255)
+
+
+def test_resume_continues_like_an_uninterrupted_run(small_dataset, fusion_run, tmp_path):
+    from robosuite_peg.fusion import TrainConfig, train_fusion
+
+    run, metrics = fusion_run  # epochs=3, batch 16, seed 0
+    train_fusion(small_dataset, tmp_path / "r", TrainConfig(epochs=2, batch_size=16, seed=0), progress=False)
+    resumed = train_fusion(small_dataset, tmp_path / "r", TrainConfig(epochs=3, batch_size=16, seed=0), resume=True,
+                           progress=False)
+    assert [h["epoch"] for h in resumed["history"]] == [0, 1, 2, 3]
+    for a, b in zip(resumed["history"], metrics["history"], strict=True):
+        assert a["test"]["total"] == pytest.approx(b["test"]["total"], rel=1e-4)
+    assert read_checkpoint(tmp_path / "r" / "fusion.pt")["epoch"] == resumed["best_epoch"]
+    with pytest.raises(ValueError, match="other settings"):
+        train_fusion(small_dataset, tmp_path / "r", TrainConfig(epochs=4, batch_size=8, seed=0), resume=True,
+                     progress=False)

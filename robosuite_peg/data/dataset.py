@@ -19,6 +19,8 @@ from robosuite_peg.data.schema import SCENARIOS, shard_name
 from robosuite_peg.data.shards import DatasetError, read_manifest, validate_shard
 
 SPLITS = ("train", "test", "all")
+MAX_OPEN_SHARDS = 64
+"""HDF5 files a process keeps open at once (oldest closed first)."""
 
 
 def split_episodes(episodes: list[int], seed: int, test_fraction: float) -> tuple[set[int], set[int]]:
@@ -46,6 +48,11 @@ class MultimodalDataset(Dataset):
         self.root = Path(root)
         self.split = split
         self.manifest = read_manifest(self.root)
+        if not self.manifest.get("complete", False):
+            # The split is over the finished dataset's episodes: reading a partial one would give a
+            # different split (test episodes that later land in train).
+            raise DatasetError(f"dataset {self.root} is not finished collecting; re-run the same "
+                               "'robosuite-peg collect' command to complete it")
         config = self.manifest["config"]
         self.shapes = tuple(config["shapes_all"])
         self.action_scale_m = float(config["env"]["action_scale_m"])
@@ -77,6 +84,18 @@ class MultimodalDataset(Dataset):
         self._image_datasets: dict[int, tuple] = {}
         self._pid = None
 
+    def __getstate__(self) -> dict:
+        # h5py handles cannot be pickled (spawn / forkserver DataLoader workers): each process reopens.
+        state = dict(self.__dict__)
+        state.update(_handles={}, _small={}, _image_datasets={}, _pid=None)
+        return state
+
+    def close(self) -> None:
+        """Close the HDF5 handles this process opened."""
+        for f in self._handles.values():
+            f.close()
+        self._handles, self._small, self._image_datasets = {}, {}, {}
+
     def __len__(self) -> int:
         return int(self.index.shape[0])
 
@@ -84,6 +103,11 @@ class MultimodalDataset(Dataset):
         if self._pid != os.getpid():  # a forked DataLoader worker must not reuse the parent's handles
             self._handles, self._small, self._image_datasets, self._pid = {}, {}, {}, os.getpid()
         if i not in self._handles:
+            if len(self._handles) >= MAX_OPEN_SHARDS:  # stay far from the open-file limit
+                oldest = next(iter(self._handles))
+                self._handles.pop(oldest).close()
+                self._small.pop(oldest, None)
+                self._image_datasets.pop(oldest, None)
             self._handles[i] = h5py.File(self.files[i], "r")
         return self._handles[i]
 

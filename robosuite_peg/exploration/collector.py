@@ -22,8 +22,11 @@ from __future__ import annotations
 import math
 import multiprocessing as mp
 import os
+import queue as queue_module
 import time
 from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -74,8 +77,9 @@ class CollectConfig:
     def __post_init__(self):
         if isinstance(self.samples, bool) or int(self.samples) != self.samples or self.samples < 1:
             raise ValueError(f"samples={self.samples!r} must be an integer >= 1")
-        if int(self.shard_size) != self.shard_size or self.shard_size < 1:
-            raise ValueError(f"shard_size={self.shard_size!r} must be an integer >= 1")
+        if int(self.shard_size) != self.shard_size or not 1 <= self.shard_size <= EPISODE_STRIDE:
+            # Episode ids are shard * EPISODE_STRIDE + episode: a larger shard could reuse ids.
+            raise ValueError(f"shard_size={self.shard_size!r} must be an integer in [1, {EPISODE_STRIDE}]")
         if not self.shapes:
             raise ValueError(f"shapes={self.shapes!r} must name at least one of {list(SHAPES)}")
         for s in self.shapes:
@@ -110,7 +114,11 @@ class CollectConfig:
         d["around_z_m"] = list(self.around_z_m)
         d["inside_depth_m"] = list(self.inside_depth_m)
         d["shapes_all"] = list(SHAPES)  # what samples/shape indexes into
-        d["env"] = {"camera": CAMERA, "image_size": IMAGE_SIZE, "action_scale_m": None}
+        from robosuite_peg.environments.peg_in_hole import ACTION_SCALE_M
+
+        # The collection env uses the task's default action scale (make_collection_env), so it is
+        # known before any shard exists and a partly collected manifest is never missing it.
+        d["env"] = {"camera": CAMERA, "image_size": IMAGE_SIZE, "action_scale_m": ACTION_SCALE_M}
         return d
 
 
@@ -126,6 +134,7 @@ def make_collection_env(config: CollectConfig):
     return robosuite.make(
         "PegInHoleMultiShape", robots="UR5e", peg_shape=list(config.shapes), sensor_noise=config.sensor_noise,
         camera_names=CAMERA, camera_heights=IMAGE_SIZE, camera_widths=IMAGE_SIZE, horizon=200, seed=config.seed,
+        action_scale_m=config.to_dict()["env"]["action_scale_m"],
     )
 
 
@@ -313,6 +322,10 @@ def collect(out: str | Path, config: CollectConfig, workers: int = 1, progress: 
         if path.exists():
             try:
                 info = validate_shard(path, n)
+                seed, index = _shard_attr(path, "seed"), _shard_attr(path, "shard_index")
+                if int(seed) != config.seed or int(index) != i:
+                    raise DatasetError(f"shard {path} was made for seed {seed}, shard {index}, not seed "
+                                       f"{config.seed}, shard {i}")
                 if name not in manifest["shards"]:  # written, but the run died before the manifest update
                     manifest["shards"][name] = _stats_from_shard(path) | {"n_samples": info["n_samples"]}
                 continue
@@ -341,42 +354,44 @@ def collect(out: str | Path, config: CollectConfig, workers: int = 1, progress: 
     try:
         if todo and workers == 1:
             env = make_collection_env(config)
-            env_scale = env.action_scale_m
             try:
                 for i, n in todo:
                     finished(_make_shard(env, config, i, n, root, bar.update if bar else None))
             finally:
                 env.close()
         elif todo:
-            env_scale = None
             ctx = mp.get_context("spawn")  # fresh interpreters: no forked MuJoCo / GL state
             queue = ctx.Queue()
-            with ctx.Pool(min(workers, len(todo)), initializer=_worker_init, initargs=(config.to_dict(), queue)) as pool:
-                results = pool.imap_unordered(_worker_run, [(i, n, str(root)) for i, n in todo])
-                pending = len(todo)
-                while pending:
+
+            def drain() -> None:
+                while True:
                     try:
-                        stats = results.next(timeout=0.2)
-                        finished(stats)
-                        pending -= 1
-                    except mp.TimeoutError:
-                        pass
-                    while not queue.empty():
-                        k = queue.get()
-                        if bar:
-                            bar.update(k)
-                while not queue.empty():
-                    k = queue.get()
+                        k = queue.get_nowait()
+                    except queue_module.Empty:
+                        return
                     if bar:
                         bar.update(k)
-        else:
-            env_scale = None
+
+            # ProcessPoolExecutor, not Pool: a worker that dies (or whose env cannot be built) raises
+            # BrokenProcessPool here instead of being replaced silently while its shard is lost.
+            with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx, initializer=_worker_init,
+                                     initargs=(config.to_dict(), queue)) as pool:
+                futures = {pool.submit(_worker_run, (i, n, str(root))) for i, n in todo}
+                while futures:
+                    done, futures = wait(futures, timeout=0.2, return_when=FIRST_COMPLETED)
+                    for future in done:
+                        try:
+                            finished(future.result())
+                        except BrokenProcessPool as exc:
+                            raise RuntimeError(
+                                "a collector worker died (its environment could not be built, or it crashed); "
+                                f"the finished shards are kept, re-run the same command to resume ({exc})"
+                            ) from exc
+                    drain()
+            drain()
     finally:
         if bar:
             bar.close()
-    if env_scale is None:
-        env_scale = _shard_attr(root / shard_name(0), "action_scale_m")
-    manifest["config"]["env"]["action_scale_m"] = float(env_scale)
     manifest["complete"] = True
     write_manifest(root, manifest)
     summary = summarize(manifest)

@@ -289,13 +289,26 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
         history, best, best_epoch = ckpt["history"], ckpt["best"], ckpt["best_epoch"]
         start_epoch = len(history)
         stats = ckpt["stats"]
+        rng_state = ckpt.get("shuffle_rng")
+        if best_epoch >= 0 and "best_model" in ckpt:
+            # fusion.pt is rewritten from last.pt, which is the one written last: a crash between the
+            # two writes cannot leave fusion.pt describing another epoch than best_epoch.
+            best_model = FusionModel(model.arch)
+            best_model.load_state_dict(ckpt["best_model"])
+            save_checkpoint(run / "fusion.pt", best_model, stats, scale,
+                            {"epoch": best_epoch, "test_losses": next(h["test"] for h in history if h["epoch"] == best_epoch)})
     else:
+        rng_state = None
         # Pose standardisation from the training split (no images read: labels only).
         frames = torch.as_tensor(np.asarray(_train_poses(train_set)), dtype=torch.float32)
         stats = pose_stats(frames)
+        if not all(math.isfinite(v) for v in stats["pose_mean"] + stats["pose_std"]):
+            raise ValueError(f"pose statistics of {len(frames)} training samples are not finite: {stats}")
     (run / "config.json").write_text(json.dumps(resolved, indent=2) + "\n")
 
     gen = torch.Generator().manual_seed(config.seed)
+    if rng_state is not None:
+        gen.set_state(rng_state)  # the resumed epochs shuffle as the uninterrupted run would
     train_loader = DataLoader(train_set, batch_size=config.batch_size, shuffle=True, generator=gen,
                               num_workers=config.num_workers, drop_last=len(train_set) > config.batch_size)
     test_loader = DataLoader(test_set, batch_size=64, shuffle=False, num_workers=config.num_workers)
@@ -307,6 +320,7 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
                         "test": evaluate(model, test_loader, device, stats, scale, config.weights), "seconds": 0.0})
         start_epoch = 1
     stale = (len(history) - 1 - best_epoch) if best_epoch >= 0 else 0
+    best_state = None
     for epoch in range(max(start_epoch, 1), config.epochs + 1):
         if best_epoch >= 0 and stale >= config.patience:
             break
@@ -343,13 +357,19 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
         for split, losses in (("train", train_losses), ("test", test_losses)):
             for k, v in losses.items():
                 writer.add_scalar(f"{split}/{k}", v, epoch)
+        if not all(math.isfinite(v) for v in train_losses.values()) or not math.isfinite(test_losses["total"]):
+            raise ValueError(f"epoch {epoch} diverged (train {train_losses}, test {test_losses}); "
+                             "lower --lr or check the dataset")
         if test_losses["total"] < best:
             best, best_epoch, stale = test_losses["total"], epoch, 0
+            best_state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
             save_checkpoint(run / "fusion.pt", model, stats, scale, {"epoch": epoch, "test_losses": test_losses})
         else:
             stale += 1
+            best_state = best_state if best_state is not None else _read_best(run)
         save_checkpoint(last, model, stats, scale, {"optimizer": optimizer.state_dict(), "history": history,
-                                                     "best": best, "best_epoch": best_epoch, "resolved": resolved})
+                                                     "best": best, "best_epoch": best_epoch, "resolved": resolved,
+                                                     "best_model": best_state, "shuffle_rng": gen.get_state()})
         if progress:
             print(f"epoch {epoch}: train {train_losses['total']:.4f}  test {test_losses['total']:.4f} "
                   f"(rgb {test_losses['rgb']:.4f} depth {test_losses['depth']:.4f} pose {test_losses['pose']:.4f})"
@@ -358,6 +378,10 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
     if best_epoch < 0:
         raise ValueError("no epoch was trained (epochs already reached?)")
     return _finish(run, data_dir, history, best_epoch, config, device)
+
+
+def _read_best(run: Path) -> dict:
+    return read_checkpoint(run / "fusion.pt")["model"]
 
 
 def _train_poses(train_set) -> np.ndarray:
