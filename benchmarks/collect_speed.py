@@ -31,6 +31,7 @@ from torch.utils.data import DataLoader
 
 from robosuite_peg.data import read_manifest
 from robosuite_peg.exploration import CollectConfig, collect, load_dataset, make_collection_env
+from _timing import Stopwatch
 
 
 def env_rate(config: CollectConfig, steps: int) -> float:
@@ -63,34 +64,25 @@ def collector_rate(root: Path, config: CollectConfig, workers: int) -> tuple[flo
     return steady, config.samples / span
 
 
-class EnvTimer:
+class EnvTimer(Stopwatch):
     """Accumulates the time spent inside the task's ``step`` and ``reset`` (class-level patch, so it
     sees the env a 1-worker ``collect`` builds in this process)."""
 
     def __init__(self):
         from robosuite_peg.environments.peg_in_hole import PegInHoleMultiShape
 
-        self.cls, self.total = PegInHoleMultiShape, 0.0
+        super().__init__()
+        self.cls = PegInHoleMultiShape
         self.saved = {name: getattr(self.cls, name) for name in ("step", "reset")}
 
     def __enter__(self):
         for name, fn in self.saved.items():
-            setattr(self.cls, name, self._wrap(fn))
+            setattr(self.cls, name, self.wrap(fn))
         return self
 
     def __exit__(self, *exc):
         for name, fn in self.saved.items():
             setattr(self.cls, name, fn)
-
-    def _wrap(self, fn):
-        def timed(*args, **kwargs):
-            t = time.perf_counter()
-            try:
-                return fn(*args, **kwargs)
-            finally:
-                self.total += time.perf_counter() - t
-
-        return timed
 
 
 def reader_rate(root: Path, workers: int, batches: int = 12) -> float:

@@ -14,6 +14,7 @@ import time
 
 import numpy as np
 import robosuite
+from _timing import Stopwatch
 from robosuite.controllers import load_composite_controller_config
 
 import robosuite_peg  # noqa: F401
@@ -30,26 +31,12 @@ def make(controller: str):
     return robosuite.make("PegInHoleMultiShape", **kwargs)
 
 
-class Timed:
-    """Wraps a part controller's set_goal/run_controller and accumulates their wall time."""
-
-    def __init__(self):
-        self.total = 0.0
+class Timed(Stopwatch):
+    """Times a part controller's set_goal/run_controller."""
 
     def attach(self, ctrl) -> None:
         for name in ("set_goal", "run_controller"):
-            fn = getattr(ctrl, name)
-            setattr(ctrl, name, self._wrap(fn))
-
-    def _wrap(self, fn):
-        def timed(*args, **kwargs):
-            t = time.perf_counter()
-            try:
-                return fn(*args, **kwargs)
-            finally:
-                self.total += time.perf_counter() - t
-
-        return timed
+            setattr(ctrl, name, self.wrap(getattr(ctrl, name)))
 
 
 def measure(env, timer: Timed, steps: int, seed: int) -> tuple[float, float]:

@@ -30,6 +30,7 @@ from robosuite_peg.fusion import FusionModel, fusion_losses, load_encoder
 from robosuite_peg.fusion.preprocess import pose_stats
 from robosuite_peg.fusion.train import save_checkpoint
 from robosuite_peg.wrappers import FusionObservation
+from _timing import Stopwatch
 
 
 def main() -> None:
@@ -84,18 +85,8 @@ def main() -> None:
     # difference is the wrapper alone, not two envs' different physics or GL contexts.
     raw = gymnasium.make("robosuite_peg/PegInHole-v0", obs_mode="dict", horizon=10_000)
     wrapped = FusionObservation(raw, encoder)
-    own = {"t": 0.0, "n": 0}
-    observation = wrapped.observation
-
-    def timed_observation(obs):
-        t0 = time.perf_counter()
-        try:
-            return observation(obs)
-        finally:
-            own["t"] += time.perf_counter() - t0
-            own["n"] += 1
-
-    wrapped.observation = timed_observation
+    own = Stopwatch()
+    wrapped.observation = own.wrap(wrapped.observation)
     ratios, raw_ms, wrapped_ms = [], [], []
     for r in range(args.rounds):
         actions = np.random.default_rng(r).uniform(-0.5, 0.5, size=(args.steps, 3)).astype(np.float32)
@@ -115,7 +106,7 @@ def main() -> None:
     print(f"training, batch {b:<3d}               : {train_sps:6.1f} samples/s (torch threads: {train_threads})")
     print(f"env step with camera (dict env)   : {np.median(raw_ms):6.2f} ms")
     print(f"env step + FusionObservation      : {np.median(wrapped_ms):6.2f} ms")
-    own_ms = 1e3 * own["t"] / own["n"]
+    own_ms = 1e3 * own.total / own.calls
     print(f"wrapper's own time per step       : {own_ms:6.2f} ms = {own_ms / np.median(raw_ms):.2f} of an env step "
           f"(target <= 0.25; torch threads: {torch.get_num_threads()})")
     print(f"end-to-end (wrapped - raw) / raw  : {np.median(ratios):6.2f} median of {args.rounds} rounds "
