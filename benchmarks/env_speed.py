@@ -1,7 +1,8 @@
 """Steps/s of PegInHoleMultiShape (no camera, RGB-D camera), stock Lift-UR5e, raw mj_step, shape-switch reset.
 
-Run: ``python benchmarks/env_speed.py [--steps 200]``. All figures come from one run; ratios are
-what to compare across machines (they are shared and noisy).
+Run: ``python benchmarks/env_speed.py [--steps 600 --chunk 20]``. All figures come from one run; the
+three envs take turns every ``--chunk`` steps so that the shared machine's drifting speed cancels in
+the ratios, which are what to compare across machines.
 """
 
 # ruff: noqa: I001  (robosuite_peg is imported first on purpose)
@@ -17,34 +18,49 @@ import numpy as np
 import robosuite
 
 
-def steps_per_s(env, steps: int) -> float:
-    env.reset()
-    rng = np.random.default_rng(0)
-    actions = rng.uniform(-0.3, 0.3, size=(steps, env.action_dim))
-    t = time.perf_counter()
-    for a in actions:
-        _, _, done, _ = env.step(a)
-        if done:
-            env.reset()
-    return steps / (time.perf_counter() - t)
+class Stepper:
+    """Steps one env with its own seeded random set-point increments and accumulates the wall time."""
+
+    def __init__(self, env):
+        self.env = env
+        self.rng = np.random.default_rng(0)
+        self.seconds = 0.0
+        self.steps = 0
+        env.reset()
+
+    def run(self, steps: int) -> None:
+        actions = self.rng.uniform(-0.3, 0.3, size=(steps, self.env.action_dim))
+        t = time.perf_counter()
+        for a in actions:
+            _, _, done, _ = self.env.step(a)
+            if done:
+                self.env.reset()
+        self.seconds += time.perf_counter() - t
+        self.steps += steps
+
+    @property
+    def rate(self) -> float:
+        return self.steps / self.seconds
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--steps", type=int, default=200)
-    parser.add_argument("--rounds", type=int, default=3, help="interleaved rounds; the median of each is reported")
+    parser.add_argument("--steps", type=int, default=600, help="steps per env in total")
+    parser.add_argument("--chunk", type=int, default=20, help="the envs take turns every this many steps")
+    parser.add_argument("--rounds", type=int, default=None, help=argparse.SUPPRESS)  # accepted for old commands
     args = parser.parse_args()
-    common = dict(robots="UR5e", control_freq=10, horizon=10_000)
+    # Same seed for the task with and without camera: the same starts and actions, the same physics.
+    common = dict(robots="UR5e", control_freq=10, horizon=10_000, seed=0)
     task = robosuite.make("PegInHoleMultiShape", use_camera_obs=False, has_offscreen_renderer=False, **common)
     task_cam = robosuite.make("PegInHoleMultiShape", use_camera_obs=True, **common)
     lift = robosuite.make("Lift", use_camera_obs=False, has_offscreen_renderer=False, **common)
-    # Interleaved rounds, median of each: the machine is shared and its speed drifts within a run.
-    rates = {"task": [], "cam": [], "lift": []}
-    for _ in range(args.rounds):
-        rates["task"].append(steps_per_s(task, args.steps))
-        rates["cam"].append(steps_per_s(task_cam, args.steps // 2))
-        rates["lift"].append(steps_per_s(lift, args.steps))
-    r_task, r_cam, r_lift = (float(np.median(rates[k])) for k in ("task", "cam", "lift"))
+    # The envs take turns in short chunks, so a drift of this shared machine's speed (which is large
+    # over seconds) hits all three alike and cancels in the ratios.
+    steppers = {"task": Stepper(task), "cam": Stepper(task_cam), "lift": Stepper(lift)}
+    for _ in range(max(1, args.steps // args.chunk)):
+        for s in steppers.values():
+            s.run(args.chunk)
+    r_task, r_cam, r_lift = (steppers[k].rate for k in ("task", "cam", "lift"))
     m, d = task.sim.model._model, task.sim.data._data
     n = 5000
     t = time.perf_counter()

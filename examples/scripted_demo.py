@@ -36,6 +36,7 @@ def main() -> None:
             obs = env.reset()
             policy.reset()
             frames = [obs["workspace_image"]]
+            first_depth = obs["workspace_depth"][..., 0]
             total = 0.0
             for _ in range(env.horizon):
                 obs, reward, done, info = env.step(policy(env, obs["ft"]))
@@ -52,9 +53,15 @@ def main() -> None:
                 idx = np.linspace(0, len(frames) - 1, 8).astype(int)
                 imageio.imwrite(args.out / "episode_strip.png", np.concatenate([frames[j] for j in idx], axis=1))
                 imageio.imwrite(args.out / "sample_rgb.png", frames[0])
-                depth = env._get_observations()["workspace_depth"][..., 0]
-                d8 = (255 * (depth - depth.min()) / max(depth.max() - depth.min(), 1e-6)).astype(np.uint8)
-                imageio.imwrite(args.out / "sample_depth.png", d8)
+                depth = first_depth
+                # Colour-mapped over the surfaces in range (the background reads the 3 m max range).
+                near, far = float(depth.min()), float(np.percentile(depth[depth < depth.max()], 99.5))
+                scaled = np.clip((depth - near) / max(far - near, 1e-6), 0, 1)
+                import matplotlib
+
+                rgba = matplotlib.colormaps["viridis"](scaled)
+                rgba[depth >= depth.max()] = (0, 0, 0, 1)
+                imageio.imwrite(args.out / "sample_depth.png", (255 * rgba[..., :3]).astype(np.uint8))
         env.close()
     header = f"{'shape':9s} {'success':>8s} {'steps (median)':>15s} {'depth mm':>9s} {'peak N':>7s}"
     lines = [header]

@@ -36,6 +36,11 @@ def test_observation_contract(camera_env):
     assert 0.2 < np.median(depth) < 3.0
     # Upright image: the table (bottom rows) is nearer than the background (top rows).
     assert depth[-10:].mean() < depth[:10].mean()
+    # The background reads the 3 m maximum range (plus the 1 mm noise), never the far clip plane.
+    assert depth.max() < 3.01 and (depth > 2.99).mean() > 0.05
+    # The camera leaves the floor out of its own render only: the model's groups are restored.
+    m = camera_env.sim.model
+    assert m.geom_group[m.geom_name2id("floor")] == 2 and m.geom_group[m.geom_name2id("wall_rear")] == 2
     # Over the hole, the peg's orange is visible in the picture.
     policy = ScriptedInserter()
     for _ in range(12):

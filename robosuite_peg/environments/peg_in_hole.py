@@ -75,6 +75,13 @@ CAMERA_GEOMGROUPS = (1, 0, 1, 0, 0, 0)
 (2), not the robot's ~160k-triangle visual meshes (1). See :meth:`PegInHoleMultiShape._render_camera`."""
 # Colour of the robot's collision meshes in camera images (they stand in for the visual meshes).
 ROBOT_PROXY_RGBA = (0.55, 0.62, 0.7, 1.0)
+CAMERA_HIDDEN_GEOMS = ("floor", "wall_rear")
+"""Background geoms the workspace camera does not draw (they cost ~40 % of its render time and carry no
+task information); robosuite's own renderers still show them. robosuite's parked mocap target markers
+(``*_eef_target_*``) are skipped too."""
+DEPTH_MAX_RANGE_M = 3.0
+"""Depth beyond this (no surface in range: the background) reads this value, like a depth sensor's
+maximum range (a Kinect v1 reaches ~4 m)."""
 
 
 def _validate_range(name: str, value, lower: float, upper: float) -> tuple[float, float]:
@@ -312,6 +319,11 @@ class PegInHoleMultiShape(ManipulationEnv):
         # The robot's collision meshes stand in for its visual meshes in camera images.
         robot_geoms = [m.geom_name2id(n) for n in self.robots[0].robot_model.contact_geoms]
         m.geom_rgba[robot_geoms] = ROBOT_PROXY_RGBA
+        self._camera_hidden = np.array(
+            [m.geom_name2id(n) for n in CAMERA_HIDDEN_GEOMS]
+            + [g for g in range(m.ngeom) if "eef_target" in (m.geom_id2name(g) or "")],
+            dtype=int,
+        )
 
     # ------------------------------------------------------------------ observables
     def _setup_observables(self):
@@ -360,7 +372,9 @@ class PegInHoleMultiShape(ManipulationEnv):
         """Upright RGB (uint8) and metric depth (float32, m) from one render of a fixed camera.
 
         Draws the robot's collision meshes (~8k triangles) instead of its visual meshes (~160k),
-        with no shadows, reflections or MSAA: the same scene geometry at ~10x the frame rate.
+        with no shadows, reflections or MSAA, and without the background (floor, rear wall: see
+        :data:`CAMERA_HIDDEN_GEOMS`): table, block, hole, peg and arm at ~15x the frame rate.
+        Depth beyond :data:`DEPTH_MAX_RANGE_M` reads that range.
         """
         ctx = self.sim._render_context_offscreen
         # robosuite never re-selects its GL context before rendering: with two envs in a process the
@@ -374,18 +388,21 @@ class PegInHoleMultiShape(ManipulationEnv):
         ctx.vopt.sitegroup[:] = 0
         for f in flags:
             ctx.scn.flags[f] = 0
+        m = self.sim.model._model
+        saved_hidden = m.geom_group[self._camera_hidden].copy()
+        m.geom_group[self._camera_hidden] = HIDDEN_GROUP
         try:
             ctx.render(width, height, camera_id=self.sim.model.camera_name2id(cam_name))
             rgb, depth = ctx.read_pixels(width, height, depth=True)
         finally:
+            m.geom_group[self._camera_hidden] = saved_hidden
             ctx.vopt.geomgroup[:] = saved_groups
             ctx.vopt.sitegroup[:] = saved_sites
             for f, v in zip(flags, saved_flags, strict=True):
                 ctx.scn.flags[f] = v
-        m = self.sim.model._model
         extent = m.stat.extent
         near, far = m.vis.map.znear * extent, m.vis.map.zfar * extent
-        depth_m = near / (1.0 - depth * (1.0 - near / far))
+        depth_m = np.minimum(near / (1.0 - depth * (1.0 - near / far)), DEPTH_MAX_RANGE_M)
         # OpenGL rows run bottom-up: flip to the usual top-down image convention.
         return np.ascontiguousarray(rgb[::-1]), np.ascontiguousarray(depth_m[::-1].astype(np.float32))
 
