@@ -91,6 +91,8 @@ class SensorNoise:
         # Rounded Gaussian noise, sampled by inverse CDF from a 65536-entry table (see
         # _rounded_gaussian_table): the same distribution as rint(N(0, sigma)) up to a 2^-16 quantile
         # resolution, at a third of the cost of drawing float normals (this runs on every frame).
+        if rgb.dtype != np.uint8:
+            raise ValueError(f"apply_rgb needs a uint8 image, got dtype {rgb.dtype}")
         table = _rounded_gaussian_table(self.rgb)
         noisy = table[rng.integers(0, table.size, size=rgb.shape, dtype=np.uint16)]
         noisy += rgb
@@ -178,6 +180,8 @@ class WrenchEstimator:
 
         A subtree without joints moves as one rigid body, so one acceleration query replaces one per
         body; this runs at the simulation rate and is the task's largest per-substep Python cost.
+        The lumped mass properties are read here, once: an estimator must be rebuilt after the tool's
+        masses or inertias are edited (robosuite rebuilds it at every reset, via ``_setup_references``).
         """
         m, d = self.model, self.data
         bodies = [b for b in self.subtree if m.body_mass[b] > 0]
@@ -185,15 +189,17 @@ class WrenchEstimator:
         self._rigid = self._rigid and m.body_jntnum[self.body_id] == 0
         if not self._rigid:
             return
-        mujoco.mj_kinematics(m, d)
-        root_rot = d.xmat[self.body_id].reshape(3, 3)
-        root_pos = d.xpos[self.body_id]
+        scratch = mujoco.MjData(m)  # kinematics on a copy: the live data's derived state stays consistent
+        scratch.qpos[:] = d.qpos
+        mujoco.mj_kinematics(m, scratch)
+        root_rot = scratch.xmat[self.body_id].reshape(3, 3)
+        root_pos = scratch.xpos[self.body_id]
         masses = np.array([m.body_mass[b] for b in bodies])
-        coms = np.array([root_rot.T @ (d.xipos[b] - root_pos) for b in bodies])
+        coms = np.array([root_rot.T @ (scratch.xipos[b] - root_pos) for b in bodies])
         com = masses @ coms / masses.sum()
         inertia = np.zeros((3, 3))
         for b, mb, c in zip(bodies, masses, coms, strict=True):
-            rb = root_rot.T @ d.ximat[b].reshape(3, 3)  # body inertial frame in root frame
+            rb = root_rot.T @ scratch.ximat[b].reshape(3, 3)  # body inertial frame in root frame
             r = c - com
             inertia += rb @ np.diag(m.body_inertia[b]) @ rb.T + mb * (r @ r * np.eye(3) - np.outer(r, r))
         self._com_local = com

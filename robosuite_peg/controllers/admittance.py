@@ -355,10 +355,15 @@ class AdmittanceController(Controller):
             advance = float((x_d - x_prev) @ n)
             excess = (magnitude - self.force_limit) / self.force_limit
             shift = (max(0.0, -advance) + min(excess, 2.0) * self.limit_retreat_speed * dt) * n
+            # Inside the set-point box: a retreat that left it would be clipped back (towards the
+            # contact, possibly) by the next set_goal.
+            shift = self._clip_to_limits(self.goal_pos + shift) - self.goal_pos
             self.goal_pos = self.goal_pos + shift
             self.trajectory.shift(shift)
             x_d = x_d + shift
+            # No feed-forward into the contact either (velocity and acceleration).
             v_d = v_d - min(0.0, float(v_d @ n)) * n
+            a_d = a_d - min(0.0, float(a_d @ n)) * n
 
         if self.use_admittance:
             f = force * max(0.0, 1.0 - self.force_deadband / magnitude) if magnitude > 0 else force

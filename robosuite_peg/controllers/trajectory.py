@@ -113,7 +113,8 @@ class MinJerkTrajectory:
         else:
             self._tick += 1
             k = self._tick - 1
-            self.pos, self.vel, self.acc = self._table[0][k], self._table[1][k], self._table[2][k]
+            # Copies: the public state must not alias the segment's table.
+            self.pos, self.vel, self.acc = self._table[0][k].copy(), self._table[1][k].copy(), self._table[2][k].copy()
             if self._tick == self.n_ticks:  # land exactly, free of round-off
                 self.pos, self.vel, self.acc = self.goal.copy(), np.zeros(self.ndim), np.zeros(self.ndim)
         return self.pos.copy(), self.vel.copy(), self.acc.copy()
