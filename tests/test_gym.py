@@ -96,3 +96,21 @@ def test_same_seed_same_episode_different_seed_differs():
 def test_bad_obs_mode():
     with pytest.raises(ValueError, match="obs_mode"):
         robosuite_peg.make_gym_env(obs_mode="pixels")
+
+
+def test_render_grows_the_small_offscreen_buffer_and_camera_still_works():
+    """The offscreen buffer starts at the camera size (128); a 256 render must grow it, and the
+    128x128 camera frames afterwards must still be real pictures."""
+    env = gymnasium.make(robosuite_peg.GYM_ID, obs_mode="dict", seed=0, render_mode="rgb_array").unwrapped
+    try:
+        obs, _ = env.reset(seed=0)
+        before = obs["workspace_image"].astype(int)
+        assert env.env.sim.model._model.vis.global_.offwidth == 128
+        frame = env.render()
+        assert frame.shape == (256, 256, 3) and frame.std() > 10
+        obs, *_ = env.step(np.zeros(3, dtype=np.float32))
+        after = obs["workspace_image"].astype(int)
+        assert after.shape == (128, 128, 3) and after.std() > 10
+        assert np.abs(after - before).mean() < 10  # same scene, not garbage from the resized context
+    finally:
+        env.close()

@@ -296,6 +296,15 @@ class PegInHoleMultiShape(ManipulationEnv):
         if quality is None:
             quality = ET.SubElement(visual, "quality")
         quality.set("offsamples", "0")
+        # An offscreen buffer the size of the camera images (robosuite grows it on the first larger
+        # render): clearing and reading a 640x480 software-GL buffer every frame evicted the simulation's
+        # data from the CPU caches; in-env A/B here: camera cost 3.7-6.6 ms -> 1.1-3.7 ms per step.
+        glob = visual.find("global")
+        if glob is None:
+            glob = ET.SubElement(visual, "global")
+        side = str(max(1, *self.camera_widths, *self.camera_heights))
+        glob.set("offwidth", side)
+        glob.set("offheight", side)
 
     def _setup_references(self):
         super()._setup_references()
