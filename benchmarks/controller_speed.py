@@ -1,10 +1,10 @@
 """Per-step cost of the ADMITTANCE controller vs robosuite's OSC_POSITION on the same task, in one run.
 
-Run: ``python benchmarks/controller_speed.py [--steps 200 --rounds 3]``. Prints, per controller, the
+Run: ``python benchmarks/controller_speed.py [--steps 600 --chunk 20]``. Prints, per controller, the
 time spent inside the arm part controller (``set_goal`` + ``run_controller``, i.e. what the
 controller itself costs per 0.1 s policy step of 50 simulation steps) and whole env steps/s, then
-the ratios (target: admittance <= 1.2x OSC's controller cost). Rounds are interleaved and the median
-reported, because the machine is shared and its speed drifts.
+the ratios (target: admittance <= 1.2x OSC's controller cost). The two envs take turns every
+``--chunk`` steps, because the machine is shared and its speed drifts.
 """
 
 from __future__ import annotations
@@ -39,34 +39,39 @@ class Timed(Stopwatch):
             setattr(ctrl, name, self.wrap(getattr(ctrl, name)))
 
 
-def measure(env, timer: Timed, steps: int, seed: int) -> tuple[float, float]:
-    """(controller ms per env step, env steps/s) over ``steps`` random set-point increments."""
-    env.reset()  # robosuite builds new part controllers at reset: attach the timer after it
-    timer.attach(env.robots[0].part_controllers["right"])
-    actions = np.random.default_rng(seed).uniform(-0.5, 0.5, size=(steps, 3))
-    timer.total = 0.0
-    t = time.perf_counter()
-    for a in actions:
-        env.step(a)
-    wall = time.perf_counter() - t
-    return 1e3 * timer.total / steps, steps / wall
+class Runner:
+    """One env stepping seeded random set-point increments, with its controller timed."""
+
+    def __init__(self, env):
+        self.env, self.timer = env, Timed()
+        self.rng = np.random.default_rng(0)
+        self.wall = 0.0
+        self.steps = 0
+        env.reset()  # robosuite builds new part controllers at reset: attach the timer after it
+        self.timer.attach(env.robots[0].part_controllers["right"])
+
+    def run(self, steps: int) -> None:
+        actions = self.rng.uniform(-0.5, 0.5, size=(steps, 3))
+        t = time.perf_counter()
+        for a in actions:
+            self.env.step(a)
+        self.wall += time.perf_counter() - t
+        self.steps += steps
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
-    parser.add_argument("--steps", type=int, default=200)
-    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--steps", type=int, default=600, help="steps per controller in total")
+    parser.add_argument("--chunk", type=int, default=20, help="the two envs take turns every this many steps")
+    parser.add_argument("--rounds", type=int, default=None, help=argparse.SUPPRESS)  # accepted for old commands
     args = parser.parse_args()
-    envs = {c: make(c) for c in ("admittance", "osc")}
-    timers = {c: Timed() for c in envs}
-    ctrl_ms = {c: [] for c in envs}
-    rate = {c: [] for c in envs}
-    for r in range(args.rounds):
-        for c, env in envs.items():
-            ms, sps = measure(env, timers[c], args.steps, seed=r)
-            ctrl_ms[c].append(ms)
-            rate[c].append(sps)
-    med = {c: (float(np.median(ctrl_ms[c])), float(np.median(rate[c]))) for c in envs}
+    runners = {c: Runner(make(c)) for c in ("admittance", "osc")}
+    # Short alternating chunks: the shared machine's speed drifts over seconds, and this way the
+    # drift hits both controllers alike instead of deciding the ratio.
+    for _ in range(max(1, args.steps // args.chunk)):
+        for r in runners.values():
+            r.run(args.chunk)
+    med = {c: (1e3 * r.timer.total / r.steps, r.steps / r.wall) for c, r in runners.items()}
     for c, (ms, sps) in med.items():
         print(f"{c:<11}: controller {ms:6.2f} ms per env step ({ms * 20:5.1f} us per sim step), env {sps:6.1f} steps/s")
     ratio = med["admittance"][0] / med["osc"][0]

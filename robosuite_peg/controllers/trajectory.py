@@ -113,8 +113,9 @@ class MinJerkTrajectory:
         else:
             self._tick += 1
             k = self._tick - 1
-            # Copies: the public state must not alias the segment's table.
-            self.pos, self.vel, self.acc = self._table[0][k].copy(), self._table[1][k].copy(), self._table[2][k].copy()
+            # Row views: the table is never written in place (``shift`` builds a new one), and a row is
+            # used for this tick only, so no copy is needed here; the caller gets copies below.
+            self.pos, self.vel, self.acc = self._table[0][k], self._table[1][k], self._table[2][k]
             if self._tick == self.n_ticks:  # land exactly, free of round-off
                 self.pos, self.vel, self.acc = self.goal.copy(), np.zeros(self.ndim), np.zeros(self.ndim)
         return self.pos.copy(), self.vel.copy(), self.acc.copy()
