@@ -44,7 +44,8 @@ def _train_fusion(args: argparse.Namespace) -> int:
     from robosuite_peg.fusion import TrainConfig, train_fusion
 
     config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, device=args.device, seed=args.seed,
-                         patience=args.patience, num_workers=args.num_workers)
+                         patience=args.patience, num_workers=args.num_workers, rgb_weight=args.rgb_weight,
+                         depth_weight=args.depth_weight, pose_weight=args.pose_weight)
     metrics = train_fusion(args.data, args.out, config, resume=args.resume, progress=not args.quiet)
     t, p = metrics["test"], metrics["probe"]
     print(f"fusion run {args.out}: best epoch {metrics['best_epoch']}, test total {t['total']:.4g} "
@@ -96,6 +97,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--num-workers", type=int, default=0, help="DataLoader worker processes")
+    p.add_argument("--rgb-weight", type=float, default=1.0, help="weight of the RGB loss in the total")
+    p.add_argument("--depth-weight", type=float, default=1.0, help="weight of the depth loss in the total")
+    p.add_argument("--pose-weight", type=float, default=1.0, help="weight of the pose loss in the total")
     p.add_argument("--resume", action="store_true", help="continue from RUN/last.pt")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_train_fusion)

@@ -223,3 +223,14 @@ def test_resume_continues_like_an_uninterrupted_run(small_dataset, fusion_run, t
     with pytest.raises(ValueError, match="other settings"):
         train_fusion(small_dataset, tmp_path / "r", TrainConfig(epochs=4, batch_size=8, seed=0), resume=True,
                      progress=False)
+
+
+def test_train_fusion_cli_bad_input(small_dataset, tmp_path, capsys):
+    from robosuite_peg.cli import main
+
+    assert main(["train-fusion", "--data", str(tmp_path / "nothing"), "--out", str(tmp_path / "r"), "--quiet"]) == 2
+    assert "not a dataset" in capsys.readouterr().err
+    assert main(["train-fusion", "--data", str(small_dataset), "--out", str(tmp_path / "r"), "--lr", "-1", "--quiet"]) == 2
+    assert "lr=-1" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["train-fusion", "--data", str(small_dataset), "--out", str(tmp_path / "r"), "--device", "tpu"])
