@@ -1,10 +1,12 @@
 """Contract tests of PegInHoleMultiShape, parametrized over the four shapes."""
 
+import mujoco
 import numpy as np
 import pytest
 import robosuite
 from conftest import SHAPES, make_env, push_down, run_scripted
 
+from robosuite_peg.environments.peg_in_hole import CAMERA_GEOMGROUPS
 from robosuite_peg.policies import RandomPolicy, ScriptedInserter
 
 
@@ -38,9 +40,12 @@ def test_observation_contract(camera_env):
     assert depth[-10:].mean() < depth[:10].mean()
     # The background reads the 3 m maximum range (plus the 1 mm noise), never the far clip plane.
     assert depth.max() < 3.01 and (depth > 2.99).mean() > 0.05
-    # The camera leaves the floor out of its own render only: the model's groups are restored.
+    # The background is in group 1: skipped by the workspace camera, shown by MuJoCo's/robosuite's
+    # default renderers (geom groups 0-2 visible).
     m = camera_env.sim.model
-    assert m.geom_group[m.geom_name2id("floor")] == 2 and m.geom_group[m.geom_name2id("wall_rear")] == 2
+    for name in ("floor", "wall_rear"):
+        group = m.geom_group[m.geom_name2id(name)]
+        assert not CAMERA_GEOMGROUPS[group] and mujoco.MjvOption().geomgroup[group]
     # Over the hole, the peg's orange is visible in the picture.
     policy = ScriptedInserter()
     for _ in range(12):

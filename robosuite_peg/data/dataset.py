@@ -154,14 +154,16 @@ class MultimodalDataset(Dataset):
         return out
 
     def labels(self) -> dict[str, np.ndarray]:
-        """Per-sample label arrays of this split (no images): reward, episode, shape, scenario, contact, ..."""
+        """Per-sample arrays of this split without images: ``reward, episode, step, shape, scenario,
+        contact, target_offset, action, command`` and ``pose`` (the current frame's pose)."""
         keys = ("reward", "episode", "step", "shape", "scenario", "contact", "target_offset", "action", "command")
-        out = {k: [] for k in keys}
+        out = {k: [] for k in (*keys, "pose")}
         for i in range(len(self.files)):
             rows = self.index[self.index[:, 0] == i, 1]
-            s = self._file(i)["samples"]
+            s = self._sample_arrays(i)
             for k in keys:
-                out[k].append(s[k][:][rows])
+                out[k].append(s[k][rows])
+            out["pose"].append(s["_pose"][s["frame"][rows]])
         return {k: np.concatenate(v) if v else np.zeros(0) for k, v in out.items()}
 
     def __repr__(self) -> str:

@@ -75,10 +75,6 @@ CAMERA_GEOMGROUPS = (1, 0, 1, 0, 0, 0)
 (2), not the robot's ~160k-triangle visual meshes (1). See :meth:`PegInHoleMultiShape._render_camera`."""
 # Colour of the robot's collision meshes in camera images (they stand in for the visual meshes).
 ROBOT_PROXY_RGBA = (0.55, 0.62, 0.7, 1.0)
-CAMERA_HIDDEN_GEOMS = ("floor", "wall_rear")
-"""Background geoms the workspace camera does not draw (they cost ~40 % of its render time and carry no
-task information); robosuite's own renderers still show them. robosuite's parked mocap target markers
-(``*_eef_target_*``) are skipped too."""
 DEPTH_MAX_RANGE_M = 3.0
 """Depth beyond this (no surface in range: the background) reads this value, like a depth sensor's
 maximum range (a Kinect v1 reaches ~4 m)."""
@@ -94,7 +90,6 @@ def _validate_range(name: str, value, lower: float, upper: float) -> tuple[float
     return lo, hi
 
 
-
 def rpy_from_matrix(rot: np.ndarray) -> np.ndarray:
     """Roll, pitch, yaw (rad) with ``rot = Rz(yaw) Ry(pitch) Rx(roll)`` (scipy's extrinsic ``"xyz"``).
 
@@ -102,6 +97,7 @@ def rpy_from_matrix(rot: np.ndarray) -> np.ndarray:
     """
     pitch = -np.arcsin(np.clip(rot[2, 0], -1.0, 1.0))
     return np.array([np.arctan2(rot[2, 1], rot[2, 2]), pitch, np.arctan2(rot[1, 0], rot[0, 0])])
+
 
 class PegInHoleMultiShape(ManipulationEnv):
     """Peg-in-hole with four peg shapes, F/T sensing and an RGB-D camera (see the module docstring).
@@ -328,11 +324,6 @@ class PegInHoleMultiShape(ManipulationEnv):
         # The robot's collision meshes stand in for its visual meshes in camera images.
         robot_geoms = [m.geom_name2id(n) for n in self.robots[0].robot_model.contact_geoms]
         m.geom_rgba[robot_geoms] = ROBOT_PROXY_RGBA
-        self._camera_hidden = np.array(
-            [m.geom_name2id(n) for n in CAMERA_HIDDEN_GEOMS]
-            + [g for g in range(m.ngeom) if "eef_target" in (m.geom_id2name(g) or "")],
-            dtype=int,
-        )
 
     # ------------------------------------------------------------------ observables
     def _setup_observables(self):
@@ -381,8 +372,9 @@ class PegInHoleMultiShape(ManipulationEnv):
         """Upright RGB (uint8) and metric depth (float32, m) from one render of a fixed camera.
 
         Draws the robot's collision meshes (~8k triangles) instead of its visual meshes (~160k),
-        with no shadows, reflections or MSAA, and without the background (floor, rear wall: see
-        :data:`CAMERA_HIDDEN_GEOMS`): table, block, hole, peg and arm at ~15x the frame rate.
+        with no shadows, reflections or MSAA, and without the background (floor and rear wall are in
+        group 1, see ``models/assets/peg_arena.xml``): table, block, hole, peg and arm at ~15x the
+        frame rate.
         Depth beyond :data:`DEPTH_MAX_RANGE_M` reads that range.
         """
         ctx = self.sim._render_context_offscreen
@@ -397,18 +389,15 @@ class PegInHoleMultiShape(ManipulationEnv):
         ctx.vopt.sitegroup[:] = 0
         for f in flags:
             ctx.scn.flags[f] = 0
-        m = self.sim.model._model
-        saved_hidden = m.geom_group[self._camera_hidden].copy()
-        m.geom_group[self._camera_hidden] = HIDDEN_GROUP
         try:
             ctx.render(width, height, camera_id=self.sim.model.camera_name2id(cam_name))
             rgb, depth = ctx.read_pixels(width, height, depth=True)
         finally:
-            m.geom_group[self._camera_hidden] = saved_hidden
             ctx.vopt.geomgroup[:] = saved_groups
             ctx.vopt.sitegroup[:] = saved_sites
             for f, v in zip(flags, saved_flags, strict=True):
                 ctx.scn.flags[f] = v
+        m = self.sim.model._model
         extent = m.stat.extent
         near, far = m.vis.map.znear * extent, m.vis.map.zfar * extent
         depth_m = np.minimum(near / (1.0 - depth * (1.0 - near / far)), DEPTH_MAX_RANGE_M)
@@ -439,13 +428,12 @@ class PegInHoleMultiShape(ManipulationEnv):
             # the camera's render time: hide them too.
             m.geom_group[self._block_geoms[s]] = 2 if active else HIDDEN_GROUP
         self._peg_shape = shape
-        self._tool_geom_set = {self._peg_geoms[shape], self._housing_geom}
-        self._env_geom_set = {*self._block_geoms[shape], self._table_geom}
-        # Per-geom masks so the per-substep contact test is two array lookups, not a Python loop.
+        # Per-geom masks of the active peg (+ housing) and block (+ table): the per-substep contact
+        # test is two array lookups.
         self._tool_geom_mask = np.zeros(m.ngeom, dtype=bool)
-        self._tool_geom_mask[list(self._tool_geom_set)] = True
+        self._tool_geom_mask[[self._peg_geoms[shape], self._housing_geom]] = True
         self._env_geom_mask = np.zeros(m.ngeom, dtype=bool)
-        self._env_geom_mask[list(self._env_geom_set)] = True
+        self._env_geom_mask[[*self._block_geoms[shape], self._table_geom]] = True
 
     def _apply_friction(self) -> None:
         mu = NOMINAL_FRICTION if self.friction_range is None else float(self.rng.uniform(*self.friction_range))

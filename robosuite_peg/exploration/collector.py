@@ -211,15 +211,7 @@ def collect_shard(env, config: CollectConfig, index: int, n_samples: int,
     sdt = {"frame": np.int64, "action": np.float32, "command": np.float32, "reward": np.float32, "episode": np.int64,
            "step": np.int32, "shape": np.uint8, "scenario": np.uint8, "contact": bool, "target_offset": np.float32}
     samples = {k: np.asarray(v, dtype=sdt[k]) for k, v in samples.items()}
-    r = samples["reward"].astype(float)
-    stats = {
-        "n_samples": int(len(r)),
-        "episodes": sorted(int(e) for e in np.unique(samples["episode"])),
-        "scenario_counts": {s: int((samples["scenario"] == i).sum()) for i, s in enumerate(SCENARIOS)},
-        "shape_counts": {s: int((samples["shape"] == i).sum()) for i, s in enumerate(SHAPES)},
-        "reward": {"sum": float(r.sum()), "sq_sum": float((r**2).sum()), "min": float(r.min()), "max": float(r.max())},
-        "contact": int(samples["contact"].sum()),
-    }
+    stats = _shard_stats(samples)
     return frames, samples, stats
 
 
@@ -321,13 +313,13 @@ def collect(out: str | Path, config: CollectConfig, workers: int = 1, progress: 
         path = root / name
         if path.exists():
             try:
-                info = validate_shard(path, n)
-                seed, index = _shard_attr(path, "seed"), _shard_attr(path, "shard_index")
+                validate_shard(path, n)
+                seed, index = _shard_attrs(path, "seed", "shard_index")
                 if int(seed) != config.seed or int(index) != i:
                     raise DatasetError(f"shard {path} was made for seed {seed}, shard {index}, not seed "
                                        f"{config.seed}, shard {i}")
                 if name not in manifest["shards"]:  # written, but the run died before the manifest update
-                    manifest["shards"][name] = _stats_from_shard(path) | {"n_samples": info["n_samples"]}
+                    manifest["shards"][name] = _stats_from_shard(path)
                 continue
             except DatasetError as exc:
                 redone.append(f"{name}: {exc}")
@@ -401,27 +393,32 @@ def collect(out: str | Path, config: CollectConfig, workers: int = 1, progress: 
     return summary
 
 
-def _shard_attr(path: Path, key: str):
+def _shard_attrs(path: Path, *keys: str) -> tuple:
     import h5py
 
     with h5py.File(path, "r") as f:
-        return f.attrs[key]
+        return tuple(f.attrs[k] for k in keys)
+
+
+def _shard_stats(samples: dict[str, np.ndarray]) -> dict:
+    """What the manifest records of a shard: sample count, episodes, per-scenario/shape counts, reward sums."""
+    r = samples["reward"].astype(float)
+    return {
+        "n_samples": int(len(r)),
+        "episodes": sorted(int(e) for e in np.unique(samples["episode"])),
+        "scenario_counts": {n: int((samples["scenario"] == i).sum()) for i, n in enumerate(SCENARIOS)},
+        "shape_counts": {n: int((samples["shape"] == i).sum()) for i, n in enumerate(SHAPES)},
+        "reward": {"sum": float(r.sum()), "sq_sum": float((r**2).sum()), "min": float(r.min()), "max": float(r.max())},
+        "contact": int(samples["contact"].sum()),
+    }
 
 
 def _stats_from_shard(path: Path) -> dict:
-    """Stats of a shard recomputed from its file (for a shard the manifest missed)."""
+    """:func:`_shard_stats` of a shard read back from its file (for a shard the manifest missed)."""
     import h5py
 
     with h5py.File(path, "r") as f:
-        s = {k: f["samples"][k][:] for k in ("reward", "episode", "scenario", "shape", "contact")}
-    r = s["reward"].astype(float)
-    return {
-        "episodes": sorted(int(e) for e in np.unique(s["episode"])),
-        "scenario_counts": {n: int((s["scenario"] == i).sum()) for i, n in enumerate(SCENARIOS)},
-        "shape_counts": {n: int((s["shape"] == i).sum()) for i, n in enumerate(SHAPES)},
-        "reward": {"sum": float(r.sum()), "sq_sum": float((r**2).sum()), "min": float(r.min()), "max": float(r.max())},
-        "contact": int(s["contact"].sum()),
-    }
+        return _shard_stats({k: f["samples"][k][:] for k in ("reward", "episode", "scenario", "shape", "contact")})
 
 
 def summarize(manifest: dict) -> dict:

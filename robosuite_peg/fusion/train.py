@@ -152,7 +152,11 @@ class FrozenEncoder(torch.nn.Module):
         self.encoder = encoder.eval()
         for p in self.encoder.parameters():
             p.requires_grad_(False)
-        self.stats = stats
+        # Buffers, not lists: built once and moved by .to() with the weights (preprocess would otherwise
+        # rebuild them on every call, the wrapper's hot path).
+        for k, v in stats.items():
+            self.register_buffer(k, torch.as_tensor(v, dtype=torch.float32))
+        self._stat_keys = tuple(stats)
         self.action_scale_m = action_scale_m
         self.eval()
 
@@ -161,7 +165,12 @@ class FrozenEncoder(torch.nn.Module):
 
     @property
     def device(self) -> torch.device:
-        return next(self.encoder.parameters()).device
+        return getattr(self, self._stat_keys[0]).device  # the buffers move with the weights
+
+    @property
+    def stats(self) -> dict[str, torch.Tensor]:
+        """The preprocessing statistics (pose mean and std) as tensors on the encoder's device."""
+        return {k: getattr(self, k) for k in self._stat_keys}
 
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """Reader-format ``rgb, depth, pose`` (batched) -> (B, 128) code."""
@@ -300,7 +309,7 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
     else:
         rng_state = None
         # Pose standardisation from the training split (no images read: labels only).
-        frames = torch.as_tensor(np.asarray(_train_poses(train_set)), dtype=torch.float32)
+        frames = torch.as_tensor(train_set.labels()["pose"], dtype=torch.float32)
         stats = pose_stats(frames)
         if not all(math.isfinite(v) for v in stats["pose_mean"] + stats["pose_std"]):
             raise ValueError(f"pose statistics of {len(frames)} training samples are not finite: {stats}")
@@ -377,28 +386,15 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
     writer.close()
     if best_epoch < 0:
         raise ValueError("no epoch was trained (epochs already reached?)")
-    return _finish(run, data_dir, history, best_epoch, config, device)
+    return _finish(run, train_set, test_set, history, best_epoch, device)
 
 
 def _read_best(run: Path) -> dict:
     return read_checkpoint(run / "fusion.pt")["model"]
 
 
-def _train_poses(train_set) -> np.ndarray:
-    """The current-frame poses of the training split, from the shards' small arrays."""
-    out = []
-    for i in range(len(train_set.files)):
-        small = train_set._sample_arrays(i)
-        rows = train_set.index[train_set.index[:, 0] == i, 1]
-        out.append(small["_pose"][small["frame"][rows]])
-    return np.concatenate(out)
-
-
-def _finish(run: Path, data_dir, history, best_epoch, config: TrainConfig, device) -> dict:
-    from robosuite_peg.data import load_dataset
-
+def _finish(run: Path, train_set, test_set, history, best_epoch, device) -> dict:
     encoder = load_encoder(run / "fusion.pt", device=str(device.type))
-    train_set, test_set = load_dataset(data_dir, "train"), load_dataset(data_dir, "test")
     tr_x, tr_y = codes_and_labels(encoder, train_set)
     te_x, te_y = codes_and_labels(encoder, test_set)
     best = next(h for h in history if h["epoch"] == best_epoch)

@@ -8,11 +8,13 @@
     <material name="walls_mat" rgba="0.8 0.8 0.78 1" specular="0.0"/>
   </asset>
   <worldbody>
-    <!-- Everything this task adds is in geom group 2: visible to robosuite's renderers (which toggle
-         only groups 0 and 1) and to the fast workspace camera, which hides the robot's heavy visual
-         meshes (group 1) and draws its collision meshes (group 0) instead. -->
-    <geom condim="3" group="2" material="floorplane" name="floor" pos="0 0 0" size="3 3 .125" type="plane"/>
-    <geom pos="-1.6 0 1.5" quat="0.7071 0 0.7071 0" size="1.5 3 0.01" type="box" conaffinity="0" contype="0" group="2" name="wall_rear" material="walls_mat"/>
+    <!-- The task geometry (table, blocks, pegs) is in geom group 2: visible to robosuite's renderers
+         and to the fast workspace camera, which hides group 1 (the robot's heavy visual meshes) and
+         draws group 0 (its collision meshes) instead. The background (floor, rear wall) is in group 1,
+         as robosuite's own arenas put their floor: robosuite's renderers show it, the workspace
+         camera skips it (it cost ~40 % of the camera's render time and carries no task information). -->
+    <geom condim="3" group="1" material="floorplane" name="floor" pos="0 0 0" size="3 3 .125" type="plane"/>
+    <geom pos="-1.6 0 1.5" quat="0.7071 0 0.7071 0" size="1.5 3 0.01" type="box" conaffinity="0" contype="0" group="1" name="wall_rear" material="walls_mat"/>
     <body name="table" pos="0 0 0.4">
       <geom pos="0 0 0" size="0.4 0.4 0.4" type="box" group="2" name="table_collision" material="table_mat" friction="1 0.005 0.0001"/>
       <site pos="0 0 0.4" name="table_top" size="0.001 0.001 0.001" rgba="0 0 0 0"/>
