@@ -6,6 +6,12 @@ Subcommands:
   (reward-based random exploration), resumable: re-run the same command to finish an interrupted run.
 * ``train-fusion --data DIR --out RUN [--epochs --batch-size --lr --device auto|cpu|cuda --seed --resume]``:
   the fusion network; writes ``RUN/fusion.pt``, ``metrics.json``, ``config.json`` and plots.
+* ``train-sac --encoder RUN/fusion.pt --out RUN2 [--state fusion|privileged|pose_ft --steps --shape --seed
+  --device --n-envs --resume ...]``: SAC on a policy state; writes ``RUN2/policy.zip``, config, logs, plots.
+* ``evaluate --policy RUN2|scripted|random --scenario S [S ...] --episodes 50 --seed S [--out DIR]``:
+  the paper's evaluation protocol; writes ``results.json``, per-scenario episodes and plots.
+* ``pipeline --preset quick|paper --out RUN``: collect -> train-fusion -> train-sac (+ baselines) ->
+  evaluate -> ``RUN/report.md``, resumable stage by stage (re-run the same command).
 """
 
 from __future__ import annotations
@@ -57,6 +63,52 @@ def _train_fusion(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train_sac(args: argparse.Namespace) -> int:
+    from robosuite_peg.rl import SACConfig, train_sac
+
+    config = SACConfig(
+        state=args.state, shape=args.shape, total_steps=args.steps, seed=args.seed, device=args.device,
+        n_envs=args.n_envs, learning_rate=args.lr, batch_size=args.batch_size, gamma=args.gamma,
+        learning_starts=args.learning_starts, reward_scale=args.reward_scale, eval_freq=args.eval_freq,
+        eval_episodes=args.eval_episodes, checkpoint_freq=args.checkpoint_freq,
+        save_replay_buffer=not args.no_replay_buffer, torch_threads=args.torch_threads,
+    )
+    encoder = args.encoder if args.state == "fusion" else None
+    if args.state != "fusion" and args.encoder is not None:
+        print(f"robosuite-peg train-sac: note: --encoder is not used by state {args.state!r}", file=sys.stderr)
+    metrics = train_sac(args.out, config, encoder=encoder, resume=args.resume, progress=not args.quiet)
+    rate = metrics["train_success_rate_last20"]
+    print(f"SAC run {args.out}: {metrics['timesteps']} steps, {metrics['episodes']} episodes in {metrics['wall_s']:.0f} s; "
+          f"training success (last 20 episodes) {'-' if rate is None else f'{100 * rate:.0f} %'}, "
+          f"first success at episode {metrics['first_success_episode']}")
+    print(f"  wrote {Path(args.out) / 'policy.zip'}, config.json, metrics.json, train_episodes.csv, training_curves.png, tb/")
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from robosuite_peg.rl import evaluate
+
+    results = evaluate(args.policy, scenarios=args.scenario, episodes=args.episodes, seed=args.seed, out_dir=args.out,
+                       workers=args.workers, device=args.device, shape=args.shape, video_episodes=args.video_episodes,
+                       progress=not args.quiet)
+    print(f"{'scenario':9s} {'success':>8s} {'95 % CI':>12s} {'ins':>4s} {'cont':>4s} {'fail':>4s} {'steps min/med/max':>18s}")
+    for sc, r in results.items():
+        lo, hi = r["success_rate_ci95"]
+        st = r["steps"]
+        steps = "-" if st is None else f"{st['min']}/{st['median']:.0f}/{st['max']}"
+        print(f"{sc:9s} {100 * r['success_rate']:7.1f}% {f'[{100 * lo:.0f}, {100 * hi:.0f}]':>12s} {r['inserted']:4d} "
+              f"{r['contact']:4d} {r['failure']:4d} {steps:>18s}")
+    return 0
+
+
+def _pipeline(args: argparse.Namespace) -> int:
+    from robosuite_peg.pipeline import run_pipeline
+
+    summary = run_pipeline(args.out, args.preset, progress=not args.quiet, device=args.device, workers=args.workers)
+    print(f"pipeline {args.out} ({args.preset}): done in {summary['wall_s']:.0f} s; report {Path(args.out) / 'report.md'}")
+    return 0
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -103,6 +155,56 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue from RUN/last.pt")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_train_fusion)
+
+    from robosuite_peg.rl.evaluate import SCENARIOS
+    from robosuite_peg.rl.states import STATES
+
+    p = sub.add_parser("train-sac", help="train a SAC insertion policy (fused state or a baseline state)")
+    p.add_argument("--encoder", type=Path, default=None, help="fusion.pt of robosuite-peg train-fusion (state fusion)")
+    p.add_argument("--out", type=Path, required=True, help="run directory: policy.zip, config.json, logs, plots")
+    p.add_argument("--state", choices=STATES, default="fusion", help="policy input (fusion: the paper's 134-d state)")
+    p.add_argument("--steps", type=_positive_int, default=30_000, help="environment steps in total")
+    p.add_argument("--shape", choices=SHAPES, default="square", help="peg shape trained on (paper: square)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    p.add_argument("--n-envs", type=_positive_int, default=1, help="parallel envs (SubprocVecEnv when > 1)")
+    p.add_argument("--lr", type=float, default=3e-4, help="learning rate")
+    p.add_argument("--batch-size", type=_positive_int, default=256)
+    p.add_argument("--gamma", type=float, default=0.98)
+    p.add_argument("--learning-starts", type=int, default=1000, help="random steps before learning")
+    p.add_argument("--reward-scale", type=float, default=0.01, help="multiplies the paper's reward for learning")
+    p.add_argument("--eval-freq", type=int, default=5000, help="steps between periodic evaluations (0: none)")
+    p.add_argument("--eval-episodes", type=_positive_int, default=5)
+    p.add_argument("--checkpoint-freq", type=int, default=5000, help="steps between checkpoints (0: none)")
+    p.add_argument("--no-replay-buffer", action="store_true", help="checkpoints without the replay buffer")
+    p.add_argument("--torch-threads", type=_positive_int, default=1)
+    p.add_argument("--resume", action="store_true", help="continue RUN from its latest checkpoint")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=_train_sac)
+
+    p = sub.add_parser("evaluate", help="evaluate a policy with the paper's protocol (Section 3.2)")
+    p.add_argument("--policy", required=True, help="a train-sac run directory, or 'scripted' / 'random'")
+    p.add_argument("--scenario", nargs="+", choices=SCENARIOS, default=list(SCENARIOS), metavar="SCENARIO",
+                   help=f"one or more of {', '.join(SCENARIOS)} (default: all)")
+    p.add_argument("--episodes", type=_positive_int, default=50)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", type=Path, default=None, help="output directory (default RUN/eval; required for baselines)")
+    p.add_argument("--shape", choices=SHAPES, default=None, help="training shape of a baseline policy (default square)")
+    p.add_argument("--workers", type=_positive_int, default=1, help="scenarios evaluated in parallel processes")
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    p.add_argument("--video-episodes", type=int, default=3, help="episodes of the first scenario in rollouts.gif")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=_evaluate)
+
+    from robosuite_peg.pipeline import PRESETS
+
+    p = sub.add_parser("pipeline", help="collect -> fusion -> SAC (+ baselines) -> evaluate -> report, resumable")
+    p.add_argument("--preset", choices=sorted(PRESETS), required=True, help="quick: ~1 h on 2 CPU cores; paper: full scale")
+    p.add_argument("--out", type=Path, required=True, help="run directory (re-run the same command to resume)")
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    p.add_argument("--workers", type=_positive_int, default=None, help="parallel processes (default: the preset's)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=_pipeline)
     return parser
 
 

@@ -85,7 +85,8 @@ def adm_env():
     env.close()
 
 
-WORKSPACE_POSES = [(-0.06, 0.0, 0.95), (0.04, 0.10, 0.90), (-0.12, -0.10, 1.00), (0.02, -0.12, 0.88), (-0.10, 0.12, 0.93)]
+WORKSPACE_POSES = [(-0.06, 0.0, 0.95), (0.04, 0.10, 0.90), (-0.12, -0.10, 1.00), (0.02, -0.10, 0.88), (-0.10, 0.10, 0.93)]
+# (all inside the set-point box: |x - hole_x|, |y| <= SETPOINT_LATERAL_LIMIT_M = 0.11 m after the step)
 
 
 @pytest.mark.parametrize("start", WORKSPACE_POSES)

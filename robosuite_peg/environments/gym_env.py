@@ -119,8 +119,18 @@ class PegInHoleGymEnv(GymWrapper):
         return out
 
     def reset(self, seed: int | None = None, options: dict | None = None):
-        """Reset; with ``seed`` the task's generator and the global ``np.random`` are re-seeded."""
+        """Reset; with ``seed`` the task's generator and the global ``np.random`` are re-seeded.
+
+        ``options={"start_pos": xyz}`` starts the tip there (world frame, m; see
+        :meth:`PegInHoleMultiShape.set_next_start`) instead of a random start; no other option exists.
+        """
         gymnasium.Env.reset(self, seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - {"start_pos"}
+        if unknown:
+            raise ValueError(f"reset options {sorted(unknown)} are unknown; valid options are ['start_pos']")
+        if "start_pos" in options:
+            self.env.set_next_start(options["start_pos"])
         if seed is not None:
             if not isinstance(seed, (int, np.integer)):
                 raise TypeError(f"seed={seed!r} must be an int")

@@ -21,9 +21,10 @@ Randomizations:
       and F/T (0.05 N, 0.002 N m); ``None`` turns all noise off.
 
 Success conditions:
-    ``insertion_depth_mm > 30`` (peg tip more than 30 mm below the hole entry) and the
-    noise-free, compensated contact force ``< 2 N`` (paper Section 3.1 (4)). ``info["outcome"]`` is
-    the best outcome so far: failure < contact (touched block or table) < inserted (tip > 1 mm below
+    ``insertion_depth_mm > 30`` (peg tip more than 30 mm below the hole entry, inside the hole's
+    footprint) and the noise-free, compensated contact force ``< 2 N`` (paper Section 3.1 (4)).
+    The set-point stays within ``SETPOINT_LATERAL_LIMIT_M`` of the hole axis, over the block, so the
+    tip gets below the entry only through the hole. ``info["outcome"]`` is the best outcome so far: failure < contact (touched block or table) < inserted (tip > 1 mm below
     the entry and inside the hole's footprint) < success.
 
 Reward (paper Section 3.1): ``r = -v d + h`` if ``h < 0`` else ``-v d + 2 h`` with ``d`` the tip's
@@ -66,6 +67,9 @@ DEFAULT_FRICTION_RANGE = (0.3, 0.9)
 """Default range of the randomised sliding friction."""
 NOMINAL_FRICTION = 0.6
 """Sliding friction when friction randomisation is off."""
+SETPOINT_LATERAL_LIMIT_M = 0.11
+"""The controller's set-point stays within this of the hole axis in x and y, m: beyond the largest start
+offset (0.10 m) and over the block (``BLOCK_HALF_WIDTH_M`` = 0.15 m, so the 23 mm-radius peg always rests on it)."""
 OUTCOMES = ("failure", "contact", "inserted", "success")
 """Outcome classes, worst to best."""
 NOMINAL_ROTATION = np.diag([1.0, -1.0, -1.0])
@@ -209,6 +213,7 @@ class PegInHoleMultiShape(ManipulationEnv):
             )
         self._episode = {}
         self._wrench = np.zeros(6)
+        self._start_override = None
         super().__init__(
             robots=robots,
             env_configuration=env_configuration,
@@ -337,9 +342,7 @@ class PegInHoleMultiShape(ManipulationEnv):
         def ft(obs_cache):
             # Mean over the control period's substeps (a 10 Hz read-out of the 500 Hz sensor through
             # a box filter): single-substep contact impulses would otherwise alias into the sample.
-            n = self._episode.get("n_sub", 0)
-            mean = self._episode["wrench_sum"] / n if n else self._wrench
-            return self.noise.apply_ft(mean, self.rng).astype(np.float32)
+            return self.noise.apply_ft(self.ft_true, self.rng).astype(np.float32)
 
         for name, fn in (("peg_pose", peg_pose), ("ft", ft)):
             observables[name] = Observable(name=name, sensor=fn, sampling_rate=self.control_freq)
@@ -449,6 +452,31 @@ class PegInHoleMultiShape(ManipulationEnv):
         dz = self.rng.uniform(*self.offset_range_z)
         return self.hole_entry_pos + np.array([dxy[0], dxy[1], dz])
 
+    def set_next_start(self, start_pos) -> None:
+        """Make the next reset start the tip at ``start_pos`` (world frame, m) instead of a random draw.
+
+        Used by the evaluation's *fixed start* scenario (paper Section 3.2). ``None`` clears it. The
+        start must be finite and above the hole entry by ``(0, 0.25]`` m, within 0.11 m laterally.
+        """
+        if start_pos is None:
+            self._start_override = None
+            return
+        start = np.asarray(start_pos, dtype=float)
+        if start.shape != (3,) or not np.all(np.isfinite(start)):
+            raise ValueError(f"start_pos={np.asarray(start_pos).tolist()} must be 3 finite numbers (world frame, m)")
+        rel = start - self.hole_entry_pos
+        if np.any(np.abs(rel[:2]) > 0.11) or not 0.0 < rel[2] <= 0.25:
+            raise ValueError(f"start_pos={start.tolist()} is {rel.round(4).tolist()} m from the hole entry; valid: "
+                             "|dx|, |dy| <= 0.11 m and 0 < dz <= 0.25 m")
+        self._start_override = start
+
+    @property
+    def ft_true(self) -> np.ndarray:
+        """(6,) noise-free, gravity-compensated wrench averaged over the last control step (N, N m):
+        what the ``ft`` observation reads before sensor noise (privileged state of the baselines)."""
+        n = self._episode.get("n_sub", 0)
+        return (self._episode["wrench_sum"] / n if n else self._wrench).copy()
+
     def place_tip(self, target: np.ndarray, max_iter: int = 200, tol: float = 1e-6) -> float:
         """Put the peg tip at ``target`` (world, m) with the nominal orientation by inverse kinematics.
 
@@ -496,13 +524,17 @@ class PegInHoleMultiShape(ManipulationEnv):
         shape = self.shape_choices[int(self.rng.integers(len(self.shape_choices)))]
         self._apply_shape(shape)
         self._apply_friction()
-        self.start_pos = self.sample_start()
+        if self._start_override is not None:
+            self.start_pos, self._start_override = self._start_override.copy(), None
+        else:
+            self.start_pos = self.sample_start()
         self.place_tip(self.start_pos)
         ctrl = self.controller
         if hasattr(ctrl, "set_position_limits"):
-            # Keep the set-point over the block and above the hole's bottom.
+            # Keep the set-point over the block (so the tip can only get below the entry through the
+            # hole: the paper's reward counts any tip below the entry as inserted) and above the hole's bottom.
             entry = self.hole_entry_pos
-            margin = np.array([0.15, 0.15, 0.0])
+            margin = np.array([SETPOINT_LATERAL_LIMIT_M, SETPOINT_LATERAL_LIMIT_M, 0.0])
             ctrl.set_position_limits(
                 entry - margin - np.array([0, 0, self.hole_depth + 0.005]), entry + margin + np.array([0, 0, 0.25])
             )
@@ -619,8 +651,11 @@ class PegInHoleMultiShape(ManipulationEnv):
         return self.reward_at(self.peg_tip_pos)
 
     def _check_success(self) -> bool:
-        depth_mm = (self.hole_entry_pos[2] - self.peg_tip_pos[2]) * 1000.0
-        return bool(depth_mm > SUCCESS_DEPTH_MM and np.linalg.norm(self._wrench[:3]) < SUCCESS_FORCE_N)
+        tip, entry = self.peg_tip_pos, self.hole_entry_pos
+        depth_mm = (entry[2] - tip[2]) * 1000.0
+        # Inside the hole's footprint too: a tip that got below the entry level beside the block is not inserted.
+        inside = shapes.point_in_hole(self._peg_shape, self.peg_size, self.clearance, tip[:2] - entry[:2])
+        return bool(depth_mm > SUCCESS_DEPTH_MM and inside and np.linalg.norm(self._wrench[:3]) < SUCCESS_FORCE_N)
 
     @property
     def episode_info(self) -> OrderedDict:

@@ -22,8 +22,10 @@ TABLE_TOP_Z = 0.8
 """Height of the table top above the floor, m."""
 HOLE_XY = (-0.06, 0.0)
 """Hole axis (x, y) in the world frame, m; the robot base stands at x = -0.56."""
-BLOCK_HALF_WIDTH_M = 0.12
-"""Half-width of the square hole block, m (>= 60 mm + the 100 mm start offset keeps the start above it)."""
+BLOCK_HALF_WIDTH_M = 0.15
+"""Half-width of the square hole block, m: the controller's set-point box (0.11 m, beyond the 100 mm
+largest start offset) plus the peg's 23 mm radius and a margin, so the peg always rests on the block
+and can get below the entry only through the hole."""
 HIDDEN_Z = -1.0
 """Height at which inactive hole blocks are parked (below the floor, out of sight and contact), m."""
 CAMERA_FOVY_DEG = 43.0

@@ -1,0 +1,255 @@
+"""Layer 5: one command from nothing to a report, resumable stage by stage.
+
+``run_pipeline(run_dir, preset)`` runs, into ``run_dir``:
+
+1. ``collect``  -> ``data/``: the multimodal dataset (reward-based random exploration);
+2. ``fusion``   -> ``fusion/``: the fusion network, frozen as ``fusion/fusion.pt``;
+3. ``sac``      -> ``sac/<state>/``: SAC on the fused state and on each baseline state, in parallel processes;
+4. ``evaluate`` -> ``eval/<policy>/``: every policy (the SAC runs, the scripted and the random policy) on
+   every scenario of the paper's protocol; ``results.json`` holds them all;
+5. ``report``   -> ``report.md``: tables beside the paper's numbers, the figures, the configs and commands.
+
+``pipeline.json`` records the preset and each finished stage (with its wall time). Re-running the same
+command skips finished stages and resumes an interrupted one from what it saved (dataset shards,
+the fusion network's ``last.pt``, SAC checkpoints with their replay buffers, finished scenarios).
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+from robosuite_peg.exploration import CollectConfig
+from robosuite_peg.fusion import TrainConfig
+from robosuite_peg.rl.config import SACConfig
+from robosuite_peg.rl.evaluate import SCENARIOS
+
+PIPELINE_FORMAT = "robosuite_peg.pipeline"
+STAGES = ("collect", "fusion", "sac", "evaluate", "report")
+BASELINE_STATES = ("privileged", "pose_ft")
+"""SAC baselines trained beside the fused state, by the same code."""
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Every setting of a pipeline run (saved in ``pipeline.json``; a run directory belongs to one preset)."""
+
+    name: str
+    description: str
+    collect: CollectConfig
+    fusion: TrainConfig
+    sac: SACConfig
+    baselines: tuple[str, ...] = BASELINE_STATES
+    """SAC baseline states (the scripted and random policies are always evaluated)."""
+    eval_episodes: int = 50
+    """Episodes per scenario (paper: 50)."""
+    eval_seed: int = 0
+    scenarios: tuple[str, ...] = SCENARIOS
+    workers: int = 2
+    """Processes for collection, the parallel SAC runs and evaluation."""
+    sac_steps: dict = field(default_factory=dict)
+    """Per-state step budgets overriding ``sac.total_steps`` (e.g. the cheap baselines)."""
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["sac"] = self.sac.to_dict()
+        return d
+
+    def sac_config(self, state: str) -> SACConfig:
+        return replace(self.sac, state=state, total_steps=int(self.sac_steps.get(state, self.sac.total_steps)))
+
+
+PRESETS = {
+    "quick": Preset(
+        name="quick",
+        description="the README's main job: about an hour on a 2-core CPU",
+        collect=CollectConfig(samples=3000, seed=0, shard_size=500),
+        fusion=TrainConfig(epochs=10, batch_size=32, seed=0),
+        sac=SACConfig(state="fusion", total_steps=30_000, seed=0, eval_freq=10_000, eval_episodes=5,
+                      checkpoint_freq=5_000),
+    ),
+    "paper": Preset(
+        name="paper",
+        description="full scale (110K samples, paper-length SAC training) for a bigger machine or a GPU",
+        collect=CollectConfig(samples=110_000, seed=0, shard_size=1000),
+        fusion=TrainConfig(epochs=30, batch_size=64, seed=0, patience=5),
+        sac=SACConfig(state="fusion", total_steps=100_000, seed=0, eval_freq=10_000, eval_episodes=10,
+                      checkpoint_freq=10_000),
+        workers=4,
+    ),
+}
+
+
+def get_preset(name: str) -> Preset:
+    if name not in PRESETS:
+        raise ValueError(f"preset={name!r}; valid presets are {sorted(PRESETS)}")
+    return PRESETS[name]
+
+
+# ---------------------------------------------------------------------------------------- state file
+
+
+def _read_state(run: Path, preset: Preset) -> dict:
+    path = run / "pipeline.json"
+    if not path.exists():
+        if run.exists() and any(run.iterdir()):
+            raise ValueError(f"{run} is not empty and holds no pipeline.json: choose a new --out for the pipeline")
+        return {"format": PIPELINE_FORMAT, "preset": preset.name, "config": preset.to_dict(), "stages": {}}
+    try:
+        state = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path} is not valid JSON ({exc})") from exc
+    if state.get("format") != PIPELINE_FORMAT:
+        raise ValueError(f"{run} is not a robosuite_peg pipeline run ({path})")
+    if state.get("preset") != preset.name:
+        raise ValueError(f"{run} is a run of preset {state.get('preset')!r}, not {preset.name!r}: "
+                         f"re-run with --preset {state.get('preset')} to resume it, or choose another --out")
+    if state.get("config") != json.loads(json.dumps(preset.to_dict())):
+        raise ValueError(f"{run} was made with other {preset.name!r} settings than this robosuite_peg's "
+                         "(the preset changed); choose another --out")
+    return state
+
+
+def _write_state(run: Path, state: dict) -> None:
+    tmp = run / "pipeline.json.tmp"
+    tmp.write_text(json.dumps(state, indent=2) + "\n")
+    tmp.replace(run / "pipeline.json")
+
+
+# ---------------------------------------------------------------------------------------- stages
+
+
+def _train_one(run_dir: str, config: SACConfig, encoder: str | None, progress: bool) -> dict:
+    from robosuite_peg.rl.train import train_sac
+
+    return train_sac(run_dir, config, encoder=encoder, resume=True, progress=progress)
+
+
+def _sac_done(run: Path, config: SACConfig) -> bool:
+    metrics = run / "metrics.json"
+    return (run / "policy.zip").exists() and metrics.exists() and json.loads(metrics.read_text()).get("timesteps", 0) >= config.total_steps
+
+
+def stage_sac(run: Path, preset: Preset, device: str, workers: int, progress: bool) -> dict:
+    encoder = str(run / "fusion" / "fusion.pt")
+    jobs = []
+    for state in ("fusion", *preset.baselines):
+        cfg = replace(preset.sac_config(state), device=device)
+        out = run / "sac" / state
+        if not _sac_done(out, cfg):
+            jobs.append((str(out), cfg, encoder if state == "fusion" else None, progress))
+    if workers == 1 or len(jobs) <= 1:
+        for job in jobs:
+            _train_one(*job)
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
+            for f in [pool.submit(_train_one, *job) for job in jobs]:
+                f.result()
+    return {state: json.loads((run / "sac" / state / "metrics.json").read_text()) for state in ("fusion", *preset.baselines)}
+
+
+def policies(run: Path, preset: Preset) -> dict[str, str]:
+    """``{name in results.json: policy for evaluate}`` of a pipeline run."""
+    out = {f"{state}_sac": str(run / "sac" / state) for state in ("fusion", *preset.baselines)}
+    out["scripted"] = "scripted"
+    out["random"] = "random"
+    return out
+
+
+def stage_evaluate(run: Path, preset: Preset, device: str, workers: int, progress: bool) -> dict:
+    from robosuite_peg.rl.evaluate import evaluate, merge_results
+
+    results = {}
+    for name, policy in policies(run, preset).items():
+        results[name] = evaluate(policy, scenarios=preset.scenarios, episodes=preset.eval_episodes, seed=preset.eval_seed,
+                                 out_dir=run / "eval" / name, workers=workers, device=device, shape=preset.sac.shape,
+                                 progress=progress, name=name)
+        merge_results(run / "results.json", {name: results[name]})
+    from robosuite_peg.rl.plots import plot_comparison
+
+    plot_comparison(results, run / "comparison.png", preset.scenarios)
+    return results
+
+
+def run_pipeline(run_dir: str | Path, preset: str | Preset = "quick", progress: bool = True, device: str = "auto",
+                 workers: int | None = None, stop_after: str | None = None) -> dict:
+    """Run (or resume) the pipeline; returns ``pipeline.json``'s content.
+
+    Args:
+        run_dir: the run directory (new, or one this preset started).
+        preset: a name in :data:`PRESETS` or a :class:`Preset` (tests use tiny ones).
+        device: torch device of the fusion training and SAC (``auto``, ``cpu``, ``cuda``).
+        workers: processes (default: the preset's).
+        stop_after: stop after this stage (for tests and staged runs).
+    """
+    from robosuite_peg.fusion.train import resolve_device
+
+    preset = get_preset(preset) if isinstance(preset, str) else preset
+    resolve_device(device)
+    if stop_after is not None and stop_after not in STAGES:
+        raise ValueError(f"stop_after={stop_after!r}; valid stages are {list(STAGES)}")
+    workers = preset.workers if workers is None else int(workers)
+    if workers < 1:
+        raise ValueError(f"workers={workers} must be >= 1")
+    run = Path(run_dir)
+    state = _read_state(run, preset)
+    run.mkdir(parents=True, exist_ok=True)
+    _write_state(run, state)
+    t_start = time.perf_counter()
+    for stage in STAGES:
+        if state["stages"].get(stage, {}).get("done"):
+            if progress:
+                print(f"[pipeline] {stage}: done earlier ({state['stages'][stage]['wall_s']:.0f} s), skipped", flush=True)
+        else:
+            if progress:
+                print(f"[pipeline] {stage} ...", flush=True)
+            t0 = time.perf_counter()
+            try:
+                info = _run_stage(stage, run, preset, state, device, workers, progress)
+            except BaseException:
+                # Keep the time spent so far: the stage resumes from what it saved, and its wall time adds up.
+                entry = state["stages"].setdefault(stage, {"done": False, "wall_s": 0.0})
+                entry["wall_s"] = round(entry["wall_s"] + time.perf_counter() - t0, 1)
+                _write_state(run, state)
+                raise
+            # Wall time accumulates over interrupted attempts of the stage.
+            wall = state["stages"].get(stage, {}).get("wall_s", 0.0) + time.perf_counter() - t0
+            state["stages"][stage] = {"done": True, "wall_s": round(wall, 1), **({"summary": info} if info else {})}
+            _write_state(run, state)
+        if stage == stop_after:
+            break
+    state["wall_s"] = round(sum(s["wall_s"] for s in state["stages"].values()), 1)
+    state["wall_s_this_call"] = round(time.perf_counter() - t_start, 1)
+    _write_state(run, state)
+    return state
+
+
+def _run_stage(stage: str, run: Path, preset: Preset, state: dict, device: str, workers: int, progress: bool) -> dict:
+    from robosuite_peg.exploration import collect
+    from robosuite_peg.fusion import train_fusion
+
+    info = {}
+    if stage == "collect":
+        summary = collect(run / "data", preset.collect, workers=workers, progress=progress)
+        info = {"samples": summary["samples"], "episodes": summary["episodes"]}
+    elif stage == "fusion":
+        cfg = replace(preset.fusion, device=device)
+        resume = (run / "fusion" / "last.pt").exists()
+        metrics = train_fusion(run / "data", run / "fusion", cfg, resume=resume, progress=progress)
+        info = {"test": metrics["test"], "best_epoch": metrics["best_epoch"]}
+    elif stage == "sac":
+        metrics = stage_sac(run, preset, device, workers, progress)
+        info = {s: {k: m[k] for k in ("timesteps", "wall_s", "train_success_rate_last20")} for s, m in metrics.items()}
+    elif stage == "evaluate":
+        results = stage_evaluate(run, preset, device, workers, progress)
+        info = {name: {sc: r["success_rate"] for sc, r in per.items()} for name, per in results.items()}
+    elif stage == "report":
+        from robosuite_peg.rl.report import write_report
+
+        write_report(run, preset, state)
+    return info

@@ -1,0 +1,129 @@
+"""Typed settings of SAC training (saved in ``RUN/config.json`` beside every policy)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+from robosuite_peg.models.shapes import SHAPES
+from robosuite_peg.rl.states import validate_state
+
+DEVICES = ("auto", "cpu", "cuda")
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    """SAC hyperparameters and the task it trains on (SB3's ``SAC`` with automatic temperature).
+
+    The losses are SB3's (the paper's: twin soft-Q critics with a target network, a
+    reparameterised Gaussian actor, and the temperature loss against ``target_entropy = -dim(A)``).
+    """
+
+    state: str = "fusion"
+    """Policy input: ``fusion`` (134-d, paper), ``privileged`` or ``pose_ft`` (12-d baselines)."""
+    shape: str = "square"
+    """Peg shape trained on (paper: square)."""
+    total_steps: int = 30_000
+    """Environment steps in total (10 Hz policy steps, summed over ``n_envs``)."""
+    learning_rate: float = 3e-4
+    """Adam learning rate of actor, critics and temperature."""
+    buffer_size: int | None = None
+    """Replay buffer capacity; ``None``: ``total_steps`` (nothing is ever evicted)."""
+    learning_starts: int = 1_000
+    """Uniform random steps before learning starts."""
+    batch_size: int = 256
+    """Transitions per gradient step."""
+    tau: float = 0.005
+    """Polyak factor of the target critics."""
+    gamma: float = 0.98
+    """Discount (an effective horizon of ~50 steps against the 200-step episode limit)."""
+    train_freq: int = 1
+    """Environment steps (per env) between updates."""
+    gradient_steps: int = 1
+    """Gradient steps per update."""
+    net_arch: tuple[int, ...] = (256, 256)
+    """Hidden layers of the actor and each critic."""
+    reward_scale: float = 0.01
+    """The paper's reward (-260 .. +80 per step) times this is what SAC learns from."""
+    success_bonus: float | None = None
+    """Added (after scaling) on the step that succeeds. ``None``: ``reward_scale * 80 / (1 - gamma)``, the
+    discounted value of staying in the hole at the best reward forever. Success ends the episode, so
+    without a bonus at least this large, hovering in the hole (pushing > 2 N) would pay more than
+    succeeding."""
+    horizon: int = 200
+    """Steps per episode at most (paper: 200)."""
+    sensor_noise: str | None = "default"
+    """``"default"`` or ``None`` (no noise), as the task's ``sensor_noise``."""
+    seed: int = 0
+    """Seed of the networks, the exploration and the episodes."""
+    device: str = "auto"
+    """Torch device of SAC and of the fusion encoder: ``auto``, ``cpu`` or ``cuda``."""
+    n_envs: int = 1
+    """Parallel training envs (``> 1``: SB3's ``SubprocVecEnv``, one process per env)."""
+    eval_freq: int = 5_000
+    """Steps between SB3 ``EvalCallback`` evaluations (0: none)."""
+    eval_episodes: int = 5
+    """Deterministic episodes per periodic evaluation."""
+    checkpoint_freq: int = 5_000
+    """Steps between checkpoints (model + replay buffer) that ``resume`` continues from (0: none)."""
+    save_replay_buffer: bool = True
+    """Keep the replay buffer with each checkpoint (resume then continues exactly)."""
+    torch_threads: int = 1
+    """Torch CPU threads per process (SB3's small MLPs gain ~20 % at best from a second one)."""
+
+    def __post_init__(self):
+        validate_state(self.state)
+        if self.shape not in SHAPES:
+            raise ValueError(f"shape={self.shape!r}; valid shapes are {list(SHAPES)}")
+        for name in ("total_steps", "batch_size", "train_freq", "gradient_steps", "horizon", "n_envs", "eval_episodes",
+                     "torch_threads"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"{name}={value!r} must be an integer >= 1")
+        for name in ("learning_starts", "eval_freq", "checkpoint_freq"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name}={value!r} must be an integer >= 0")
+        if self.horizon > 1000:
+            raise ValueError(f"horizon={self.horizon} must lie in [1, 1000] steps")
+        if self.buffer_size is not None and (not isinstance(self.buffer_size, int) or self.buffer_size < self.batch_size):
+            raise ValueError(f"buffer_size={self.buffer_size!r} must be None or an integer >= batch_size ({self.batch_size})")
+        for name, lo, hi in (("learning_rate", 0.0, 1.0), ("tau", 0.0, 1.0), ("gamma", 0.0, 1.0), ("reward_scale", 0.0, 1e3)):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and lo < value <= hi) or (name == "gamma" and value >= 1):
+                raise ValueError(f"{name}={value!r} must lie in ({lo}, {hi}{')' if name == 'gamma' else ']'}")
+        if self.success_bonus is not None and not (math.isfinite(self.success_bonus) and self.success_bonus >= 0):
+            raise ValueError(f"success_bonus={self.success_bonus!r} must be None or finite and >= 0")
+        if not self.net_arch or any(not isinstance(n, int) or n < 1 for n in self.net_arch):
+            raise ValueError(f"net_arch={self.net_arch!r} must be a non-empty tuple of layer widths >= 1")
+        if self.device not in DEVICES:
+            raise ValueError(f"device={self.device!r}; valid devices are {list(DEVICES)}")
+        if self.sensor_noise not in ("default", None):
+            raise ValueError(f"sensor_noise={self.sensor_noise!r}; valid values are ['default', None]")
+
+    @property
+    def resolved_buffer_size(self) -> int:
+        return self.total_steps if self.buffer_size is None else self.buffer_size
+
+    @property
+    def resolved_success_bonus(self) -> float:
+        return self.reward_scale * BEST_STEP_REWARD / (1.0 - self.gamma) if self.success_bonus is None else self.success_bonus
+
+    def to_dict(self) -> dict:
+        return {**asdict(self), "net_arch": list(self.net_arch)}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> SACConfig:
+        known = {f.name for f in fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"SAC config has unknown keys {sorted(unknown)}; valid keys are {sorted(known)}")
+        data = dict(data)
+        if "net_arch" in data:
+            data["net_arch"] = tuple(data["net_arch"])
+        return cls(**data)
+
+
+BEST_STEP_REWARD = 80.0
+"""Upper bound of the paper's per-step reward for the default geometry and ``v = 1`` (tip at the hole's
+bottom: ``-(50 - 30) + 2 * 50``)."""

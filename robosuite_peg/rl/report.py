@@ -1,0 +1,153 @@
+"""``RUN/report.md`` of a pipeline run: our numbers beside the paper's, the figures, configs and commands."""
+
+from __future__ import annotations
+
+import json
+import platform
+from pathlib import Path
+
+from robosuite_peg.rl.evaluate import PAPER_SCENARIOS
+
+PAPER_SUCCESS = {"fixed": 1.00, "random": 1.00, "circle": 1.00, "triangle": 0.84, "hexagon": 0.98}
+"""Success rates of the paper's fused-state SAC policy (Section 3.2, 50 episodes each)."""
+PAPER_STEPS = {"fixed": "~50-150", "random": "~40-150"}
+PAPER_FUSION_LOSSES = {"total": 1.5e-3, "rgb": 8.7e-4, "depth": 6.3e-4, "pose": 1.05e-5}
+POLICY_LABELS = {
+    "fusion_sac": "SAC, fused state (paper's method)",
+    "privileged_sac": "SAC, privileged state (true hole-relative pose + noise-free F/T)",
+    "pose_ft_sac": "SAC, pose + noisy F/T (no vision, no fusion)",
+    "scripted": "scripted inserter (privileged)",
+    "random": "random actions",
+}
+
+
+def _pct(r: dict | None) -> str:
+    if not r:
+        return "-"
+    lo, hi = r["success_rate_ci95"]
+    return f"{100 * r['success_rate']:.0f} % [{100 * lo:.0f}-{100 * hi:.0f}]"
+
+
+def _steps(r: dict) -> str:
+    s = r.get("steps")
+    return "-" if not s else f"{s['min']} / {s['median']:.0f} / {s['max']}"
+
+
+def _rel(run: Path, path: Path) -> str:
+    return str(path.relative_to(run))
+
+
+def write_report(run: str | Path, preset, state: dict) -> Path:
+    """Write ``run/report.md`` from ``results.json``, the stage records and the run's configs."""
+    import torch
+
+    run = Path(run)
+    results = json.loads((run / "results.json").read_text())
+    scenarios = list(preset.scenarios)
+    lines = [f"# robosuite_peg pipeline report: preset `{preset.name}`", ""]
+    lines += [f"{preset.description}. Made by `robosuite-peg pipeline --preset {preset.name} --out {run}`; "
+              "every number below was measured in this run.", ""]
+    lines += [f"Machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
+              f"Python {platform.python_version()}, torch {torch.__version__}.", ""]
+
+    lines += ["## Stages", "", "| stage | wall time | notes |", "|---|---:|---|"]
+    total = 0.0
+    for stage, entry in state["stages"].items():
+        total += entry["wall_s"]
+        note = ""
+        if stage == "collect" and "summary" in entry:
+            note = f"{entry['summary']['samples']} samples, {entry['summary']['episodes']} episodes"
+        if stage == "sac" and "summary" in entry:
+            note = ", ".join(f"{s}: {m['timesteps']} steps in {m['wall_s'] / 60:.1f} min" for s, m in entry["summary"].items())
+        lines.append(f"| {stage} | {entry['wall_s'] / 60:.1f} min | {note} |")
+    lines += [f"| **total** (before this report) | **{total / 60:.1f} min** | |", ""]
+
+    lines += ["## Success rate per scenario (95 % Wilson interval)", "",
+              f"{preset.eval_episodes} episodes per scenario, 200-step limit, seed {preset.eval_seed}; every policy "
+              "meets the same starts, frictions and sensor noise. `fixed`: one start repeated; `random`: random starts; "
+              "shape columns: the square-trained policy on that shape with random starts.", ""]
+    lines += ["| policy | " + " | ".join(scenarios) + " |", "|---|" + "---:|" * len(scenarios)]
+    lines.append("| **paper** (fused-state SAC) | " + " | ".join(
+        f"{100 * PAPER_SUCCESS[s]:.0f} %" if s in PAPER_SUCCESS else "-" for s in scenarios) + " |")
+    for name, per in results.items():
+        lines.append(f"| {POLICY_LABELS.get(name, name)} | " + " | ".join(_pct(per.get(s)) for s in scenarios) + " |")
+    lines += ["", "![success rates](comparison.png)", ""]
+
+    for name, per in results.items():
+        lines += [f"### {POLICY_LABELS.get(name, name)} (`{name}`)", "",
+                  "| scenario | success | inserted | contact | failure | steps of successes min / median / max | "
+                  "final depth mm (mean) | cumulative reward (mean) | peak force N (mean / max) | mean force N |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for s in scenarios:
+            r = per.get(s)
+            if not r:
+                continue
+            lines.append(f"| {s} | {r['success']} | {r['inserted']} | {r['contact']} | {r['failure']} | {_steps(r)} | "
+                         f"{r['final_depth_mm']['mean']:.1f} | {r['cumulative_reward']['mean']:.0f} | "
+                         f"{r['peak_force_n']['mean']:.1f} / {r['peak_force_n']['max']:.1f} | {r['mean_force_n']['mean']:.2f} |")
+        lines.append("")
+
+    name = "fusion_sac"
+    ev = run / "eval" / name
+    if ev.exists():
+        lines += ["## Figures of the fused-state policy", ""]
+        for s in scenarios:
+            if (ev / s / "episodes.png").exists():
+                fig = {"fixed": "Fig. 7", "random": "Fig. 9", "circle": "Fig. 10", "triangle": "Fig. 11", "hexagon": "Fig. 12"}.get(s, "")
+                lines += [f"{s} {f'(paper {fig})' if fig else ''}: ![{s}]({_rel(run, ev / s / 'episodes.png')})", ""]
+        if (ev / "ft_trace.png").exists():
+            lines += [f"Force/torque of one episode (paper Fig. 8): ![F/T]({_rel(run, ev / 'ft_trace.png')})", ""]
+        if (ev / "rollouts.gif").exists():
+            lines += [f"Camera view of evaluation episodes: ![rollouts]({_rel(run, ev / 'rollouts.gif')})", ""]
+
+    lines += ["## Training (paper Fig. 6)", "", "| state | steps | episodes | first success (episode) | "
+              "training success, last 20 episodes | wall time | updates/s |", "|---|---:|---:|---:|---:|---:|---:|"]
+    for sac in sorted((run / "sac").glob("*/metrics.json")):
+        m = json.loads(sac.read_text())
+        rate = m["train_success_rate_last20"]
+        lines.append(f"| {m['state']} | {m['timesteps']} | {m['episodes']} | {m['first_success_episode'] or '-'} | "
+                     f"{'-' if rate is None else f'{100 * rate:.0f} %'} | {m['wall_s'] / 60:.1f} min | "
+                     f"{m['gradient_updates'] / max(m['wall_s'], 1e-9):.0f} |")
+    lines.append("")
+    for sac in sorted((run / "sac").glob("*/training_curves.png")):
+        lines += [f"![{sac.parent.name}]({_rel(run, sac)})", ""]
+    lines += ["The paper's policy first succeeded at training episode ~50 and converged after ~220 episodes.", ""]
+
+    fm = run / "fusion" / "metrics.json"
+    if fm.exists():
+        m = json.loads(fm.read_text())
+        t, p = m["test"], m.get("probe", {})
+        lines += ["## Fusion network (paper Table 1)", "",
+                  "| loss (test split) | ours | paper |", "|---|---:|---:|"]
+        for k in ("total", "rgb", "depth", "pose"):
+            lines.append(f"| {k} | {t[k]:.3g} | {PAPER_FUSION_LOSSES[k]:.3g} |")
+        lines += ["", "The losses are not directly comparable: ours are endpoint errors of depth normalised to "
+                  "[0, 1] over 0.2-1.6 m, RGB in [0, 1], and a standardised-pose MSE; the paper does not state its units.", ""]
+        if p:
+            lines += [f"Linear probe of the frozen 128-d code (test split): tip-to-target offset R^2 {p['target_offset_r2']:.3f} "
+                      f"(RMSE {p['target_offset_rmse_mm']:.1f} mm), contact accuracy {p['contact_accuracy']:.3f} "
+                      f"(majority class {p['contact_majority_accuracy']:.3f}).", ""]
+        lines += [f"![fusion losses]({_rel(run, run / 'fusion' / 'loss_curves.png')})", ""]
+
+    lines += ["## Configuration", "", "```json", json.dumps(preset.to_dict(), indent=2), "```", ""]
+    lines += ["## Commands", "", "Each stage can be re-run by hand (the pipeline calls the same code):", "", "```sh",
+              f"robosuite-peg collect --out {run}/data --samples {preset.collect.samples} --workers {preset.workers} "
+              f"--seed {preset.collect.seed}",
+              f"robosuite-peg train-fusion --data {run}/data --out {run}/fusion --epochs {preset.fusion.epochs} "
+              f"--batch-size {preset.fusion.batch_size}"]
+    for s in ("fusion", *preset.baselines):
+        cfg = preset.sac_config(s)
+        enc = f" --encoder {run}/fusion/fusion.pt" if s == "fusion" else ""
+        lines.append(f"robosuite-peg train-sac --state {s}{enc} --out {run}/sac/{s} --steps {cfg.total_steps} "
+                     f"--shape {cfg.shape} --seed {cfg.seed}")
+    for name in results:
+        pol = f"{run}/sac/{name[:-4]}" if name.endswith("_sac") else name
+        lines.append(f"robosuite-peg evaluate --policy {pol} --scenario {' '.join(scenarios)} "
+                     f"--episodes {preset.eval_episodes} --seed {preset.eval_seed} --out {run}/eval/{name}")
+    lines += ["```", ""]
+    missing = [s for s in PAPER_SCENARIOS if s not in scenarios]
+    if missing:
+        lines += [f"Not evaluated in this preset: {', '.join(missing)}.", ""]
+    path = run / "report.md"
+    path.write_text("\n".join(lines))
+    return path

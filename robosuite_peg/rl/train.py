@@ -1,0 +1,385 @@
+"""SAC training (SB3) on a policy state, with checkpoints, exact resume, periodic evaluation and logs.
+
+``train_sac(run_dir, config, encoder)`` writes into ``run_dir``:
+
+* ``config.json``: the run's format/version, the resolved :class:`SACConfig`, and the fusion encoder
+  it used (absolute path and SHA-256, checked again when the policy is loaded);
+* ``policy.zip``: the final SB3 model (``SAC.load``); ``best/best_model.zip``: the best periodic
+  evaluation (SB3's ``EvalCallback``), ``eval/evaluations.npz`` its history;
+* ``checkpoints/``: the latest model, replay buffer and step count, what ``resume=True`` continues from;
+* ``train_episodes.csv``: one row per training episode (the paper's reward, steps, final insertion
+  depth, outcome): the data of the paper's Fig. 6, plotted in ``training_curves.png``;
+* ``metrics.json``: wall time, steps, update rate and the training success rate; TensorBoard under ``tb/``.
+"""
+
+from __future__ import annotations
+
+import csv
+import functools
+import hashlib
+import json
+import os
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import gymnasium
+import numpy as np
+import torch
+from stable_baselines3.common.callbacks import BaseCallback
+
+from robosuite_peg.rl.config import SACConfig
+from robosuite_peg.rl.states import make_state_env
+
+RUN_FORMAT = "robosuite_peg.sac"
+RUN_VERSION = 1
+EPISODE_COLUMNS = ("episode", "timesteps", "env", "paper_reward", "steps", "final_depth_mm", "final_distance_mm",
+                   "peak_force_n", "outcome", "success")
+RESUMABLE_FIELDS = ("total_steps", "device", "eval_freq", "eval_episodes", "checkpoint_freq", "save_replay_buffer",
+                    "torch_threads")
+"""Settings a resumed run may change (the rest must match the run being resumed)."""
+EVAL_SEED_OFFSET = 1_000_003
+"""Seed offset of the periodic-evaluation env (its episodes never repeat the training episodes')."""
+
+
+class TrainingReward(gymnasium.Wrapper):
+    """The reward SAC learns from: ``scale * paper reward`` plus ``bonus`` on the success step.
+
+    ``info["paper_reward"]`` keeps the paper's unscaled reward of the step (for logs and plots).
+    """
+
+    def __init__(self, env: gymnasium.Env, scale: float, bonus: float):
+        super().__init__(env)
+        self.scale, self.bonus = float(scale), float(bonus)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        info["paper_reward"] = float(reward)
+        shaped = self.scale * float(reward) + (self.bonus if info.get("is_success") else 0.0)
+        return obs, shaped, terminated, truncated, info
+
+
+def file_sha256(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def build_env(config: SACConfig, encoder: str | None, training: bool, device: str | None = None, **env_kwargs) -> gymnasium.Env:
+    """One env of a run: the policy state's env (paper reward), with :class:`TrainingReward` if ``training``."""
+    torch.set_num_threads(config.torch_threads)
+    env_kwargs = {"peg_shape": config.shape, "horizon": config.horizon, "sensor_noise": config.sensor_noise, **env_kwargs}
+    env = make_state_env(config.state, encoder, device=device or config.device, **env_kwargs)
+    if training:
+        env = TrainingReward(env, config.reward_scale, config.resolved_success_bonus)
+    return env
+
+
+def _monitored_env(config: SACConfig, encoder: str | None, training: bool) -> gymnasium.Env:
+    from stable_baselines3.common.monitor import Monitor
+
+    return Monitor(build_env(config, encoder, training))
+
+
+def make_vec_env(config: SACConfig, encoder: str | None, training: bool = True, n_envs: int | None = None):
+    """``DummyVecEnv`` (one env) or ``SubprocVecEnv`` (``n_envs > 1``, one process each) of the run's env."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    n = config.n_envs if n_envs is None else n_envs
+    factory = functools.partial(_monitored_env, config, encoder, training)
+    if n == 1:
+        return DummyVecEnv([factory])
+    # forkserver: children do not inherit this process's GL contexts or torch thread pools.
+    return SubprocVecEnv([factory] * n, start_method="forkserver")
+
+
+# ---------------------------------------------------------------------------------------- callbacks
+
+
+class EpisodeLog(BaseCallback):
+    """Appends one row per finished training episode to ``train_episodes.csv``; logs a rolling success rate."""
+
+    def __init__(self, path: Path, total_steps: int, progress: bool, label: str):
+        super().__init__()
+        self.path, self.total_steps, self.progress, self.label = path, total_steps, progress, label
+        self.recent: list[bool] = []
+        self._t0 = time.perf_counter()
+        self._steps0 = 0
+
+    def _on_training_start(self) -> None:
+        n = self.training_env.num_envs
+        self._returns = np.zeros(n)
+        self._peaks = np.zeros(n)
+        new = not self.path.exists()
+        self._file = open(self.path, "a", newline="")
+        self._writer = csv.writer(self._file)
+        if new:
+            self._writer.writerow(EPISODE_COLUMNS)
+        self._episodes = count_rows(self.path)
+        self._steps0 = self.num_timesteps
+        self._t0 = time.perf_counter()
+
+    def _on_step(self) -> bool:
+        for i, (info, done) in enumerate(zip(self.locals["infos"], self.locals["dones"], strict=True)):
+            self._returns[i] += info.get("paper_reward", 0.0)
+            self._peaks[i] = max(self._peaks[i], info.get("peak_force_n", 0.0))
+            if not done:
+                continue
+            success = bool(info.get("is_success", False))
+            self._episodes += 1
+            self._writer.writerow([self._episodes, self.num_timesteps, i, round(float(self._returns[i]), 3), info["step"],
+                                   round(info["insertion_depth_mm"], 3), round(info["distance_mm"], 3),
+                                   round(float(self._peaks[i]), 3), info["outcome"], int(success)])
+            self.recent = (self.recent + [success])[-20:]
+            self.logger.record("train/success_rate_last20", float(np.mean(self.recent)))
+            self.logger.record("train/paper_return", float(self._returns[i]))
+            self.logger.record("train/final_depth_mm", float(info["insertion_depth_mm"]))
+            self._returns[i] = self._peaks[i] = 0.0
+            if self.progress and self._episodes % 10 == 0:
+                rate = (self.num_timesteps - self._steps0) / max(time.perf_counter() - self._t0, 1e-9)
+                print(f"  sac[{self.label}] {self.num_timesteps}/{self.total_steps} steps, {self._episodes} episodes, "
+                      f"success (last 20) {100 * np.mean(self.recent):.0f} %, {rate:.0f} steps/s", flush=True)
+        return True
+
+    def _on_training_end(self) -> None:
+        self._file.close()
+
+    def flush(self) -> None:
+        self._file.flush()
+        os.fsync(self._file.fileno())
+
+
+class LatestCheckpoint(BaseCallback):
+    """Every ``freq`` steps: model, replay buffer and step count into ``checkpoints/`` (atomically, latest only)."""
+
+    def __init__(self, folder: Path, freq: int, save_buffer: bool, episode_log: EpisodeLog):
+        super().__init__()
+        self.folder, self.freq, self.save_buffer, self.episode_log = folder, freq, save_buffer, episode_log
+        self._next = None
+
+    def _on_training_start(self) -> None:
+        self._next = (self.num_timesteps // self.freq + 1) * self.freq
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self._next:
+            self.save()
+            self._next = (self.num_timesteps // self.freq + 1) * self.freq
+        return True
+
+    def save(self) -> None:
+        save_checkpoint(self.model, self.folder, self.save_buffer)
+        self.episode_log.flush()
+
+
+def save_checkpoint(model, folder: Path, save_buffer: bool) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    state = folder / "state.json"
+    state.unlink(missing_ok=True)  # the checkpoint is invalid until every file is written
+    tmp = folder / "model.tmp.zip"
+    model.save(tmp)
+    tmp.replace(folder / "model.zip")
+    if save_buffer:
+        tmp = folder / "replay_buffer.tmp.pkl"
+        model.save_replay_buffer(tmp)
+        tmp.replace(folder / "replay_buffer.pkl")
+    else:
+        (folder / "replay_buffer.pkl").unlink(missing_ok=True)
+    state.write_text(json.dumps({"timesteps": int(model.num_timesteps), "replay_buffer": save_buffer}) + "\n")
+
+
+def count_rows(path: Path) -> int:
+    with open(path, newline="") as f:
+        return max(sum(1 for _ in f) - 1, 0)
+
+
+def read_episodes(path: str | Path) -> list[dict]:
+    """Rows of a ``train_episodes.csv`` as dicts with numeric fields converted."""
+    rows = []
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            rows.append({k: (v if k == "outcome" else float(v)) for k, v in row.items()})
+    return rows
+
+
+def _truncate_episodes(path: Path, timesteps: int) -> None:
+    """Drop rows logged after the checkpoint being resumed (those episodes are re-run)."""
+    if not path.exists():
+        return
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    kept = [rows[0]] + [r for r in rows[1:] if int(r[1]) <= timesteps]
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "w", newline="") as f:
+        csv.writer(f).writerows(kept)
+    tmp.replace(path)
+
+
+# ---------------------------------------------------------------------------------------- run config
+
+
+def _run_record(config: SACConfig, encoder: str | None) -> dict:
+    record = {"format": RUN_FORMAT, "version": RUN_VERSION, "config": config.to_dict(), "encoder": None, "encoder_sha256": None}
+    if encoder is not None:
+        record["encoder"] = str(Path(encoder).resolve())
+        record["encoder_sha256"] = file_sha256(encoder)
+    return record
+
+
+def read_run_config(run_dir: str | Path) -> dict:
+    """``RUN/config.json`` of a SAC run, checked (format, version, config)."""
+    run = Path(run_dir)
+    path = run / "config.json"
+    if not run.is_dir():
+        raise ValueError(f"policy run {run} does not exist (train one with robosuite-peg train-sac)")
+    if not path.is_file():
+        raise ValueError(f"{run} is not a SAC run: {path.name} is missing")
+    try:
+        record = json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{path} is not valid JSON ({exc})") from exc
+    if not isinstance(record, dict) or record.get("format") != RUN_FORMAT:
+        raise ValueError(f"{run} is not a robosuite_peg SAC run ({path} has format {record.get('format') if isinstance(record, dict) else None!r})")
+    if record.get("version") != RUN_VERSION:
+        raise ValueError(f"{run} was written by run format version {record.get('version')}; this robosuite_peg reads {RUN_VERSION}")
+    record["config"] = SACConfig.from_dict(record["config"])
+    return record
+
+
+def check_encoder(record: dict, run: Path) -> str | None:
+    """The run's encoder path, after checking that the file still exists and is unchanged."""
+    enc = record.get("encoder")
+    if enc is None:
+        return None
+    if not Path(enc).is_file():
+        raise ValueError(f"{run} was trained on the fusion encoder {enc}, which no longer exists")
+    if file_sha256(enc) != record.get("encoder_sha256"):
+        raise ValueError(f"the fusion encoder {enc} changed after {run} was trained on it (SHA-256 differs); "
+                         "retrain the policy or restore the encoder")
+    return enc
+
+
+# ---------------------------------------------------------------------------------------- training
+
+
+def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str | Path | None = None,
+              resume: bool = False, progress: bool = False) -> dict:
+    """Train (or, with ``resume``, continue) a SAC policy; returns ``metrics.json``'s content.
+
+    Raises:
+        ValueError: the state needs an encoder and none is given (or the encoder is not a fusion
+            checkpoint), ``run_dir`` already holds a run and ``resume`` is off, or ``resume`` is on and
+            the saved run has other settings than ``config`` (beyond :data:`RESUMABLE_FIELDS`).
+    """
+    from stable_baselines3 import SAC
+    from stable_baselines3.common.callbacks import CallbackList, EvalCallback
+
+    from robosuite_peg.fusion.train import read_checkpoint, resolve_device
+
+    config = config or SACConfig()
+    run = Path(run_dir)
+    if config.state == "fusion":
+        if encoder is None:
+            raise ValueError("state='fusion' needs --encoder RUN/fusion.pt (robosuite-peg train-fusion)")
+        read_checkpoint(encoder)  # a clear error for a missing or incompatible file, before any env is built
+    elif encoder is not None:
+        raise ValueError(f"state={config.state!r} does not use an encoder; drop --encoder {encoder}")
+    resolve_device(config.device)
+    record = _run_record(config, encoder)
+    ckpt_dir = run / "checkpoints"
+    saved = None
+    if (run / "config.json").exists():
+        if not resume:
+            raise ValueError(f"{run} already holds a SAC run; pass --resume to continue it or choose another --out")
+        saved = read_run_config(run)
+        old, new = saved["config"].to_dict(), config.to_dict()
+        diff = [k for k in new if k not in RESUMABLE_FIELDS and old[k] != new[k]]
+        if diff:
+            raise ValueError(f"cannot resume {run}: its settings differ in {', '.join(f'{k}={old[k]!r} (asked {new[k]!r})' for k in diff)}")
+        if saved.get("encoder_sha256") != record["encoder_sha256"]:
+            raise ValueError(f"cannot resume {run}: it was trained on encoder {saved.get('encoder')}, not {record['encoder']}")
+    run.mkdir(parents=True, exist_ok=True)
+    (run / "config.json").write_text(json.dumps(record, indent=2) + "\n")
+    metrics_path = run / "metrics.json"
+    previous = json.loads(metrics_path.read_text()) if (resume and metrics_path.exists()) else {}
+
+    torch.set_num_threads(config.torch_threads)
+    enc = None if encoder is None else str(Path(encoder).resolve())
+    env = make_vec_env(config, enc, training=True)
+    eval_env = make_vec_env(replace(config, n_envs=1), enc, training=False, n_envs=1) if config.eval_freq else None
+    state_path = ckpt_dir / "state.json"
+    done_steps = 0
+    try:
+        if resume and state_path.exists():
+            state = json.loads(state_path.read_text())
+            done_steps = int(state["timesteps"])
+            model = SAC.load(ckpt_dir / "model.zip", env=env, device=config.device,
+                             tensorboard_log=str(run / "tb"), custom_objects={"learning_starts": config.learning_starts})
+            if state.get("replay_buffer") and (ckpt_dir / "replay_buffer.pkl").exists():
+                model.load_replay_buffer(ckpt_dir / "replay_buffer.pkl")
+            _truncate_episodes(run / "train_episodes.csv", done_steps)
+        else:
+            for stale in ("train_episodes.csv",):
+                (run / stale).unlink(missing_ok=True)
+            model = SAC(
+                "MlpPolicy", env, learning_rate=config.learning_rate, buffer_size=config.resolved_buffer_size,
+                learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau, gamma=config.gamma,
+                train_freq=config.train_freq, gradient_steps=config.gradient_steps, ent_coef="auto", target_entropy="auto",
+                policy_kwargs={"net_arch": list(config.net_arch)}, tensorboard_log=str(run / "tb"), seed=config.seed,
+                device=config.device, verbose=0,
+            )
+        if eval_env is not None:
+            eval_env.seed(config.seed + EVAL_SEED_OFFSET)
+        remaining = config.total_steps - done_steps
+        t0 = time.perf_counter()
+        if remaining > 0:
+            log = EpisodeLog(run / "train_episodes.csv", config.total_steps, progress, config.state)
+            callbacks = [log]
+            if config.checkpoint_freq:
+                callbacks.append(LatestCheckpoint(ckpt_dir, config.checkpoint_freq, config.save_replay_buffer, log))
+            if eval_env is not None:
+                callbacks.append(EvalCallback(eval_env, n_eval_episodes=config.eval_episodes,
+                                              eval_freq=max(config.eval_freq // config.n_envs, 1),
+                                              log_path=str(run / "eval"), best_model_save_path=str(run / "best"),
+                                              deterministic=True, verbose=0))
+            model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=done_steps == 0,
+                        tb_log_name="sac", progress_bar=False)
+            if config.checkpoint_freq:
+                save_checkpoint(model, ckpt_dir, config.save_replay_buffer)
+        wall = time.perf_counter() - t0
+        tmp = run / "policy.tmp.zip"
+        model.save(tmp)
+        tmp.replace(run / "policy.zip")
+        updates = int(model._n_updates)
+    finally:
+        env.close()
+        if eval_env is not None:
+            eval_env.close()
+
+    episodes = read_episodes(run / "train_episodes.csv") if (run / "train_episodes.csv").exists() else []
+    metrics = {
+        "state": config.state,
+        "shape": config.shape,
+        "timesteps": int(model.num_timesteps),
+        "gradient_updates": updates,
+        "wall_s": round(previous.get("wall_s", 0.0) + wall, 2),
+        "steps_per_s_this_session": round(remaining / wall, 2) if remaining > 0 and wall > 0 else None,
+        "episodes": len(episodes),
+        "train_success_rate_last20": float(np.mean([e["success"] for e in episodes[-20:]])) if episodes else None,
+        "first_success_episode": next((int(e["episode"]) for e in episodes if e["success"]), None),
+        "device": str(model.device),
+        "resumed_from_step": done_steps if resume else None,
+    }
+    if eval_env is not None and (run / "eval" / "evaluations.npz").exists():
+        ev = np.load(run / "eval" / "evaluations.npz")
+        metrics["periodic_eval"] = {"timesteps": ev["timesteps"].tolist(),
+                                    "mean_reward": ev["results"].mean(axis=1).round(3).tolist()}
+        if "successes" in ev.files and ev["successes"].size:
+            metrics["periodic_eval"]["success_rate"] = ev["successes"].mean(axis=1).round(3).tolist()
+    metrics_path.write_text(json.dumps(metrics, indent=2) + "\n")
+    if episodes:
+        from robosuite_peg.rl.plots import plot_training_curves
+
+        plot_training_curves(episodes, run / "training_curves.png", title=f"SAC on {config.state} state, {config.shape}")
+    return metrics
