@@ -615,6 +615,7 @@ class PegInHoleMultiShape(ManipulationEnv):
             is_success=now == 3,
             insertion_depth_mm=float(depth_mm),
             distance_mm=float(np.linalg.norm(tip - self.hole_target_pos) * 1000.0),
+            lateral_error_mm=float(np.linalg.norm(tip[:2] - self.hole_entry_pos[:2]) * 1000.0),
             contact_force_n=force,
             peak_force_n=float(ep["peak"]),
             step=ep["step"],

@@ -50,6 +50,12 @@ class SACConfig:
     discounted value of staying in the hole at the best reward forever. Success ends the episode, so
     without a bonus at least this large, hovering in the hole (pushing > 2 N) would pay more than
     succeeding."""
+    lateral_shaping: float = 2.0
+    """Weight ``w`` (per mm) of a potential-based shaping term ``gamma * phi(s') - phi(s)`` with
+    ``phi = -w * (tip's lateral distance from the hole axis, mm)`` and ``phi = 0`` at termination (times
+    ``reward_scale``). Near the entry the paper's ``-d`` barely changes with lateral error (``d`` is
+    dominated by the 30 mm depth to the target), so centring the peg gets almost no signal; potential-based
+    shaping restores it without changing the optimal policy (Ng, Harada & Russell, ICML 1999). 0: off."""
     horizon: int = 200
     """Steps per episode at most (paper: 200)."""
     sensor_noise: str | None = "default"
@@ -92,6 +98,8 @@ class SACConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and lo < value <= hi) or (name == "gamma" and value >= 1):
                 raise ValueError(f"{name}={value!r} must lie in ({lo}, {hi}{')' if name == 'gamma' else ']'}")
+        if not (math.isfinite(self.lateral_shaping) and self.lateral_shaping >= 0):
+            raise ValueError(f"lateral_shaping={self.lateral_shaping!r} must be finite and >= 0")
         if self.success_bonus is not None and not (math.isfinite(self.success_bonus) and self.success_bonus >= 0):
             raise ValueError(f"success_bonus={self.success_bonus!r} must be None or finite and >= 0")
         if not self.net_arch or any(not isinstance(n, int) or n < 1 for n in self.net_arch):

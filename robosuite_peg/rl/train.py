@@ -43,19 +43,40 @@ EVAL_SEED_OFFSET = 1_000_003
 
 
 class TrainingReward(gymnasium.Wrapper):
-    """The reward SAC learns from: ``scale * paper reward`` plus ``bonus`` on the success step.
+    """The reward SAC learns from: ``scale * (paper reward + shaping)`` plus ``bonus`` on the success step.
 
+    ``shaping = gamma * phi(s') - phi(s)`` with ``phi = -lateral_weight * lateral_mm`` (``phi = 0`` once
+    terminated), the potential-based term of :attr:`SACConfig.lateral_shaping`; ``lateral_mm`` is read
+    from ``info`` (``lateral_error_mm``) or, for the task, from the tip and the hole axis.
     ``info["paper_reward"]`` keeps the paper's unscaled reward of the step (for logs and plots).
     """
 
-    def __init__(self, env: gymnasium.Env, scale: float, bonus: float):
+    def __init__(self, env: gymnasium.Env, scale: float, bonus: float, lateral_weight: float = 0.0, gamma: float = 0.98):
         super().__init__(env)
         self.scale, self.bonus = float(scale), float(bonus)
+        self.lateral_weight, self.gamma = float(lateral_weight), float(gamma)
+        self._phi = 0.0
+
+    def _lateral_mm(self, info: dict | None = None) -> float:
+        if info is not None and "lateral_error_mm" in info:
+            return float(info["lateral_error_mm"])
+        task = self.env.unwrapped.robosuite_env
+        return float(np.linalg.norm(task.peg_tip_pos[:2] - task.hole_entry_pos[:2]) * 1000.0)
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._phi = -self.lateral_weight * self._lateral_mm(info) if self.lateral_weight else 0.0
+        return obs, info
 
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
         info["paper_reward"] = float(reward)
-        shaped = self.scale * float(reward) + (self.bonus if info.get("is_success") else 0.0)
+        shaping = 0.0
+        if self.lateral_weight:
+            phi = 0.0 if terminated else -self.lateral_weight * self._lateral_mm(info)
+            shaping = self.gamma * phi - self._phi
+            self._phi = phi
+        shaped = self.scale * (float(reward) + shaping) + (self.bonus if info.get("is_success") else 0.0)
         return obs, shaped, terminated, truncated, info
 
 
@@ -73,7 +94,7 @@ def build_env(config: SACConfig, encoder: str | None, training: bool, device: st
     env_kwargs = {"peg_shape": config.shape, "horizon": config.horizon, "sensor_noise": config.sensor_noise, **env_kwargs}
     env = make_state_env(config.state, encoder, device=device or config.device, **env_kwargs)
     if training:
-        env = TrainingReward(env, config.reward_scale, config.resolved_success_bonus)
+        env = TrainingReward(env, config.reward_scale, config.resolved_success_bonus, config.lateral_shaping, config.gamma)
     return env
 
 
