@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test lint bench clean
+.PHONY: setup demo scripted-demo test lint bench clean
 
 $(STAMP): setup.py
 	@if [ "$$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then \
@@ -21,7 +21,11 @@ $(STAMP): setup.py
 
 setup: $(STAMP)
 
+# The main job: collect -> fusion -> SAC (+ baselines) -> evaluate -> outputs/quick/report.md (~1 h on 2 cores, resumable).
 demo: setup
+	$(BIN)/robosuite-peg pipeline --preset quick --out outputs/quick
+
+scripted-demo: setup
 	$(BIN)/python examples/scripted_demo.py --episodes 3 --out outputs/demo
 
 test: setup

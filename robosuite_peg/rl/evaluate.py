@@ -14,7 +14,8 @@ same starts, frictions and noise: comparisons between policies are paired.
 
 Per scenario (:func:`summarize`): outcome counts, success rate with a 95 % Wilson interval, adjustment
 steps of the successful episodes (min / median / max), final insertion depth, cumulative (paper)
-reward, peak and mean contact force.
+reward, peak contact force (largest single-substep force, ``info["peak_force_n"]``) and mean contact
+force (the mean over the episode of the 10 Hz F/T force reading, noise-free).
 """
 
 from __future__ import annotations
@@ -177,7 +178,9 @@ def run_scenario(spec: PolicySpec, scenario: str, episodes: int, seed: int, trac
                 obs, reward, terminated, truncated, info = env.step(agent.act(obs, task))
                 total += reward
                 peak = max(peak, info["peak_force_n"])
-                forces.append(info["contact_force_n"])
+                # The 10 Hz F/T reading (noise-free, mean over the step's substeps): contact chatters
+                # within a step, so the end-of-step sample ``contact_force_n`` is a poor average.
+                forces.append(float(np.linalg.norm(task.ft_true[:3])))
                 if trace is not None:
                     trace["ft"].append(task.ft_true.round(4).tolist())
                     trace["depth_mm"].append(round(info["insertion_depth_mm"], 3))
