@@ -69,7 +69,8 @@ def _train_sac(args: argparse.Namespace) -> int:
     config = SACConfig(
         state=args.state, shape=args.shape, total_steps=args.steps, seed=args.seed, device=args.device,
         n_envs=args.n_envs, learning_rate=args.lr, batch_size=args.batch_size, gamma=args.gamma,
-        learning_starts=args.learning_starts, reward_scale=args.reward_scale, eval_freq=args.eval_freq,
+        learning_starts=args.learning_starts, reward_scale=args.reward_scale, lateral_shaping=args.lateral_shaping,
+        success_bonus=args.success_bonus, eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes, checkpoint_freq=args.checkpoint_freq,
         save_replay_buffer=not args.no_replay_buffer, torch_threads=args.torch_threads,
     )
@@ -173,6 +174,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--gamma", type=float, default=0.98)
     p.add_argument("--learning-starts", type=int, default=1000, help="random steps before learning")
     p.add_argument("--reward-scale", type=float, default=0.01, help="multiplies the paper's reward for learning")
+    p.add_argument("--lateral-shaping", type=float, default=2.0,
+                   help="weight (per mm) of the potential-based lateral shaping (0: the paper's reward only)")
+    p.add_argument("--success-bonus", type=float, default=None,
+                   help="bonus on the success step (default: 2 * reward_scale * 80 / (1 - gamma))")
     p.add_argument("--eval-freq", type=int, default=5000, help="steps between periodic evaluations (0: none)")
     p.add_argument("--eval-episodes", type=_positive_int, default=5)
     p.add_argument("--checkpoint-freq", type=int, default=5000, help="steps between checkpoints (0: none)")

@@ -64,8 +64,8 @@ def test_sac_config_rejects_bad_values(kwargs, match):
 def test_sac_config_round_trip_and_default_bonus():
     c = SACConfig(state="pose_ft", net_arch=(64, 64))
     assert SACConfig.from_dict(json.loads(json.dumps(c.to_dict()))) == c
-    # The bonus beats hovering at the best per-step reward forever: scale * 80 / (1 - gamma).
-    assert c.resolved_success_bonus == pytest.approx(0.01 * 80 / 0.02)
+    # The bonus clearly beats hovering at the best per-step reward forever: 2 * scale * 80 / (1 - gamma).
+    assert c.resolved_success_bonus == pytest.approx(2 * 0.01 * 80 / 0.02)
     with pytest.raises(ValueError, match="unknown keys"):
         SACConfig.from_dict({"stat": "fusion"})
 
@@ -220,6 +220,21 @@ def test_sac_refuses_bad_runs(privileged_run, tmp_path):
     (tmp_path / "not.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError, match="not a loadable checkpoint"):
         train_sac(tmp_path / "f", SACConfig(state="fusion", **TINY), encoder=tmp_path / "not.pt")
+
+
+def test_corrupt_or_incomplete_policy_runs_are_refused(privileged_run, tmp_path):
+    src, _ = privileged_run
+    run = tmp_path / "run"
+    shutil.copytree(src, run)
+    (run / "policy.zip").write_bytes(b"garbage")
+    with pytest.raises(ValueError, match="not a loadable SB3 SAC model"):
+        evaluate(run, scenarios=("random",), episodes=1)
+    (run / "policy.zip").unlink()
+    with pytest.raises(ValueError, match="has no policy.zip"):
+        evaluate(run, scenarios=("random",), episodes=1)
+    (run / "config.json").write_text(json.dumps({"format": "something else"}))
+    with pytest.raises(ValueError, match="is not a robosuite_peg SAC run"):
+        evaluate(run, scenarios=("random",), episodes=1)
 
 
 def test_trained_policy_evaluates_with_the_protocol(privileged_run, tmp_path):

@@ -46,10 +46,10 @@ class SACConfig:
     reward_scale: float = 0.01
     """The paper's reward (-260 .. +80 per step) times this is what SAC learns from."""
     success_bonus: float | None = None
-    """Added (after scaling) on the step that succeeds. ``None``: ``reward_scale * 80 / (1 - gamma)``, the
-    discounted value of staying in the hole at the best reward forever. Success ends the episode, so
-    without a bonus at least this large, hovering in the hole (pushing > 2 N) would pay more than
-    succeeding."""
+    """Added (after scaling) on the step that succeeds. ``None``: ``2 * reward_scale * 80 / (1 - gamma)``,
+    twice the discounted value of staying in the hole at the best reward forever. Success ends the
+    episode, so without such a bonus, hovering in the hole (pushing > 2 N) pays more than succeeding;
+    with a bonus of only 1x that value a privileged-state policy learned to hover (ties are not enough)."""
     lateral_shaping: float = 2.0
     """Weight ``w`` (per mm) of a potential-based shaping term ``gamma * phi(s') - phi(s)`` with
     ``phi = -w * (tip's lateral distance from the hole axis, mm)`` and ``phi = 0`` at termination (times
@@ -115,7 +115,9 @@ class SACConfig:
 
     @property
     def resolved_success_bonus(self) -> float:
-        return self.reward_scale * BEST_STEP_REWARD / (1.0 - self.gamma) if self.success_bonus is None else self.success_bonus
+        if self.success_bonus is not None:
+            return self.success_bonus
+        return SUCCESS_BONUS_MARGIN * self.reward_scale * BEST_STEP_REWARD / (1.0 - self.gamma)
 
     def to_dict(self) -> dict:
         return {**asdict(self), "net_arch": list(self.net_arch)}
@@ -132,6 +134,8 @@ class SACConfig:
         return cls(**data)
 
 
+SUCCESS_BONUS_MARGIN = 2.0
+"""The default success bonus is this many times the discounted value of hovering at the best reward."""
 BEST_STEP_REWARD = 80.0
 """Upper bound of the paper's per-step reward for the default geometry and ``v = 1`` (tip at the hole's
 bottom: ``-(50 - 30) + 2 * 50``)."""

@@ -116,7 +116,10 @@ class SACAgent(Agent):
         self.config = record["config"]
         self.encoder = check_encoder(record, run)
         self.device = str(resolve_device(device))
-        self.model = SAC.load(run / "policy.zip", device=self.device)
+        try:
+            self.model = SAC.load(run / "policy.zip", device=self.device)
+        except Exception as exc:  # noqa: BLE001  (SB3/zipfile/torch raise many types for a bad file)
+            raise ValueError(f"{run / 'policy.zip'} is not a loadable SB3 SAC model ({type(exc).__name__}: {exc})") from exc
         self.state, self.shape = self.config.state, self.config.shape
         self.name = f"{self.state}_sac"
         self.run = run
@@ -159,6 +162,11 @@ def run_scenario(spec: PolicySpec, scenario: str, episodes: int, seed: int, trac
     shape = scenario_shape(scenario, agent.shape)
     env = agent.make_env(peg_shape=shape, horizon=EVAL_HORIZON, sensor_noise="default")
     task = env.unwrapped.robosuite_env
+    model = getattr(agent, "model", None)
+    if model is not None and model.observation_space.shape != env.observation_space.shape:
+        env.close()
+        raise ValueError(f"{agent.run / 'policy.zip'} expects observations of shape {model.observation_space.shape}, "
+                         f"but state {agent.state!r} gives {env.observation_space.shape}")
     t0 = time.perf_counter()
     fixed_start = None
     if scenario == "fixed":
