@@ -157,32 +157,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_train_fusion)
 
+    from robosuite_peg.rl.config import SACConfig
     from robosuite_peg.rl.evaluate import SCENARIOS
     from robosuite_peg.rl.states import STATES
+
+    sac = SACConfig()  # the CLI's defaults are the config's (one place to change them)
 
     p = sub.add_parser("train-sac", help="train a SAC insertion policy (fused state or a baseline state)")
     p.add_argument("--encoder", type=Path, default=None, help="fusion.pt of robosuite-peg train-fusion (state fusion)")
     p.add_argument("--out", type=Path, required=True, help="run directory: policy.zip, config.json, logs, plots")
     p.add_argument("--state", choices=STATES, default="fusion", help="policy input (fusion: the paper's 134-d state)")
-    p.add_argument("--steps", type=_positive_int, default=30_000, help="environment steps in total")
-    p.add_argument("--shape", choices=SHAPES, default="square", help="peg shape trained on (paper: square)")
+    p.add_argument("--steps", type=_positive_int, default=sac.total_steps, help="environment steps in total")
+    p.add_argument("--shape", choices=SHAPES, default=sac.shape, help="peg shape trained on (paper: square)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     p.add_argument("--n-envs", type=_positive_int, default=1, help="parallel envs (SubprocVecEnv when > 1)")
-    p.add_argument("--lr", type=float, default=3e-4, help="learning rate")
-    p.add_argument("--batch-size", type=_positive_int, default=256)
-    p.add_argument("--gamma", type=float, default=0.98)
-    p.add_argument("--learning-starts", type=int, default=1000, help="random steps before learning")
-    p.add_argument("--reward-scale", type=float, default=0.01, help="multiplies the paper's reward for learning")
-    p.add_argument("--lateral-shaping", type=float, default=2.0,
+    p.add_argument("--lr", type=float, default=sac.learning_rate, help="learning rate")
+    p.add_argument("--batch-size", type=_positive_int, default=sac.batch_size)
+    p.add_argument("--gamma", type=float, default=sac.gamma)
+    p.add_argument("--learning-starts", type=int, default=sac.learning_starts, help="random steps before learning")
+    p.add_argument("--reward-scale", type=float, default=sac.reward_scale, help="multiplies the paper's reward for learning")
+    p.add_argument("--lateral-shaping", type=float, default=sac.lateral_shaping,
                    help="weight (per mm) of the potential-based lateral shaping (0: the paper's reward only)")
     p.add_argument("--success-bonus", type=float, default=None,
                    help="bonus on the success step (default: 2 * reward_scale * 80 / (1 - gamma))")
-    p.add_argument("--eval-freq", type=int, default=5000, help="steps between periodic evaluations (0: none)")
-    p.add_argument("--eval-episodes", type=_positive_int, default=5)
-    p.add_argument("--checkpoint-freq", type=int, default=5000, help="steps between checkpoints (0: none)")
+    p.add_argument("--eval-freq", type=int, default=sac.eval_freq, help="steps between periodic evaluations (0: none)")
+    p.add_argument("--eval-episodes", type=_positive_int, default=sac.eval_episodes)
+    p.add_argument("--checkpoint-freq", type=int, default=sac.checkpoint_freq, help="steps between checkpoints (0: none)")
     p.add_argument("--no-replay-buffer", action="store_true", help="checkpoints without the replay buffer")
-    p.add_argument("--torch-threads", type=_positive_int, default=1)
+    p.add_argument("--torch-threads", type=_positive_int, default=sac.torch_threads)
     p.add_argument("--resume", action="store_true", help="continue RUN from its latest checkpoint")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=_train_sac)

@@ -341,8 +341,7 @@ def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str
                 model.load_replay_buffer(ckpt_dir / "replay_buffer.pkl")
             _truncate_episodes(run / "train_episodes.csv", done_steps)
         else:
-            for stale in ("train_episodes.csv",):
-                (run / stale).unlink(missing_ok=True)
+            (run / "train_episodes.csv").unlink(missing_ok=True)  # a fresh start: no rows of an unsaved attempt
             model = SAC(
                 "MlpPolicy", env, learning_rate=config.learning_rate, buffer_size=config.resolved_buffer_size,
                 learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau, gamma=config.gamma,
