@@ -36,8 +36,10 @@ start volume the reward is about -260 .. -140 per step; at the target it is +60;
 
 from __future__ import annotations
 
+import math
 import xml.etree.ElementTree as ET
 from collections import OrderedDict
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -49,6 +51,7 @@ from robosuite.utils.observables import Observable, sensor
 from robosuite_peg.models import shapes
 from robosuite_peg.models.arenas import PegInHoleArena
 from robosuite_peg.models.objects import HIDDEN_GROUP, build_tool
+from robosuite_peg.models.physics import configure_arm, configure_contacts
 from robosuite_peg.sensors import SensorNoise, WrenchEstimator
 
 TARGET_DEPTH_M = 0.030
@@ -79,9 +82,35 @@ CAMERA_GEOMGROUPS = (1, 0, 1, 0, 0, 0)
 (2), not the robot's ~160k-triangle visual meshes (1). See :meth:`PegInHoleMultiShape._render_camera`."""
 # Colour of the robot's collision meshes in camera images (they stand in for the visual meshes).
 ROBOT_PROXY_RGBA = (0.55, 0.62, 0.7, 1.0)
+FORCE_THRESHOLDS_N = np.array([10.0, 20.0, 50.0])
+"""Force levels whose time-above is reported per step in ``info["time_above_n"]``, N."""
+SUCCESS_FORCE_RULES = ("end", "mean")
+"""Which force the success test reads: the end-of-step sample (the paper's) or the step's mean."""
 DEPTH_MAX_RANGE_M = 3.0
 """Depth beyond this (no surface in range: the background) reads this value, like a depth sensor's
 maximum range (a Kinect v1 reaches ~4 m)."""
+
+
+@dataclass(frozen=True)
+class InsertionGeometry:
+    """Where the peg is relative to the hole, and the contact force (see
+    :meth:`PegInHoleMultiShape.insertion_geometry`).
+
+    Attributes:
+        depth_mm: tip below the hole entry, mm (negative above).
+        inside: whether the tip lies inside the hole's footprint (hole frame).
+        lateral_error_mm: tip's horizontal distance from the hole axis, mm.
+        distance_mm: tip to the target point 30 mm below the entry, mm (the reward's ``d``).
+        force_end_n: noise-free compensated force magnitude at the end of the step, N.
+        force_mean_n: magnitude of the step's mean compensated force (the noise-free ``ft`` reading), N.
+    """
+
+    depth_mm: float
+    inside: bool
+    lateral_error_mm: float
+    distance_mm: float
+    force_end_n: float
+    force_mean_n: float
 
 
 def _validate_range(name: str, value, lower: float, upper: float) -> tuple[float, float]:
@@ -144,6 +173,7 @@ class PegInHoleMultiShape(ManipulationEnv):
         reward_weight=1.0,
         reward_scale=None,
         action_scale_m=ACTION_SCALE_M,
+        success_force="end",
         use_camera_obs=True,
         has_renderer=False,
         has_offscreen_renderer=True,
@@ -214,6 +244,10 @@ class PegInHoleMultiShape(ManipulationEnv):
         self._episode = {}
         self._wrench = np.zeros(6)
         self._start_override = None
+        self._hole_yaw = 0.0
+        if success_force not in SUCCESS_FORCE_RULES:
+            raise ValueError(f"success_force={success_force!r}; valid rules are {list(SUCCESS_FORCE_RULES)}")
+        self.success_force = success_force
         super().__init__(
             robots=robots,
             env_configuration=env_configuration,
@@ -288,7 +322,9 @@ class PegInHoleMultiShape(ManipulationEnv):
         )
         self.arena = PegInHoleArena(self.peg_size, self.clearance, self.hole_depth, block_friction=NOMINAL_FRICTION)
         self.arena.set_origin([0, 0, 0])
+        configure_arm(robot.robot_model)
         self.model = ManipulationTask(mujoco_arena=self.arena, mujoco_robots=[r.robot_model for r in self.robots])
+        configure_contacts(self.model.root)
         # No MSAA in the offscreen buffer: ~2.5x faster camera at 128x128 (see benchmarks/env_speed.py).
         visual = self.model.root.find("visual")
         if visual is None:
@@ -541,7 +577,8 @@ class PegInHoleMultiShape(ManipulationEnv):
             ctrl.wrench_source = lambda: self._wrench
         self._wrench = self.wrench_estimator.wrench()
         self._episode = {"outcome": 0, "step": 0, "touched": False, "peak": 0.0, "sim_error": None,
-                         "wrench_sum": np.zeros(6), "n_sub": 0}
+                         "wrench_sum": np.zeros(6), "n_sub": 0, "force_sum": 0.0,
+                         "above": np.zeros(len(FORCE_THRESHOLDS_N), dtype=int)}
         self._warnings = self._warning_count()
 
     # ------------------------------------------------------------------ step
@@ -551,7 +588,12 @@ class PegInHoleMultiShape(ManipulationEnv):
         self._wrench = self.wrench_estimator.wrench()
         self._episode["wrench_sum"] = self._episode.get("wrench_sum", 0.0) + self._wrench
         self._episode["n_sub"] = self._episode.get("n_sub", 0) + 1
-        self._episode["peak"] = max(self._episode.get("peak", 0.0), float(np.linalg.norm(self._wrench[:3])))
+        magnitude = float(np.linalg.norm(self._wrench[:3]))
+        self._episode["peak"] = max(self._episode.get("peak", 0.0), magnitude)
+        self._episode["force_sum"] = self._episode.get("force_sum", 0.0) + magnitude
+        above = self._episode.get("above")
+        if above is not None:
+            above += magnitude > FORCE_THRESHOLDS_N
         if not self._episode.get("touched", True) and self._tool_in_contact():
             self._episode["touched"] = True
         super()._update_observables(force)
@@ -584,6 +626,8 @@ class PegInHoleMultiShape(ManipulationEnv):
         self._episode["touched"] = False
         self._episode["wrench_sum"] = np.zeros(6)
         self._episode["n_sub"] = 0
+        self._episode["force_sum"] = 0.0
+        self._episode["above"] = np.zeros(len(FORCE_THRESHOLDS_N), dtype=int)
         obs, reward, done, info = super().step(action)
         return obs, reward, done, info
 
@@ -592,18 +636,16 @@ class PegInHoleMultiShape(ManipulationEnv):
         ep = self._episode
         ep["step"] += 1
         error = self._check_sim_error()
-        tip = self.peg_tip_pos
-        depth_mm = (self.hole_entry_pos[2] - tip[2]) * 1000.0
-        force = float(np.linalg.norm(self._wrench[:3]))
-        inside = shapes.point_in_hole(self._peg_shape, self.peg_size, self.clearance, tip[:2] - self.hole_entry_pos[:2])
+        geo = self.insertion_geometry()
+        success = self._success_rules(geo)
         if error is not None:
             ep["sim_error"] = error
             now = 0
             done = self.done = True
             reward = 0.0
-        elif self._check_success():
+        elif success[self.success_force]:
             now = 3
-        elif depth_mm > INSERTED_DEPTH_MM and inside:
+        elif geo.depth_mm > INSERTED_DEPTH_MM and geo.inside:
             now = 2
         elif ep["touched"]:
             now = 1
@@ -613,11 +655,17 @@ class PegInHoleMultiShape(ManipulationEnv):
         info.update(
             outcome=OUTCOMES[ep["outcome"]],
             is_success=now == 3,
-            insertion_depth_mm=float(depth_mm),
-            distance_mm=float(np.linalg.norm(tip - self.hole_target_pos) * 1000.0),
-            lateral_error_mm=float(np.linalg.norm(tip[:2] - self.hole_entry_pos[:2]) * 1000.0),
-            contact_force_n=force,
+            insertion_depth_mm=geo.depth_mm,
+            distance_mm=geo.distance_mm,
+            lateral_error_mm=geo.lateral_error_mm,
+            contact_force_n=geo.force_end_n,
+            mean_force_n=geo.force_mean_n,
             peak_force_n=float(ep["peak"]),
+            impulse_ns=float(ep.get("force_sum", 0.0)) * self.model_timestep,
+            time_above_n={f"{t:g}": float(c) * self.model_timestep
+                          for t, c in zip(FORCE_THRESHOLDS_N, ep.get("above", np.zeros(3)), strict=True)},
+            success_end=success["end"],
+            success_mean=success["mean"],
             step=ep["step"],
             peg_shape=self._peg_shape,
         )
@@ -651,12 +699,38 @@ class PegInHoleMultiShape(ManipulationEnv):
             return 0.0
         return self.reward_at(self.peg_tip_pos)
 
+    def insertion_geometry(self, tip_pos: np.ndarray | None = None) -> InsertionGeometry:
+        """The one place the insertion geometry is computed (reward terms, ``info`` and success read it).
+
+        Args:
+            tip_pos: true tip position (world frame, m); default the current one.
+        """
+        tip = self.peg_tip_pos if tip_pos is None else np.asarray(tip_pos, dtype=float)
+        entry = self.hole_entry_pos
+        rel = tip - entry
+        # Into the hole frame (the hole may be yawed): the footprint test is in the block's own axes.
+        c, s = math.cos(self._hole_yaw), math.sin(self._hole_yaw)
+        local = np.array([c * rel[0] + s * rel[1], -s * rel[0] + c * rel[1]])
+        n = self._episode.get("n_sub", 0)
+        mean = self._episode["wrench_sum"][:3] / n if n else self._wrench[:3]
+        return InsertionGeometry(
+            depth_mm=float(-rel[2] * 1000.0),
+            inside=shapes.point_in_hole(self._peg_shape, self.peg_size, self.clearance, local),
+            lateral_error_mm=float(math.hypot(rel[0], rel[1]) * 1000.0),
+            distance_mm=float(np.linalg.norm(tip - self.hole_target_pos) * 1000.0),
+            force_end_n=float(np.linalg.norm(self._wrench[:3])),
+            force_mean_n=float(np.linalg.norm(mean)),
+        )
+
+    @staticmethod
+    def _success_rules(geo: InsertionGeometry) -> dict[str, bool]:
+        deep = geo.depth_mm > SUCCESS_DEPTH_MM and geo.inside
+        return {"end": bool(deep and geo.force_end_n < SUCCESS_FORCE_N),
+                "mean": bool(deep and geo.force_mean_n < SUCCESS_FORCE_N)}
+
     def _check_success(self) -> bool:
-        tip, entry = self.peg_tip_pos, self.hole_entry_pos
-        depth_mm = (entry[2] - tip[2]) * 1000.0
-        # Inside the hole's footprint too: a tip that got below the entry level beside the block is not inserted.
-        inside = shapes.point_in_hole(self._peg_shape, self.peg_size, self.clearance, tip[:2] - entry[:2])
-        return bool(depth_mm > SUCCESS_DEPTH_MM and inside and np.linalg.norm(self._wrench[:3]) < SUCCESS_FORCE_N)
+        """Depth > 30 mm inside the footprint and the force (``success_force`` rule) < 2 N."""
+        return self._success_rules(self.insertion_geometry())[self.success_force]
 
     @property
     def episode_info(self) -> OrderedDict:
