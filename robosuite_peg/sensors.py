@@ -175,6 +175,10 @@ class WrenchEstimator:
             return self._wrench_rigid()
         return self._wrench_bodies()
 
+    def refresh(self) -> None:
+        """Re-read the tool's mass properties (after its bodies' model poses or masses were edited)."""
+        self._setup_rigid()
+
     def _setup_rigid(self) -> None:
         """Lump the welded subtree into one rigid body (mass, COM and inertia in the root body's frame).
 

@@ -49,8 +49,9 @@ from robosuite.utils.control_utils import orientation_error
 from robosuite.utils.observables import Observable, sensor
 
 from robosuite_peg.models import shapes
-from robosuite_peg.models.arenas import PegInHoleArena
-from robosuite_peg.models.objects import HIDDEN_GROUP, build_tool
+from robosuite_peg.environments import placement
+from robosuite_peg.models.arenas import HOLE_XY, PegInHoleArena, block_body_name
+from robosuite_peg.models.objects import FT_HOUSING_LENGTH_M, HIDDEN_GROUP, build_tool
 from robosuite_peg.models.physics import configure_arm, configure_contacts
 from robosuite_peg.sensors import SensorNoise, WrenchEstimator
 
@@ -113,6 +114,53 @@ class InsertionGeometry:
     force_mean_n: float
 
 
+class _FromCondition:
+    """Sentinel default of the kwargs a ``condition`` sets (an explicit value, ``None`` included, wins)."""
+
+    def __repr__(self) -> str:
+        return "<from condition>"
+
+
+FROM_CONDITION = _FromCondition()
+ACTION_SPACES = ("xyz", "xyz_yaw")
+"""``"xyz"``: the paper's 3-D set-point increment; ``"xyz_yaw"``: plus a yaw increment (4-D)."""
+ACTION_SCALE_RAD = math.radians(3.0)
+"""Default yaw increment at full action in ``"xyz_yaw"``, rad."""
+REAL_WRIST_FT_NOISE = (0.5, 0.02)
+"""F/T noise std of a real wrist sensor in contact tasks (N, N m): ~10x the paper condition's."""
+CONDITIONS: dict[str, dict] = {
+    "paper": dict(hole_pose_range=None, clearance=shapes.CLEARANCE_M, chamfer_m=0.0, peg_offset_range=None,
+                  sensor_noise="default", action_space="xyz"),
+    "uncertain": dict(hole_pose_range={"xy": 0.02, "yaw": 0.0}, clearance=0.0005, chamfer_m=0.001,
+                      peg_offset_range={"xy": 0.001, "tilt": 0.0},
+                      sensor_noise={"ft": REAL_WRIST_FT_NOISE}, action_space="xyz"),
+    "tight": dict(hole_pose_range={"xy": 0.02, "yaw": math.radians(5.0)}, clearance=0.0002, chamfer_m=0.001,
+                  peg_offset_range={"xy": 0.001, "tilt": math.radians(0.2)},
+                  sensor_noise={"ft": REAL_WRIST_FT_NOISE}, action_space="xyz_yaw"),
+}
+"""Named task conditions (``condition=``): the values of the kwargs each sets. Explicit kwargs override them.
+
+* ``paper``: the paper's task: fixed hole, 2 mm square-edged fit, peg on the sensor axis, 3-D action.
+* ``uncertain``: the hole moves +-20 mm in x and y per episode (only the camera sees it), 0.5 mm
+  clearance with a 1 mm 45-degree entry chamfer, the peg sits up to +-1 mm off the sensor axis
+  (unreported), F/T noise of a real wrist sensor.
+* ``tight``: ``uncertain`` plus hole yaw +-5 deg with the 4-D action (non-circular pegs must turn),
+  0.2 mm clearance and an in-hand tilt of +-0.2 deg. (Not the +-1 deg first proposed: a peg tilted
+  by theta jams in a hole of clearance c once it is ``c / sin(theta)`` deep, 11 mm for 1 deg at
+  0.2 mm, so the 30 mm success depth is geometrically out of reach without wrist compliance; at
+  0.2 deg it is 57 mm.)
+"""
+
+
+def resolve_condition(condition: str, **explicit) -> dict:
+    """The task kwargs of ``condition`` with every explicitly given kwarg (not ``FROM_CONDITION``) on top."""
+    if condition not in CONDITIONS:
+        raise ValueError(f"condition={condition!r}; valid conditions are {list(CONDITIONS)}")
+    values = dict(CONDITIONS[condition])
+    values.update({k: v for k, v in explicit.items() if v is not FROM_CONDITION})
+    return values
+
+
 def _validate_range(name: str, value, lower: float, upper: float) -> tuple[float, float]:
     try:
         lo, hi = (float(v) for v in value)
@@ -163,12 +211,18 @@ class PegInHoleMultiShape(ManipulationEnv):
         base_types="default",
         initialization_noise=None,
         peg_shape="square",
+        condition="paper",
         peg_size=shapes.PEG_SIZE_M,
-        clearance=shapes.CLEARANCE_M,
+        clearance=FROM_CONDITION,
         peg_length=shapes.PEG_LENGTH_M,
         hole_depth=shapes.HOLE_DEPTH_M,
+        chamfer_m=FROM_CONDITION,
+        hole_pose_range=FROM_CONDITION,
+        peg_offset_range=FROM_CONDITION,
+        action_space=FROM_CONDITION,
+        action_scale_rad=ACTION_SCALE_RAD,
         initial_offset_range=None,
-        sensor_noise="default",
+        sensor_noise=FROM_CONDITION,
         friction_range=DEFAULT_FRICTION_RANGE,
         reward_weight=1.0,
         reward_scale=None,
@@ -196,6 +250,22 @@ class PegInHoleMultiShape(ManipulationEnv):
         seed=None,
     ):
         # ---- task settings (validated before anything is built) ----
+        settings = resolve_condition(condition, clearance=clearance, chamfer_m=chamfer_m, hole_pose_range=hole_pose_range,
+                                     peg_offset_range=peg_offset_range, sensor_noise=sensor_noise, action_space=action_space)
+        self.condition = condition
+        clearance, chamfer_m, sensor_noise = settings["clearance"], settings["chamfer_m"], settings["sensor_noise"]
+        if settings["action_space"] not in ACTION_SPACES:
+            raise ValueError(f"action_space={settings['action_space']!r}; valid action spaces are {list(ACTION_SPACES)}")
+        self.action_space_name = settings["action_space"]
+        if not np.isfinite(action_scale_rad) or not 0.0 < action_scale_rad <= math.radians(10.0):
+            raise ValueError(f"action_scale_rad={action_scale_rad!r} must lie in (0, {math.radians(10.0):.4f}] rad")
+        self._action_scale_rad = float(action_scale_rad)
+        self.hole_pose_range = placement.validate_hole_pose_range(settings["hole_pose_range"])
+        self.peg_offset_range = placement.validate_peg_offset_range(settings["peg_offset_range"])
+        try:
+            self.chamfer_m = float(chamfer_m)
+        except (TypeError, ValueError):
+            raise ValueError(f"chamfer_m={chamfer_m!r} must be a number in [0, {shapes.MAX_CHAMFER_M}] m") from None
         if isinstance(robots, (list, tuple)):
             if len(robots) != 1:
                 raise ValueError(f"robots={robots!r}: this task takes exactly one single-arm robot")
@@ -208,8 +278,10 @@ class PegInHoleMultiShape(ManipulationEnv):
             choices = [shapes.validate_shape(s) for s in peg_shape]
             if not choices:
                 raise ValueError(f"peg_shape={peg_shape!r}: the list of shapes is empty; valid shapes are {list(shapes.SHAPES)}")
-        for shape in set(choices) | set(shapes.SHAPES):
-            shapes.validate_dimensions(shape, peg_size, clearance, peg_length, hole_depth)
+        # The model holds the four paper shapes (the shape one-hot's order) and any other shape asked for.
+        self.model_shapes = tuple(shapes.SHAPES) + tuple(dict.fromkeys(c for c in choices if c not in shapes.SHAPES))
+        for shape in self.model_shapes:
+            shapes.validate_dimensions(shape, peg_size, clearance, peg_length, hole_depth, self.chamfer_m)
         offsets = dict(DEFAULT_OFFSET_RANGE if initial_offset_range is None else initial_offset_range)
         unknown = set(offsets) - {"xy", "z"}
         if unknown:
@@ -238,13 +310,26 @@ class PegInHoleMultiShape(ManipulationEnv):
         if controller_configs is None:
             from robosuite_peg.controllers import load_admittance_config
 
-            controller_configs = load_admittance_config(
-                robot=robots, output_max=self._action_scale_m, output_min=-self._action_scale_m
-            )
+            if self.action_space_name == "xyz":
+                controller_configs = load_admittance_config(
+                    robot=robots, output_max=self._action_scale_m, output_min=-self._action_scale_m
+                )
+            else:
+                scale = [self._action_scale_m] * 3 + [self._action_scale_rad]
+                controller_configs = load_admittance_config(
+                    robot=robots, control_mode="position_yaw", input_max=[1.0] * 4, input_min=[-1.0] * 4,
+                    output_max=scale, output_min=[-v for v in scale],
+                )
+        self.placement = placement.PlacementSampler(
+            nominal_hole_xy=HOLE_XY, hole_pose_range=self.hole_pose_range, start_xy=self.offset_range_xy,
+            start_z=self.offset_range_z, peg_offset_range=self.peg_offset_range,
+        )
+        self._hole_pose = np.array([HOLE_XY[0], HOLE_XY[1], 0.0])
+        self._hole_pose_override = None
+        self._in_hand = placement.InHandError()
         self._episode = {}
         self._wrench = np.zeros(6)
         self._start_override = None
-        self._hole_yaw = 0.0
         if success_force not in SUCCESS_FORCE_RULES:
             raise ValueError(f"success_force={success_force!r}; valid rules are {list(SUCCESS_FORCE_RULES)}")
         self.success_force = success_force
@@ -294,14 +379,30 @@ class PegInHoleMultiShape(ManipulationEnv):
         return np.array(self.sim.data.site_xpos[self._tip_site])
 
     @property
+    def action_scale_rad(self) -> float:
+        """Yaw increment at full action in the ``"xyz_yaw"`` action space, rad."""
+        return self._action_scale_rad
+
+    @property
+    def hole_pose(self) -> np.ndarray:
+        """This episode's hole pose: world ``(x, y, yaw)`` of the hole axis (m, m, rad). Privileged:
+        no observation but the camera's shows it."""
+        return self._hole_pose.copy()
+
+    @property
+    def in_hand_error(self) -> placement.InHandError:
+        """This episode's in-hand error of the peg (unreported by ``peg_pose``; privileged)."""
+        return self._in_hand
+
+    @property
     def hole_entry_pos(self) -> np.ndarray:
-        """Centre of the hole entry (block top), world frame, m."""
-        return self.arena.entry_pos.copy()
+        """Centre of the hole entry (block top), world frame, m (follows the episode's hole pose)."""
+        return np.array([self._hole_pose[0], self._hole_pose[1], self.arena.entry_pos[2]])
 
     @property
     def hole_target_pos(self) -> np.ndarray:
         """Target point inside the hole, 30 mm below the entry, world frame, m."""
-        return self.arena.entry_pos - np.array([0.0, 0.0, TARGET_DEPTH_M])
+        return self.hole_entry_pos - np.array([0.0, 0.0, TARGET_DEPTH_M])
 
     @property
     def controller(self):
@@ -319,8 +420,10 @@ class PegInHoleMultiShape(ManipulationEnv):
             self.peg_size,
             self.peg_length,
             friction=NOMINAL_FRICTION,
+            shape_names=self.model_shapes,
         )
-        self.arena = PegInHoleArena(self.peg_size, self.clearance, self.hole_depth, block_friction=NOMINAL_FRICTION)
+        self.arena = PegInHoleArena(self.peg_size, self.clearance, self.hole_depth, block_friction=NOMINAL_FRICTION,
+                                    chamfer=self.chamfer_m, shape_names=self.model_shapes)
         self.arena.set_origin([0, 0, 0])
         configure_arm(robot.robot_model)
         self.model = ManipulationTask(mujoco_arena=self.arena, mujoco_robots=[r.robot_model for r in self.robots])
@@ -347,11 +450,15 @@ class PegInHoleMultiShape(ManipulationEnv):
         super()._setup_references()
         m = self.sim.model
         self._tip_site = m.site_name2id(self.tool_names["tip_site"])
-        self._peg_geoms = {s: m.geom_name2id(self.tool_names[s]) for s in shapes.SHAPES}
+        self._nominal_tip_site = m.site_name2id(self.tool_names["nominal_tip_site"])
+        self._peg_body = m.body_name2id(self.tool_names["peg_body"])
+        # The peg's designed seat (model poses are edited per episode by the in-hand error, and this runs at every reset).
+        self._peg_body_pos0 = np.array([0.0, 0.0, FT_HOUSING_LENGTH_M])
+        self._peg_geoms = {s: m.geom_name2id(self.tool_names[s]) for s in self.model_shapes}
         self._housing_geom = m.geom_name2id(self.tool_names["housing_geom"])
-        self._block_bodies = {s: m.body_name2id(f"hole_block_{s}") for s in shapes.SHAPES}
+        self._block_bodies = {s: m.body_name2id(block_body_name(s)) for s in self.model_shapes}
         self._block_geoms = {
-            s: [g for g in range(m.ngeom) if m.geom_bodyid[g] == self._block_bodies[s]] for s in shapes.SHAPES
+            s: [g for g in range(m.ngeom) if m.geom_bodyid[g] == self._block_bodies[s]] for s in self.model_shapes
         }
         self._table_geom = m.geom_name2id("table_collision")
         self._base_body = m.body_name2id(self.robots[0].robot_model.root_body)
@@ -445,11 +552,15 @@ class PegInHoleMultiShape(ManipulationEnv):
 
     def peg_pose(self) -> np.ndarray:
         """(6,) float32: tip position in the robot base frame (m) and roll/pitch/yaw (rad) of the peg
-        relative to the nominal insertion orientation (aligned peg = 0, no +-pi wrap)."""
+        relative to the nominal insertion orientation (aligned peg = 0, no +-pi wrap).
+
+        It reads the *nominal* tool tip (where the tip is if the peg sits as designed in the gripper):
+        in-hand error (``peg_offset_range``) moves the true tip (:attr:`peg_tip_pos`), not this.
+        """
         d = self.sim.data
         base_rot = d.body_xmat[self._base_body].reshape(3, 3)
-        pos = base_rot.T @ (d.site_xpos[self._tip_site] - d.body_xpos[self._base_body])
-        rot = d.site_xmat[self._tip_site].reshape(3, 3)
+        pos = base_rot.T @ (d.site_xpos[self._nominal_tip_site] - d.body_xpos[self._base_body])
+        rot = d.site_xmat[self._nominal_tip_site].reshape(3, 3)
         rpy = rpy_from_matrix(NOMINAL_ROTATION.T @ rot)
         return np.concatenate([pos, rpy]).astype(np.float32)
 
@@ -457,7 +568,7 @@ class PegInHoleMultiShape(ManipulationEnv):
     def _apply_shape(self, shape: str) -> None:
         """Activate one peg and its hole; park and hide the others (no model rebuild)."""
         m = self.sim.model
-        for s in shapes.SHAPES:
+        for s in self.model_shapes:
             active = s == shape
             m.body_pos[self._block_bodies[s]] = self.arena.block_pos(s, active)
             g = self._peg_geoms[s]
@@ -467,6 +578,7 @@ class PegInHoleMultiShape(ManipulationEnv):
             # the camera's render time: hide them too.
             m.geom_group[self._block_geoms[s]] = 2 if active else HIDDEN_GROUP
         self._peg_shape = shape
+        self._apply_hole_pose(self._hole_pose)
         # Per-geom masks of the active peg (+ housing) and block (+ table): the per-substep contact
         # test is two array lookups.
         self._tool_geom_mask = np.zeros(m.ngeom, dtype=bool)
@@ -482,29 +594,79 @@ class PegInHoleMultiShape(ManipulationEnv):
         self._episode_friction = mu
 
     def sample_start(self) -> np.ndarray:
-        """A start position of the tip (world frame, m) drawn from ``initial_offset_range``."""
-        lo, hi = self.offset_range_xy
-        dxy = self.rng.uniform(lo, hi, size=2) * self.rng.choice([-1.0, 1.0], size=2)
-        dz = self.rng.uniform(*self.offset_range_z)
-        return self.hole_entry_pos + np.array([dxy[0], dxy[1], dz])
+        """A start position of the tip (world frame, m) drawn from ``initial_offset_range`` around this
+        episode's hole (:meth:`placement.PlacementSampler.start`, kind ``"workspace"``)."""
+        return self.placement.start(self.rng, self.hole_entry_pos, "workspace")
 
-    def set_next_start(self, start_pos) -> None:
-        """Make the next reset start the tip at ``start_pos`` (world frame, m) instead of a random draw.
+    def set_next_start(self, start_pos=None, offset=None) -> None:
+        """Make the next reset start the tip at ``start_pos`` (world frame, m), or at ``offset`` from that
+        episode's hole entry (m), instead of a random draw. ``None`` for both clears it.
 
-        Used by the evaluation's *fixed start* scenario (paper Section 3.2). ``None`` clears it. The
-        start must be finite and above the hole entry by ``(0, 0.25]`` m, within 0.11 m laterally.
+        Used by the evaluation's *fixed start* scenario (paper Section 3.2): with a moving hole an
+        ``offset`` keeps the start fixed relative to the hole. The start must be finite and above the
+        hole entry by ``(0, 0.25]`` m, within ``SETPOINT_LATERAL_LIMIT_M`` (0.11 m) laterally (checked
+        against the nominal hole here, and against the episode's hole at reset).
         """
-        if start_pos is None:
+        if start_pos is not None and offset is not None:
+            raise ValueError("set_next_start takes start_pos or offset, not both")
+        if start_pos is None and offset is None:
             self._start_override = None
             return
-        start = np.asarray(start_pos, dtype=float)
+        value = start_pos if offset is None else offset
+        start = np.asarray(value, dtype=float)
+        name = "start_pos" if offset is None else "start_offset"
         if start.shape != (3,) or not np.all(np.isfinite(start)):
-            raise ValueError(f"start_pos={np.asarray(start_pos).tolist()} must be 3 finite numbers (world frame, m)")
-        rel = start - self.hole_entry_pos
-        if np.any(np.abs(rel[:2]) > 0.11) or not 0.0 < rel[2] <= 0.25:
-            raise ValueError(f"start_pos={start.tolist()} is {rel.round(4).tolist()} m from the hole entry; valid: "
-                             "|dx|, |dy| <= 0.11 m and 0 < dz <= 0.25 m")
-        self._start_override = start
+            raise ValueError(f"{name}={np.asarray(value).tolist()} must be 3 finite numbers (m)")
+        rel = start - self.arena.entry_pos if offset is None else start
+        self._check_start_offset(name, start, rel)
+        self._start_override = ("world" if offset is None else "offset", start)
+
+    @staticmethod
+    def _check_start_offset(name: str, start: np.ndarray, rel: np.ndarray) -> None:
+        if np.any(np.abs(rel[:2]) > SETPOINT_LATERAL_LIMIT_M) or not 0.0 < rel[2] <= 0.25:
+            raise ValueError(f"{name}={start.tolist()} is {rel.round(4).tolist()} m from the hole entry; valid: "
+                             f"|dx|, |dy| <= {SETPOINT_LATERAL_LIMIT_M} m and 0 < dz <= 0.25 m")
+
+    def set_next_hole_pose(self, pose) -> None:
+        """Make the next reset put the hole at ``pose`` = world ``(x, y, yaw)`` (m, m, rad) instead of a draw
+        from ``hole_pose_range`` (for held-out offsets in evaluation). ``None`` clears it.
+
+        Valid: within ``placement.MAX_HOLE_XY_M`` of the nominal hole axis per axis and
+        ``|yaw| <= placement.MAX_HOLE_YAW_RAD``, whatever ``hole_pose_range`` is.
+        """
+        if pose is None:
+            self._hole_pose_override = None
+            return
+        p = np.asarray(pose, dtype=float)
+        if p.shape != (3,) or not np.all(np.isfinite(p)):
+            raise ValueError(f"hole_pose={np.asarray(pose).tolist()} must be 3 finite numbers (x m, y m, yaw rad)")
+        off = p[:2] - np.asarray(HOLE_XY)
+        if np.any(np.abs(off) > placement.MAX_HOLE_XY_M + 1e-12) or abs(p[2]) > placement.MAX_HOLE_YAW_RAD + 1e-12:
+            raise ValueError(f"hole_pose={p.tolist()} is {off.round(4).tolist()} m, {p[2]:.4f} rad from the nominal hole; "
+                             f"valid: |dx|, |dy| <= {placement.MAX_HOLE_XY_M} m and |yaw| <= {placement.MAX_HOLE_YAW_RAD:.4f} rad")
+        self._hole_pose_override = p
+
+    def _apply_hole_pose(self, pose: np.ndarray) -> None:
+        """Move the active block to ``pose`` (world x, y, yaw): a write to the static body's model pose."""
+        self._hole_pose = np.asarray(pose, dtype=float).copy()
+        m = self.sim.model
+        body = self._block_bodies[self._peg_shape]
+        m.body_pos[body] = self.hole_entry_pos
+        half = 0.5 * self._hole_pose[2]
+        m.body_quat[body] = [math.cos(half), 0.0, 0.0, math.sin(half)]
+
+    def _apply_in_hand(self, error: placement.InHandError) -> None:
+        """Offset and tilt the peg in the sensor frame (model pose of the peg body), unreported by ``peg_pose``."""
+        self._in_hand = error
+        m = self.sim.model
+        m.body_pos[self._peg_body] = self._peg_body_pos0 + np.array([error.xy[0], error.xy[1], 0.0])
+        # Tilt about the sensor's x then y axis, pivoting at the peg's base.
+        hx, hy = 0.5 * error.tilt[0], 0.5 * error.tilt[1]
+        qx = np.array([math.cos(hx), math.sin(hx), 0.0, 0.0])
+        qy = np.array([math.cos(hy), 0.0, math.sin(hy), 0.0])
+        quat = np.zeros(4)
+        mujoco.mju_mulQuat(quat, qy, qx)
+        m.body_quat[self._peg_body] = quat
 
     @property
     def ft_true(self) -> np.ndarray:
@@ -514,7 +676,7 @@ class PegInHoleMultiShape(ManipulationEnv):
         return (self._episode["wrench_sum"] / n if n else self._wrench).copy()
 
     def place_tip(self, target: np.ndarray, max_iter: int = 200, tol: float = 1e-6) -> float:
-        """Put the peg tip at ``target`` (world, m) with the nominal orientation by inverse kinematics.
+        """Put the (true) peg tip at ``target`` (world, m), the tool in the nominal orientation, by inverse kinematics.
 
         Sets the arm's joints (velocities zero), applies holding torques so the arm starts static,
         resets the controller to hold this pose, and returns the remaining position error (m).
@@ -528,8 +690,10 @@ class PegInHoleMultiShape(ManipulationEnv):
         for _ in range(max_iter):
             mujoco.mj_kinematics(m, scratch)
             mujoco.mj_comPos(m, scratch)
+            # The true tip goes to the target; the *tool* (nominal frame) gets the nominal orientation,
+            # so an in-hand tilt stays a tilt of the peg.
             pos_err = target - scratch.site_xpos[self._tip_site]
-            rot_err = orientation_error(NOMINAL_ROTATION, scratch.site_xmat[self._tip_site].reshape(3, 3))
+            rot_err = orientation_error(NOMINAL_ROTATION, scratch.site_xmat[self._nominal_tip_site].reshape(3, 3))
             e = np.concatenate([pos_err, rot_err])
             err = float(np.linalg.norm(pos_err))
             if err < tol and np.linalg.norm(rot_err) < 1e-5:
@@ -560,15 +724,27 @@ class PegInHoleMultiShape(ManipulationEnv):
         shape = self.shape_choices[int(self.rng.integers(len(self.shape_choices)))]
         self._apply_shape(shape)
         self._apply_friction()
+        # The placement seam, in its fixed draw order: hole pose, in-hand error, start.
+        drawn = self.placement.hole_pose(self.rng)
+        if self._hole_pose_override is not None:
+            drawn, self._hole_pose_override = self._hole_pose_override, None
+        self._apply_hole_pose(drawn)
+        if self.peg_offset_range is not None:
+            self._apply_in_hand(self.placement.in_hand(self.rng))
+            # The tool's mass distribution moved: re-lump the F/T estimator's rigid body.
+            self.wrench_estimator.refresh()
         if self._start_override is not None:
-            self.start_pos, self._start_override = self._start_override.copy(), None
+            (kind, value), self._start_override = self._start_override, None
+            self.start_pos = value.copy() if kind == "world" else self.hole_entry_pos + value
+            self._check_start_offset("start", self.start_pos, self.start_pos - self.hole_entry_pos)
         else:
             self.start_pos = self.sample_start()
         self.place_tip(self.start_pos)
         ctrl = self.controller
         if hasattr(ctrl, "set_position_limits"):
             # Keep the set-point over the block (so the tip can only get below the entry through the
-            # hole: the paper's reward counts any tip below the entry as inserted) and above the hole's bottom.
+            # hole: the paper's reward counts any tip below the entry as inserted) and above the hole's
+            # bottom; the box follows the hole.
             entry = self.hole_entry_pos
             margin = np.array([SETPOINT_LATERAL_LIMIT_M, SETPOINT_LATERAL_LIMIT_M, 0.0])
             ctrl.set_position_limits(
@@ -709,7 +885,7 @@ class PegInHoleMultiShape(ManipulationEnv):
         entry = self.hole_entry_pos
         rel = tip - entry
         # Into the hole frame (the hole may be yawed): the footprint test is in the block's own axes.
-        c, s = math.cos(self._hole_yaw), math.sin(self._hole_yaw)
+        c, s = math.cos(self._hole_pose[2]), math.sin(self._hole_pose[2])
         local = np.array([c * rel[0] + s * rel[1], -s * rel[0] + c * rel[1]])
         n = self._episode.get("n_sub", 0)
         mean = self._episode["wrench_sum"][:3] / n if n else self._wrench[:3]
@@ -735,4 +911,5 @@ class PegInHoleMultiShape(ManipulationEnv):
     @property
     def episode_info(self) -> OrderedDict:
         """Randomised quantities of the current episode."""
-        return OrderedDict(peg_shape=self._peg_shape, start_pos=self.start_pos.copy(), friction=self._episode_friction)
+        return OrderedDict(peg_shape=self._peg_shape, start_pos=self.start_pos.copy(), friction=self._episode_friction,
+                           hole_pose=self.hole_pose, peg_offset_xy=self._in_hand.xy, peg_tilt=self._in_hand.tilt)

@@ -53,28 +53,32 @@ class PegInHoleArena(Arena):
         block_friction: sliding friction of the block's walls and top.
     """
 
-    def __init__(self, peg_size: float, clearance: float, hole_depth: float, block_friction: float = 0.6):
+    def __init__(self, peg_size: float, clearance: float, hole_depth: float, block_friction: float = 0.6,
+                 chamfer: float = 0.0, shape_names: tuple[str, ...] = shapes.SHAPES):
         super().__init__(str(ASSET_DIR / "peg_arena.xml"))
         self.hole_depth = hole_depth
+        self.shape_names = tuple(shape_names)
         self.entry_pos = np.array([HOLE_XY[0], HOLE_XY[1], TABLE_TOP_Z + hole_depth])
+        """Nominal hole entry centre (world, m); an episode's hole pose moves the active block from here."""
         self.block_bodies = {}
-        for shape in shapes.SHAPES:
+        for shape in self.shape_names:
+            tag = shape.replace(":", "")
             body = ET.SubElement(
                 self.worldbody,
                 "body",
-                name=f"hole_block_{shape}",
+                name=block_body_name(shape),
                 pos=array_to_string(self._parked_pos(shape)),
             )
-            boxes = shapes.hole_wall_boxes(shape, peg_size, clearance, hole_depth, BLOCK_HALF_WIDTH_M)
+            boxes = shapes.hole_wall_boxes(shape, peg_size, clearance, hole_depth, BLOCK_HALF_WIDTH_M, chamfer=chamfer)
             for i, box in enumerate(boxes):
                 ET.SubElement(
                     body,
                     "geom",
-                    name=f"hole_{shape}_wall{i}",
+                    name=f"hole_{tag}_wall{i}",
                     type="box",
                     pos=array_to_string(box.center),
                     size=array_to_string(box.half_size),
-                    quat=array_to_string([math.cos(box.yaw / 2), 0, 0, math.sin(box.yaw / 2)]),
+                    quat=array_to_string(box.quat),
                     material="block_mat",
                     group="2",
                     friction=f"{block_friction} 0.005 0.0001",
@@ -93,9 +97,14 @@ class PegInHoleArena(Arena):
         )
 
     def _parked_pos(self, shape: str) -> np.ndarray:
-        index = shapes.SHAPES.index(shape)
-        return np.array([2.0 + 0.5 * index, 2.0, HIDDEN_Z])
+        index = self.shape_names.index(shape)
+        return np.array([2.0 + 0.5 * (index % 8), 2.0 + 0.5 * (index // 8), HIDDEN_Z])
 
     def block_pos(self, shape: str, active: bool) -> np.ndarray:
-        """World position of the block body of ``shape`` (its frame origin is the hole entry centre)."""
+        """World position of the block body of ``shape`` at the nominal hole pose, or parked."""
         return self.entry_pos.copy() if active else self._parked_pos(shape)
+
+
+def block_body_name(shape: str) -> str:
+    """Name of the hole block body of ``shape``."""
+    return "hole_block_" + shape.replace(":", "")

@@ -42,6 +42,7 @@ def build_tool(
     peg_size: float,
     peg_length: float,
     friction: float = 0.6,
+    shape_names: tuple[str, ...] = shapes.SHAPES,
 ) -> dict[str, str]:
     """Add the F/T housing and the four pegs to the null gripper of ``robot_model`` (in place).
 
@@ -50,9 +51,13 @@ def build_tool(
         gripper_prefix: the gripper's naming prefix, e.g. ``"gripper0_right_"``.
         peg_size, peg_length: peg geometry, m.
         friction: sliding friction of the pegs.
+        shape_names: the pegs to build (canonical names, :func:`shapes.validate_shape`).
 
     Returns:
-        Names of the elements created: ``{"peg_body", "tip_site", "housing_geom", <shape>: geom name}``.
+        Names of the elements created: ``{"peg_body", "tip_site", "nominal_tip_site", "housing_geom",
+        <shape>: geom name}``. ``tip_site`` is on the peg (the true tip, which in-hand error moves);
+        ``nominal_tip_site`` is on the sensor body where the tip is when the peg sits as designed
+        (what the robot believes: ``peg_pose`` reads it).
     """
     root = robot_model.worldbody
     sensor_body = root.find(f".//body[@name='{gripper_prefix}null_gripper']")
@@ -65,7 +70,8 @@ def build_tool(
         "diaginertia",
         array_to_string(_cylinder_inertia(FT_HOUSING_MASS_KG, FT_HOUSING_RADIUS_M, FT_HOUSING_LENGTH_M)),
     )
-    names = {"housing_geom": "peg_ft_housing", "peg_body": "peg", "tip_site": "peg_tip"}
+    names = {"housing_geom": "peg_ft_housing", "peg_body": "peg", "tip_site": "peg_tip",
+             "nominal_tip_site": "peg_tip_nominal"}
     ET.SubElement(
         sensor_body,
         "geom",
@@ -85,8 +91,8 @@ def build_tool(
         diaginertia=array_to_string(_cylinder_inertia(PEG_MASS_KG, peg_size / 2, peg_length)),
     )
     common = {"rgba": array_to_string(PEG_RGBA), "group": "2", "friction": f"{friction} 0.005 0.0001", "condim": "3"}
-    for shape in shapes.SHAPES:
-        name = f"peg_{shape}"
+    for shape in shape_names:
+        name = "peg_" + shape.replace(":", "")
         names[shape] = name
         if shape == "circle":
             ET.SubElement(
@@ -102,12 +108,14 @@ def build_tool(
                 pos=array_to_string([0, 0, peg_length / 2]), **common,
             )
         else:
-            mesh_name = f"peg_{shape}_mesh"
+            mesh_name = f"{name}_mesh"
             verts = shapes.peg_mesh_vertices(shape, peg_size, peg_length)
             ET.SubElement(robot_model.asset, "mesh", name=mesh_name, vertex=" ".join(f"{v:.6f}" for v in verts.ravel()))
             ET.SubElement(peg, "geom", name=name, type="mesh", mesh=mesh_name, **common)
     ET.SubElement(peg, "site", name=names["tip_site"], pos=array_to_string([0, 0, peg_length]), size="0.002",
                   rgba="1 0 0 0", group="5")
+    ET.SubElement(sensor_body, "site", name=names["nominal_tip_site"],
+                  pos=array_to_string([0, 0, FT_HOUSING_LENGTH_M + peg_length]), size="0.002", rgba="0 1 0 0", group="5")
     # Put robosuite's control point (grip_site, in the 'eef' child body) on the peg tip, so the
     # controller and robot0_eef_pos refer to the tip. The eef body only rotates about z.
     eef = sensor_body.find(f"./body[@name='{gripper_prefix}eef']")

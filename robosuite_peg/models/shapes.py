@@ -31,8 +31,14 @@ import numpy as np
 SHAPES: tuple[str, ...] = ("circle", "triangle", "square", "hexagon")
 """The peg cross-sections the task supports, in a fixed order (the order of the shape one-hot)."""
 
-SIDES: dict[str, int] = {"triangle": 3, "square": 4, "hexagon": 6}
-"""Number of sides of each polygonal cross-section."""
+SIDES: dict[str, int] = {"triangle": 3, "square": 4, "pentagon": 5, "hexagon": 6, "octagon": 8}
+"""Number of sides of each named polygonal cross-section."""
+
+NGON_SIDES = (3, 12)
+"""Range of side counts accepted as ``"ngon:N"`` (any regular polygon for shape-transfer tests)."""
+
+MAX_CHAMFER_M = 0.005
+"""Largest supported entry chamfer, m."""
 
 CIRCLE_SEGMENTS = 32
 """Number of wall boxes that approximate the circular hole (its inscribed circle is exact)."""
@@ -51,28 +57,58 @@ HOLE_DEPTH_M = 0.050
 
 
 def validate_shape(shape: str) -> str:
-    """Return ``shape`` if it is a known cross-section, else raise ``ValueError`` naming the options."""
-    if shape not in SHAPES:
-        raise ValueError(f"unknown peg shape {shape!r}; valid shapes are {list(SHAPES)}")
-    return shape
+    """The canonical name of ``shape``, or ``ValueError`` naming the valid shapes.
+
+    Accepted: the four paper shapes (:data:`SHAPES`), ``"pentagon"``, ``"octagon"`` and ``"ngon:N"``
+    for any regular N-gon with N in :data:`NGON_SIDES`. ``"ngon:N"`` with a named N gets its name
+    (``"ngon:4"`` is ``"square"``), so one shape has one name everywhere.
+    """
+    if isinstance(shape, str) and shape in SHAPES or shape in SIDES:
+        return shape
+    valid = f"{list(SHAPES)}, 'pentagon', 'octagon' or 'ngon:N' with {NGON_SIDES[0]} <= N <= {NGON_SIDES[1]}"
+    if isinstance(shape, str) and shape.startswith("ngon:"):
+        try:
+            n = int(shape[5:])
+        except ValueError:
+            raise ValueError(f"unknown peg shape {shape!r}; valid shapes are {valid}") from None
+        if not NGON_SIDES[0] <= n <= NGON_SIDES[1]:
+            raise ValueError(f"peg shape {shape!r} has {n} sides; valid shapes are {valid}")
+        named = {v: k for k, v in SIDES.items()}
+        return named.get(n, f"ngon:{n}")
+    raise ValueError(f"unknown peg shape {shape!r}; valid shapes are {valid}")
+
+
+def n_sides(shape: str) -> int | None:
+    """Number of sides of a polygonal shape (``None`` for the circle)."""
+    shape = validate_shape(shape)
+    if shape == "circle":
+        return None
+    return SIDES[shape] if shape in SIDES else int(shape[5:])
+
+
+def symmetry_angle(shape: str) -> float:
+    """Smallest rotation about the axis that maps the shape onto itself, rad (circle: 0, any yaw fits)."""
+    n = n_sides(shape)
+    return 0.0 if n is None else 2.0 * math.pi / n
 
 
 def peg_apothem(shape: str, peg_size: float) -> float:
     """Distance from the peg axis to the middle of a side (circle: its radius), m."""
-    validate_shape(shape)
+    n = n_sides(shape)
     radius = peg_size / 2.0
-    if shape == "circle":
+    if n is None:
         return radius
-    return radius * math.cos(math.pi / SIDES[shape])
+    return radius * math.cos(math.pi / n)
 
 
 def peg_width(shape: str, peg_size: float) -> float:
     """Smallest width of the peg cross-section (the narrowest slot it fits through), m.
 
-    Circle: its diameter; square and hexagon: across-flats; triangle: its height (apothem + circumradius).
+    Circle: its diameter; even polygons: across-flats; odd polygons (triangle, pentagon ...): apothem +
+    circumradius (a side to the opposite vertex).
     """
-    validate_shape(shape)
-    if shape == "triangle":
+    n = n_sides(shape)
+    if n is not None and n % 2 == 1:
         return peg_apothem(shape, peg_size) + peg_size / 2.0
     return 2.0 * peg_apothem(shape, peg_size)
 
@@ -83,9 +119,12 @@ def validate_dimensions(
     clearance: float,
     peg_length: float,
     hole_depth: float,
+    chamfer: float = 0.0,
 ) -> None:
     """Raise ``ValueError`` naming the bad value and its valid range if the peg/hole cannot be built."""
     validate_shape(shape)
+    if not np.isfinite(chamfer) or not 0.0 <= chamfer <= MAX_CHAMFER_M:
+        raise ValueError(f"chamfer_m={chamfer!r} must lie in [0, {MAX_CHAMFER_M}] m")
     for name, value in (("peg_size", peg_size), ("peg_length", peg_length), ("hole_depth", hole_depth)):
         if not np.isfinite(value) or value <= 0:
             raise ValueError(f"{name}={value!r} must be a finite positive length in metres (> 0)")
@@ -105,8 +144,8 @@ def validate_dimensions(
 
 def polygon_sides(shape: str) -> int:
     """Number of sides of the polygon used for the hole of ``shape`` (circle: ``CIRCLE_SEGMENTS``)."""
-    validate_shape(shape)
-    return CIRCLE_SEGMENTS if shape == "circle" else SIDES[shape]
+    n = n_sides(shape)
+    return CIRCLE_SEGMENTS if n is None else n
 
 
 def side_normal_angles(n_sides: int) -> np.ndarray:
@@ -123,11 +162,11 @@ def polygon_vertices(n_sides: int, apothem: float) -> np.ndarray:
 
 def peg_cross_section(shape: str, peg_size: float) -> np.ndarray:
     """(n, 2) vertices of a polygonal peg's cross-section (circle: a 64-gon for plotting only), m."""
-    validate_shape(shape)
-    if shape == "circle":
+    n = n_sides(shape)
+    if n is None:
         angles = np.linspace(0.0, 2 * math.pi, 64, endpoint=False)
         return np.stack([np.cos(angles), np.sin(angles)], axis=1) * peg_size / 2.0
-    return polygon_vertices(SIDES[shape], peg_apothem(shape, peg_size))
+    return polygon_vertices(n, peg_apothem(shape, peg_size))
 
 
 def hole_apothem(shape: str, peg_size: float, clearance: float) -> float:
@@ -151,11 +190,21 @@ class WallBox:
         center: (x, y, z) centre, m.
         half_size: (hx, hy, hz) half extents along the box's own axes, m.
         yaw: rotation of the box about z, rad (its local +x is the outward normal for side walls).
+        pitch: then a rotation about the box's own y axis, rad (chamfer boxes: -45 deg, so their
+            inner face leans outward towards the entry).
     """
 
     center: tuple[float, float, float]
     half_size: tuple[float, float, float]
     yaw: float
+    pitch: float = 0.0
+
+    @property
+    def quat(self) -> tuple[float, float, float, float]:
+        """Orientation (w, x, y, z): ``Rz(yaw) Ry(pitch)``."""
+        cy, sy = math.cos(self.yaw / 2), math.sin(self.yaw / 2)
+        cp, sp = math.cos(self.pitch / 2), math.sin(self.pitch / 2)
+        return (cy * cp, -sy * sp, cy * sp, sy * cp)
 
 
 def hole_wall_boxes(
@@ -165,18 +214,25 @@ def hole_wall_boxes(
     hole_depth: float,
     block_half_width: float,
     ring_half_width: float | None = None,
+    chamfer: float = 0.0,
 ) -> list[WallBox]:
     """Boxes that make a block of half-width ``block_half_width`` with the hole of ``shape`` through it.
 
     The block spans z in [-hole_depth, 0]. The side walls are one box per polygon side; four slabs
     fill the rest of the block outside the square ``|x|, |y| <= ring_half_width``.
 
+    With a 45-degree entry ``chamfer`` (m) each side gets three boxes: the wall below ``z = -chamfer``,
+    a top box whose inner face is the side moved out by ``chamfer`` (``z`` in [-chamfer, 0]), and a box
+    pitched by 45 degrees whose inner face joins the two edges. Every box lies in its own side's
+    half-space outside the hole at its height, so no box can intrude into the hole (or its chamfer),
+    whatever its extent along the side.
+
     Raises:
         ValueError: if the block is too small to hold the hole.
     """
     n_sides = polygon_sides(shape)
     apothem = hole_apothem(shape, peg_size, clearance)
-    circumradius = apothem / math.cos(math.pi / n_sides)
+    circumradius = (apothem + chamfer) / math.cos(math.pi / n_sides)
     if ring_half_width is None:
         ring_half_width = circumradius + 0.01
     if ring_half_width <= circumradius:
@@ -190,18 +246,30 @@ def hole_wall_boxes(
     side_length = 2.0 * apothem * math.tan(math.pi / n_sides)
     # Extending each box past the vertices by t * tan(pi / n) (half the exterior angle) closes the corner.
     half_length = side_length / 2.0 + thickness * math.tan(math.pi / n_sides) + 0.001
-    half_z = hole_depth / 2.0
+    if chamfer > 0:
+        # Long enough along the side for the wider top opening too.
+        half_length += chamfer * math.tan(math.pi / n_sides)
+    half_z = (hole_depth - chamfer) / 2.0
     boxes = []
     for angle in side_normal_angles(n_sides):
+        c, s = math.cos(angle), math.sin(angle)
         r = apothem + thickness / 2.0
-        boxes.append(
-            WallBox(
-                center=(r * math.cos(angle), r * math.sin(angle), -half_z),
-                half_size=(thickness / 2.0, half_length, half_z),
-                yaw=float(angle),
-            )
-        )
-    # Outer slabs: +x and -x span the full width, +y and -y fill between them.
+        boxes.append(WallBox((r * c, r * s, -chamfer - half_z), (thickness / 2.0, half_length, half_z), float(angle)))
+        if chamfer > 0:
+            top_t = thickness - chamfer
+            r = apothem + chamfer + top_t / 2.0
+            boxes.append(WallBox((r * c, r * s, -chamfer / 2.0), (top_t / 2.0, half_length, chamfer / 2.0), float(angle)))
+            # The chamfer face runs from (apothem, -chamfer) to (apothem + chamfer, 0) in (radial, z);
+            # the box (thickness = chamfer along the face normal) sits behind it, below the top.
+            face_mid_r, face_mid_z = apothem + chamfer / 2.0, -chamfer / 2.0
+            depth = chamfer / 2.0
+            r = face_mid_r + depth / math.sqrt(2.0)
+            z = face_mid_z - depth / math.sqrt(2.0)
+            # Pitched by -45 deg: local x runs up the face, local z is the face's normal into the hole.
+            boxes.append(WallBox((r * c, r * s, z), (chamfer / math.sqrt(2.0), half_length, depth),
+                                 float(angle), pitch=-math.pi / 4))
+    # Outer slabs: +x and -x span the full width, +y and -y fill between them (always the full depth).
+    half_z = hole_depth / 2.0
     outer = (block_half_width - ring_half_width) / 2.0
     mid = ring_half_width + outer
     for sign in (1.0, -1.0):
@@ -225,6 +293,21 @@ def box_contains_xy(box: WallBox, xy: np.ndarray, tol: float = 0.0) -> bool:
     d = np.asarray(xy, dtype=float) - np.array(box.center[:2])
     local = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
     return bool(abs(local[0]) < box.half_size[0] - tol and abs(local[1]) < box.half_size[1] - tol)
+
+
+def box_contains_point(box: WallBox, point: np.ndarray, tol: float = 0.0) -> bool:
+    """Whether the 3-D ``point`` (block frame, m) lies inside ``box`` (strictly, by more than ``tol``)."""
+    cy, sy = math.cos(box.yaw), math.sin(box.yaw)
+    cp, sp = math.cos(box.pitch), math.sin(box.pitch)
+    rot = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]]) @ np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
+    local = rot.T @ (np.asarray(point, dtype=float) - np.array(box.center))
+    return bool(np.all(np.abs(local) < np.array(box.half_size) - tol))
+
+
+def hole_apothem_at(shape: str, peg_size: float, clearance: float, chamfer: float, z: float) -> float:
+    """Apothem of the hole's opening at height ``z`` (block frame, entry at 0, m): the chamfer widens it
+    by ``chamfer + z`` for ``z`` in [-chamfer, 0]."""
+    return hole_apothem(shape, peg_size, clearance) + max(0.0, chamfer + min(z, 0.0))
 
 
 def peg_mesh_vertices(shape: str, peg_size: float, peg_length: float) -> np.ndarray:
