@@ -8,8 +8,9 @@ Subcommands:
   the fusion network; writes ``RUN/fusion.pt``, ``metrics.json``, ``config.json`` and plots.
 * ``train-sac --encoder RUN/fusion.pt --out RUN2 [--state fusion|privileged|pose_ft --steps --shape --seed
   --device --n-envs --resume ...]``: SAC on a policy state; writes ``RUN2/policy.zip``, config, logs, plots.
-* ``evaluate --policy RUN2|scripted|random --scenario S [S ...] --episodes 50 --seed S [--out DIR]``:
-  the paper's evaluation protocol; writes ``results.json``, per-scenario episodes and plots.
+* ``evaluate --policy RUN2|scripted|random --scenario S [S ...] --episodes 50 --seed S [--out DIR
+  --success-force end|mean]``: the paper's evaluation protocol with force metrics; writes ``results.json``,
+  per-scenario episodes and plots.
 * ``pipeline --preset quick|paper --out RUN``: collect -> train-fusion -> train-sac (+ baselines) ->
   evaluate -> ``RUN/report.md``, resumable stage by stage (re-run the same command).
 """
@@ -70,7 +71,8 @@ def _train_sac(args: argparse.Namespace) -> int:
         state=args.state, shape=args.shape, total_steps=args.steps, seed=args.seed, device=args.device,
         n_envs=args.n_envs, learning_rate=args.lr, batch_size=args.batch_size, gamma=args.gamma,
         learning_starts=args.learning_starts, reward_scale=args.reward_scale, lateral_shaping=args.lateral_shaping,
-        success_bonus=args.success_bonus, eval_freq=args.eval_freq,
+        success_bonus=args.success_bonus, force_penalty_weight=args.force_penalty_weight,
+        force_penalty_threshold_n=args.force_penalty_threshold, eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes, checkpoint_freq=args.checkpoint_freq,
         save_replay_buffer=not args.no_replay_buffer, torch_threads=args.torch_threads,
     )
@@ -91,14 +93,18 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     results = evaluate(args.policy, scenarios=args.scenario, episodes=args.episodes, seed=args.seed, out_dir=args.out,
                        workers=args.workers, device=args.device, shape=args.shape, video_episodes=args.video_episodes,
-                       progress=not args.quiet)
-    print(f"{'scenario':9s} {'success':>8s} {'95 % CI':>12s} {'ins':>4s} {'cont':>4s} {'fail':>4s} {'steps min/med/max':>18s}")
+                       progress=not args.quiet, success_force=args.success_force)
+    print(f"success test reads the {args.success_force!r} force; peak force: median / p95 of the per-episode peak (N)")
+    print(f"{'scenario':9s} {'success':>8s} {'95 % CI':>12s} {'ins':>4s} {'cont':>4s} {'fail':>4s} {'steps min/med/max':>18s} "
+          f"{'peak N med/p95':>15s} {'succ end/mean':>14s}")
     for sc, r in results.items():
         lo, hi = r["success_rate_ci95"]
         st = r["steps"]
         steps = "-" if st is None else f"{st['min']}/{st['median']:.0f}/{st['max']}"
+        peak = f"{r['peak_force_n']['median']:.0f}/{r['peak_force_n']['p95']:.0f}"
+        rules = f"{100 * r['success_rate_end']:.0f}/{100 * r['success_rate_mean']:.0f} %"
         print(f"{sc:9s} {100 * r['success_rate']:7.1f}% {f'[{100 * lo:.0f}, {100 * hi:.0f}]':>12s} {r['inserted']:4d} "
-              f"{r['contact']:4d} {r['failure']:4d} {steps:>18s}")
+              f"{r['contact']:4d} {r['failure']:4d} {steps:>18s} {peak:>15s} {rules:>14s}")
     return 0
 
 
@@ -118,6 +124,25 @@ def _positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"{value} must be >= 1")
     return value
+
+
+def _scenario(text: str) -> str:
+    from robosuite_peg.rl.evaluate import validate_scenario
+
+    try:
+        return validate_scenario(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _shape(text: str) -> str:
+    from robosuite_peg.models.shapes import validate_shape
+
+    try:
+        validate_shape(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -157,8 +182,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_train_fusion)
 
-    from robosuite_peg.rl.config import SACConfig
-    from robosuite_peg.rl.evaluate import SCENARIOS
+    from robosuite_peg.environments.peg_in_hole import SUCCESS_FORCE_RULES
+    from robosuite_peg.rl.config import DEVICES, SACConfig
+    from robosuite_peg.rl.evaluate import DEFAULT_SUCCESS_FORCE, SCENARIOS, START_SCENARIOS
     from robosuite_peg.rl.states import STATES
 
     sac = SACConfig()  # the CLI's defaults are the config's (one place to change them)
@@ -166,12 +192,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train-sac", help="train a SAC insertion policy (fused state or a baseline state)")
     p.add_argument("--encoder", type=Path, default=None, help="fusion.pt of robosuite-peg train-fusion (state fusion)")
     p.add_argument("--out", type=Path, required=True, help="run directory: policy.zip, config.json, logs, plots")
-    p.add_argument("--state", choices=STATES, default="fusion", help="policy input (fusion: the paper's 134-d state)")
+    p.add_argument("--state", choices=STATES, default=sac.state, help="policy input (fusion: the paper's 134-d state)")
     p.add_argument("--steps", type=_positive_int, default=sac.total_steps, help="environment steps in total")
-    p.add_argument("--shape", choices=SHAPES, default=sac.shape, help="peg shape trained on (paper: square)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
-    p.add_argument("--n-envs", type=_positive_int, default=1, help="parallel envs (SubprocVecEnv when > 1)")
+    p.add_argument("--shape", type=_shape, default=sac.shape, help="peg shape trained on (paper: square)")
+    p.add_argument("--seed", type=int, default=sac.seed)
+    p.add_argument("--device", choices=DEVICES, default=sac.device)
+    p.add_argument("--n-envs", type=_positive_int, default=sac.n_envs, help="parallel envs (SubprocVecEnv when > 1)")
     p.add_argument("--lr", type=float, default=sac.learning_rate, help="learning rate")
     p.add_argument("--batch-size", type=_positive_int, default=sac.batch_size)
     p.add_argument("--gamma", type=float, default=sac.gamma)
@@ -181,6 +207,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="weight (per mm) of the potential-based lateral shaping (0: the paper's reward only)")
     p.add_argument("--success-bonus", type=float, default=None,
                    help="bonus on the success step (default: 2 * reward_scale * 80 / (1 - gamma))")
+    p.add_argument("--force-penalty-weight", type=float, default=sac.force_penalty_weight,
+                   help="weight (per N, scaled reward) of the training penalty w * relu(peak force - threshold) (0: off)")
+    p.add_argument("--force-penalty-threshold", type=float, default=sac.force_penalty_threshold_n,
+                   metavar="N", help="force below which the penalty is zero, N")
     p.add_argument("--eval-freq", type=int, default=sac.eval_freq, help="steps between periodic evaluations (0: none)")
     p.add_argument("--eval-episodes", type=_positive_int, default=sac.eval_episodes)
     p.add_argument("--checkpoint-freq", type=int, default=sac.checkpoint_freq, help="steps between checkpoints (0: none)")
@@ -192,12 +222,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("evaluate", help="evaluate a policy with the paper's protocol (Section 3.2)")
     p.add_argument("--policy", required=True, help="a train-sac run directory, or 'scripted' / 'random'")
-    p.add_argument("--scenario", nargs="+", choices=SCENARIOS, default=list(SCENARIOS), metavar="SCENARIO",
-                   help=f"one or more of {', '.join(SCENARIOS)} (default: all)")
+    p.add_argument("--scenario", nargs="+", type=_scenario, default=list(SCENARIOS), metavar="SCENARIO",
+                   help=f"one or more of {', '.join(START_SCENARIOS)} or a peg shape the task accepts "
+                        f"(default: {' '.join(SCENARIOS)})")
     p.add_argument("--episodes", type=_positive_int, default=50)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", type=Path, default=None, help="output directory (default RUN/eval; required for baselines)")
-    p.add_argument("--shape", choices=SHAPES, default=None, help="training shape of a baseline policy (default square)")
+    p.add_argument("--shape", type=_shape, default=None, help="training shape of a baseline policy (default square)")
+    p.add_argument("--success-force", choices=SUCCESS_FORCE_RULES, default=DEFAULT_SUCCESS_FORCE,
+                   help="force the success test reads: the end-of-step sample (the paper's) or the step's mean")
     p.add_argument("--workers", type=_positive_int, default=1, help="scenarios evaluated in parallel processes")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     p.add_argument("--video-episodes", type=int, default=3, help="episodes of the first scenario in rollouts.gif")

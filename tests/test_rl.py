@@ -4,6 +4,7 @@ Learning runs here are tiny (a few hundred SAC steps): they check the files, fie
 not the success rate (that is the pipeline's job, reported in the README).
 """
 
+import importlib
 import json
 import shutil
 import subprocess
@@ -14,13 +15,18 @@ import numpy as np
 import pytest
 
 from robosuite_peg.rl import SCENARIOS, SACConfig, evaluate, summarize, train_sac, wilson_interval
-from robosuite_peg.rl.evaluate import episode_seed
-from robosuite_peg.rl.train import TrainingReward, read_episodes
+from robosuite_peg.rl.evaluate import episode_force_metrics, episode_seed, scenario_shape, validate_scenario
+from robosuite_peg.rl.report import force_table
+from robosuite_peg.rl.train import TrainingReward, force_penalty, read_episodes, read_run_config
+
+evaluate_module = importlib.import_module("robosuite_peg.rl.evaluate")  # the package's ``evaluate`` is the function
 
 TINY = dict(total_steps=240, learning_starts=100, batch_size=32, eval_freq=200, eval_episodes=1, checkpoint_freq=120,
             horizon=60)
 RESULT_FIELDS = ("episodes", "success", "inserted", "contact", "failure", "success_rate", "steps", "final_depth_mm",
-                 "cumulative_reward", "peak_force_n")
+                 "cumulative_reward", "peak_force_n", "peak_force_10hz_n", "time_above_n", "impulse_ns",
+                 "success_rate_end", "success_rate_mean", "success_force")
+STAT_FIELDS = ("mean", "std", "min", "max", "median", "p95")
 
 
 # ---------------------------------------------------------------------------------------- cheap units
@@ -35,16 +41,144 @@ def test_wilson_interval_known_values():
     assert (lo, hi) == (pytest.approx(0.3664, abs=1e-3), pytest.approx(0.6336, abs=1e-3))
 
 
+def _record(outcome="contact", steps=200, depth=0.0, peak=1.0, peak_10hz=0.5, above=(0.0, 0.0, 0.0), impulse=0.1,
+            success_end=None, success_mean=False):
+    success_end = outcome == "success" if success_end is None else success_end
+    return dict(outcome=outcome, success=outcome == "success", steps=steps, final_depth_mm=depth,
+                cumulative_reward=-10.0 * steps, peak_force_n=peak, peak_force_10hz_n=peak_10hz, mean_force_n=0.1,
+                time_above_n=dict(zip(("10", "20", "50"), above, strict=True)), impulse_ns=impulse,
+                success_end=success_end, success_mean=success_mean, sim_error=None)
+
+
 def test_summarize_counts_and_steps_of_successes():
-    recs = [dict(outcome=o, success=o == "success", steps=s, final_depth_mm=d, cumulative_reward=-10.0 * s,
-                 peak_force_n=1.0, mean_force_n=0.1, sim_error=None)
-            for o, s, d in [("success", 40, 31), ("success", 60, 33), ("contact", 200, 0), ("inserted", 200, 12)]]
+    recs = [_record(o, s, d) for o, s, d in [("success", 40, 31), ("success", 60, 33), ("contact", 200, 0), ("inserted", 200, 12)]]
     r = summarize(recs)
     assert (r["episodes"], r["success"], r["inserted"], r["contact"], r["failure"]) == (4, 2, 1, 1, 0)
     assert r["success_rate"] == 0.5 and r["steps"] == {"min": 40, "median": 50.0, "max": 60}
     assert r["steps_all_episodes"]["max"] == 200 and r["final_depth_mm"]["max"] == 33
     with pytest.raises(ValueError, match="no episodes"):
         summarize([])
+
+
+def _info(peak, mean, above, impulse, end=False, mean_ok=False):
+    return {"peak_force_n": peak, "mean_force_n": mean, "contact_force_n": 0.0, "impulse_ns": impulse,
+            "time_above_n": dict(zip(("10", "20", "50"), above, strict=True)), "success_end": end, "success_mean": mean_ok}
+
+
+def test_episode_force_metrics_on_a_recorded_trace():
+    """A 4-step trace: a 120 N spike in step 2 (its 10 Hz mean only 30 N), a steady 15 N push, then success."""
+    trace = [
+        _info(0.0, 0.0, (0.0, 0.0, 0.0), 0.0),
+        _info(120.0, 30.0, (0.010, 0.008, 0.004), 3.0),
+        _info(16.0, 15.0, (0.100, 0.0, 0.0), 1.5),
+        _info(1.5, 1.2, (0.0, 0.0, 0.0), 0.12, end=False, mean_ok=True),
+    ]
+    m = episode_force_metrics(trace)
+    assert m["peak_force_n"] == 120.0 and m["peak_force_10hz_n"] == 30.0
+    assert m["mean_force_n"] == pytest.approx((0 + 30 + 15 + 1.2) / 4, abs=1e-4)
+    assert m["time_above_n"] == {"10": pytest.approx(0.110), "20": pytest.approx(0.008), "50": pytest.approx(0.004)}
+    assert list(m["time_above_n"]) == ["10", "20", "50"]  # ordered by level, not as strings
+    assert m["impulse_ns"] == pytest.approx(4.62)
+    # The end-of-step force read > 2 N at every step; the step mean read 1.2 N in the last one.
+    assert (m["success_end"], m["success_mean"]) == (False, True)
+    assert episode_force_metrics(trace[:3] + [_info(1.0, 1.0, (0, 0, 0), 0.1, end=True, mean_ok=True)])["success_end"]
+    with pytest.raises(ValueError, match="at least one step"):
+        episode_force_metrics([])
+
+
+def test_summarize_force_statistics():
+    # Peaks 0, 10, ..., 100 N over 11 episodes: median 50, p95 95 (linear interpolation), mean 50.
+    recs = [_record(peak=10.0 * k, peak_10hz=2.0 * k, above=(0.1 * k, 0.01 * k, 0.002 * (k == 10)), impulse=float(k),
+                    outcome="success" if k < 4 else "contact", success_mean=k < 6) for k in range(11)]
+    r = summarize(recs)
+    assert {f: r["peak_force_n"][f] for f in STAT_FIELDS} == pytest.approx(
+        {"mean": 50.0, "std": 31.623, "min": 0.0, "max": 100.0, "median": 50.0, "p95": 95.0}, abs=1e-3)
+    assert (r["peak_force_10hz_n"]["median"], r["peak_force_10hz_n"]["p95"]) == (10.0, 19.0)
+    assert r["time_above_n"] == {"10": pytest.approx(0.5), "20": pytest.approx(0.05), "50": pytest.approx(0.002 / 11, abs=1e-4)}
+    assert r["time_above_n_stats"]["10"]["p95"] == pytest.approx(0.95) and r["impulse_ns"]["max"] == 10.0
+    assert r["success_rate_end"] == pytest.approx(4 / 11) and r["success_rate_mean"] == pytest.approx(6 / 11)
+    assert r["success_rate"] == pytest.approx(4 / 11)
+
+
+def test_force_table_of_the_report():
+    per = summarize([_record(peak=p, peak_10hz=p / 4, above=(0.2, 0.1, 0.05 * (p > 50)), success_mean=True)
+                     for p in (10.0, 30.0, 90.0)])
+    lines = force_table({"fusion_sac": {"random": per}, "old": {"random": {"success_rate": 1.0}}}, ["random", "fixed"])
+    assert len(lines) == 3  # header, rule, one row: the summary without force metrics is skipped
+    assert lines[2] == ("| SAC, fused state (paper's method) | random | 30.0 | 84.0 | 21.0 | 0.017 | 0 % | 100 % |")
+    assert force_table({"old": {"random": {"success_rate": 1.0}}}, ["random"]) == []
+
+
+def test_force_penalty_is_a_relu_above_the_threshold():
+    assert force_penalty(15.0, 20.0, 0.01) == 0.0 and force_penalty(20.0, 20.0, 0.01) == 0.0
+    assert force_penalty(70.0, 20.0, 0.01) == pytest.approx(0.5)
+    assert force_penalty(500.0, 20.0, 0.0) == 0.0  # weight 0: off
+    assert force_penalty(25.0, 0.0, 2.0) == pytest.approx(50.0)
+
+
+class _ForceTask(gymnasium.Env):
+    observation_space = gymnasium.spaces.Box(-1, 1, (2,), np.float32)
+    action_space = gymnasium.spaces.Box(-1, 1, (3,), np.float32)
+    PEAKS = (5.0, 20.0, 120.0, 35.0)
+
+    def reset(self, seed=None, options=None):
+        self.t = 0
+        return np.zeros(2, np.float32), {}
+
+    def step(self, action):
+        self.t += 1
+        info = {"is_success": False, "lateral_error_mm": 0.0, "peak_force_n": self.PEAKS[self.t - 1]}
+        return np.zeros(2, np.float32), -10.0, False, self.t == len(self.PEAKS), info
+
+
+def test_training_reward_subtracts_the_force_penalty_after_scaling():
+    env = TrainingReward(_ForceTask(), scale=0.01, bonus=0.0, force_weight=0.02, force_threshold_n=20.0)
+    env.reset()
+    rewards, penalties = [], []
+    for _ in range(4):
+        _, r, _, _, info = env.step(np.zeros(3))
+        rewards.append(r)
+        penalties.append(info["force_penalty"])
+        assert info["paper_reward"] == -10.0  # the paper's reward is kept, unpenalised
+    assert penalties == pytest.approx([0.0, 0.0, 2.0, 0.3])
+    assert rewards == pytest.approx([-0.1, -0.1, -2.1, -0.4])
+    off = TrainingReward(_ForceTask(), scale=0.01, bonus=0.0)  # default: no penalty
+    off.reset()
+    assert [off.step(np.zeros(3))[1] for _ in range(4)] == pytest.approx([-0.1] * 4)
+
+
+@pytest.mark.parametrize("name", ["force_penalty_weight", "force_penalty_threshold_n"])
+@pytest.mark.parametrize("value", [-1.0, float("nan"), float("inf"), True])
+def test_sac_config_rejects_bad_force_penalty(name, value):
+    with pytest.raises(ValueError, match=rf"{name}=.* must be a finite number >= 0 \(valid range \[0, inf\)\)"):
+        SACConfig(**{name: value})
+
+
+def test_sac_config_force_penalty_defaults_and_round_trip():
+    assert SACConfig().force_penalty_weight == 0.0 and SACConfig().force_penalty_threshold_n == 20.0  # off by default
+    c = SACConfig(force_penalty_weight=0.02, force_penalty_threshold_n=30.0)
+    d = json.loads(json.dumps(c.to_dict()))
+    assert (d["force_penalty_weight"], d["force_penalty_threshold_n"]) == (0.02, 30.0)
+    assert SACConfig.from_dict(d) == c
+    old = {k: v for k, v in SACConfig().to_dict().items() if not k.startswith("force_penalty")}
+    assert SACConfig.from_dict(old).force_penalty_weight == 0.0  # runs saved before the penalty load unchanged
+
+
+def test_scenarios_are_fixed_random_or_any_shape_the_task_accepts(monkeypatch):
+    assert validate_scenario("fixed") == "fixed" and validate_scenario("hexagon") == "hexagon"
+    assert scenario_shape("random", "square") == "square" and scenario_shape("triangle", "square") == "triangle"
+    with pytest.raises(ValueError, match=r"scenario 'blob' is unknown; valid scenarios are \['fixed', 'random'\] "
+                                         r"or a peg shape the task accepts \(.*'circle'"):
+        validate_scenario("blob")
+    # Scenario validation goes through the task's own shape validation: a shape it accepts is a scenario.
+    real = evaluate_module.validate_shape
+    monkeypatch.setattr(evaluate_module, "validate_shape",
+                        lambda s: s if s in ("pentagon", "ngon:7") else real(s))
+    assert validate_scenario("pentagon") == "pentagon" and scenario_shape("ngon:7", "square") == "ngon:7"
+    seeds = {sc: episode_seed(3, sc, 0) for sc in (*SCENARIOS, "pentagon", "ngon:7")}
+    assert len(set(seeds.values())) == len(seeds)  # every scenario its own episodes
+    assert seeds["pentagon"] == episode_seed(3, "pentagon", 0) and seeds["circle"] == episode_seed(3, "circle", 0)
+    assert max(seeds.values()) < 2**32  # a valid numpy seed
 
 
 @pytest.mark.parametrize("kwargs, match", [
@@ -133,13 +267,23 @@ def test_evaluation_files_fields_and_scenario_semantics(tmp_path):
     data = json.loads((out / "results.json").read_text())
     assert list(data) == ["scripted"] and list(data["scripted"]) == list(SCENARIOS)
     for sc in SCENARIOS:
-        assert all(k in data["scripted"][sc] for k in RESULT_FIELDS), sc
+        r = data["scripted"][sc]
+        assert all(k in r for k in RESULT_FIELDS), sc
+        assert all(k in r[f] for f in ("peak_force_n", "peak_force_10hz_n", "impulse_ns") for k in STAT_FIELDS)
+        assert list(r["time_above_n"]) == ["10", "20", "50"] and r["success_force"] == "end"
+        assert r["success_rate"] == r["success_rate_end"]  # the end rule drives success
         assert (out / sc / "episodes.png").stat().st_size > 0
+    assert (out / "peak_forces.png").stat().st_size > 0
     assert (out / "ft_trace.png").exists() and (out / "rollouts.gif").stat().st_size > 1000
     eps = {sc: json.loads((out / sc / "episodes.json").read_text())["records"] for sc in SCENARIOS}
     assert eps["fixed"][0]["start_pos"] == eps["fixed"][1]["start_pos"]  # one start, repeated
     assert eps["random"][0]["start_pos"] != eps["random"][1]["start_pos"]
     assert {r["shape"] for r in eps["triangle"]} == {"triangle"} and {r["shape"] for r in eps["random"]} == {"square"}
+    for rec in (r for recs in eps.values() for r in recs):
+        # |mean of F| <= max |F|; time above 50 N <= time above 10 N; time above a level <= the episode's length.
+        assert rec["peak_force_n"] >= rec["peak_force_10hz_n"] >= 0.0 and rec["impulse_ns"] >= 0.0
+        assert rec["time_above_n"]["50"] <= rec["time_above_n"]["20"] <= rec["time_above_n"]["10"] <= 0.1 * rec["steps"] + 1e-9
+        assert rec["success"] == rec["success_end"]
     assert res["fixed"]["episodes"] == 2
     # Paired episodes: the random policy meets the same starts as the scripted one.
     rnd = evaluate("random", scenarios=("random",), episodes=1, seed=1, out_dir=tmp_path / "r", video_episodes=0)
@@ -156,6 +300,21 @@ def test_finished_scenarios_are_not_rerun(tmp_path):
     assert path.stat().st_mtime_ns == before
     evaluate("scripted", scenarios=("random",), episodes=3, seed=0, out_dir=tmp_path, video_episodes=0)
     assert len(json.loads(path.read_text())["records"]) == 3
+
+
+def test_success_force_rule_is_an_evaluation_option(tmp_path):
+    res = evaluate("scripted", scenarios=("random",), episodes=2, seed=2, out_dir=tmp_path, video_episodes=0,
+                   success_force="mean")
+    r = res["random"]
+    assert r["success_force"] == "mean" and r["success_rate"] == r["success_rate_mean"]
+    saved = json.loads((tmp_path / "random" / "episodes.json").read_text())
+    assert saved["success_force"] == "mean" and all(rec["success"] == rec["success_mean"] for rec in saved["records"])
+    # Another rule is another evaluation: the finished scenario is re-run, not reused.
+    res = evaluate("scripted", scenarios=("random",), episodes=2, seed=2, out_dir=tmp_path, video_episodes=0)
+    assert res["random"]["success_force"] == "end"
+    assert json.loads((tmp_path / "results.json").read_text())["scripted"]["random"]["success_force"] == "end"
+    with pytest.raises(ValueError, match=r"success_force='max'; valid rules are \['end', 'mean'\]"):
+        evaluate("scripted", scenarios=("random",), episodes=1, out_dir=tmp_path, success_force="max")
 
 
 @pytest.mark.parametrize("kwargs, match", [
@@ -192,6 +351,7 @@ def test_sac_run_writes_its_files(privileged_run):
     assert (run / "training_curves.png").exists()
     record = json.loads((run / "config.json").read_text())
     assert record["config"]["state"] == "privileged" and record["encoder"] is None
+    assert record["config"]["force_penalty_weight"] == 0.0 and all(e["force_penalty"] == 0.0 for e in episodes)
 
 
 def test_sac_resume_continues_from_the_checkpoint_with_its_replay_buffer(privileged_run, tmp_path):
@@ -267,11 +427,17 @@ def test_fusion_sac_smoke_and_encoder_checks(fusion_run, tmp_path):
         evaluate(run, scenarios=("circle",), episodes=1)
 
 
-def test_sac_with_subprocess_envs(tmp_path):
-    metrics = train_sac(tmp_path / "run", SACConfig(state="pose_ft", n_envs=2, seed=1,
-                                                    **{**TINY, "total_steps": 200, "eval_freq": 0, "checkpoint_freq": 0}))
+def test_sac_with_subprocess_envs_and_the_force_penalty(tmp_path):
+    config = SACConfig(state="pose_ft", n_envs=2, seed=1, force_penalty_weight=0.05, force_penalty_threshold_n=5.0,
+                       **{**TINY, "total_steps": 200, "eval_freq": 0, "checkpoint_freq": 0})
+    metrics = train_sac(tmp_path / "run", config)
     assert metrics["timesteps"] == 200 and metrics["episodes"] == 2  # 100 steps per env: one 60-step episode each
-    assert {e["env"] for e in read_episodes(tmp_path / "run" / "train_episodes.csv")} == {0.0, 1.0}
+    episodes = read_episodes(tmp_path / "run" / "train_episodes.csv")
+    assert {e["env"] for e in episodes} == {0.0, 1.0}
+    assert read_run_config(tmp_path / "run")["config"] == config  # the penalty's settings are saved with the run
+    # The logged episode sum is consistent with the logged peak: zero if the peak stayed under the threshold.
+    for e in episodes:
+        assert e["force_penalty"] >= 0.0 and (e["force_penalty"] == 0.0) == (e["peak_force_n"] <= 5.0)
 
 
 # ---------------------------------------------------------------------------------------- command line
@@ -285,7 +451,11 @@ def test_cli_bad_input_gives_clear_errors(tmp_path):
     r = _cli("evaluate", "--policy", str(tmp_path / "nope"), "--episodes", "1")
     assert r.returncode == 2 and "does not exist" in r.stderr
     r = _cli("evaluate", "--policy", "scripted", "--scenario", "upside-down")
-    assert r.returncode == 2 and "invalid choice: 'upside-down'" in r.stderr
+    assert r.returncode == 2 and "scenario 'upside-down' is unknown; valid scenarios are ['fixed', 'random']" in r.stderr
+    r = _cli("evaluate", "--policy", "scripted", "--success-force", "max")
+    assert r.returncode == 2 and "invalid choice: 'max'" in r.stderr
+    r = _cli("train-sac", "--state", "pose_ft", "--out", str(tmp_path / "y"), "--force-penalty-weight", "-1")
+    assert r.returncode == 2 and "force_penalty_weight=-1.0 must be a finite number >= 0" in r.stderr
     r = _cli("train-sac", "--out", str(tmp_path / "x"), "--steps", "10")
     assert r.returncode == 2 and "needs --encoder" in r.stderr
     r = _cli("pipeline", "--preset", "huge", "--out", str(tmp_path / "p"))
@@ -296,5 +466,16 @@ def test_cli_evaluate_prints_the_table(tmp_path):
     r = _cli("evaluate", "--policy", "scripted", "--scenario", "hexagon", "--episodes", "2", "--out", str(tmp_path),
              "--video-episodes", "0", "--quiet")
     assert r.returncode == 0, r.stderr
-    assert "hexagon" in r.stdout and "100.0%" in r.stdout
-    assert json.loads((tmp_path / "results.json").read_text())["scripted"]["hexagon"]["success"] == 2
+    assert "hexagon" in r.stdout and "100.0%" in r.stdout and "peak N med/p95" in r.stdout
+    saved = json.loads((tmp_path / "results.json").read_text())["scripted"]["hexagon"]
+    assert saved["success"] == 2 and saved["success_force"] == "end"
+
+
+def test_cli_defaults_come_from_the_config():
+    from robosuite_peg.cli import build_parser
+
+    args = build_parser().parse_args(["train-sac", "--out", "x"])
+    c = SACConfig()
+    assert (args.force_penalty_weight, args.force_penalty_threshold) == (c.force_penalty_weight, c.force_penalty_threshold_n)
+    assert (args.state, args.seed, args.device, args.n_envs, args.shape) == (c.state, c.seed, c.device, c.n_envs, c.shape)
+    assert build_parser().parse_args(["evaluate", "--policy", "scripted"]).success_force == "end"

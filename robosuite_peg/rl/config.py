@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, fields
 
-from robosuite_peg.models.shapes import SHAPES
+from robosuite_peg.models.shapes import validate_shape
 from robosuite_peg.rl.states import validate_state
 
 DEVICES = ("auto", "cpu", "cuda")
@@ -56,6 +56,17 @@ class SACConfig:
     ``reward_scale``). Near the entry the paper's ``-d`` barely changes with lateral error (``d`` is
     dominated by the 30 mm depth to the target), so centring the peg gets almost no signal; potential-based
     shaping restores it without changing the optimal policy (Ng, Harada & Russell, ICML 1999). 0: off."""
+    force_penalty_weight: float = 0.0
+    """Weight ``w`` (per N, in the scaled reward's units) of a FORGE-style contact-force penalty
+    ``w * relu(F - force_penalty_threshold_n)`` subtracted from the training reward after scaling
+    (Noseworthy et al., "FORGE", 2024), with ``F`` the step's largest single-substep force
+    (``info["peak_force_n"]``): impacts last a few 2 ms substeps, so the step mean dilutes them and the
+    end-of-step sample misses them, while the peak is what trips a real robot's force limit or overloads
+    its wrist sensor. Scale: the scaled paper reward is -2.6 .. +0.8 per step, so ``w = 0.01`` charges
+    a 100 N spike above the threshold as much as the best step earns. 0 (default): off, the paper's reward."""
+    force_penalty_threshold_n: float = 20.0
+    """Force ``F_thr`` (N) below which the penalty is zero: above the ~2-10 N of a compliant insertion,
+    below the 50 N minimum tool-force limit of a UR controller."""
     horizon: int = 200
     """Steps per episode at most (paper: 200)."""
     sensor_noise: str | None = "default"
@@ -79,8 +90,10 @@ class SACConfig:
 
     def __post_init__(self):
         validate_state(self.state)
-        if self.shape not in SHAPES:
-            raise ValueError(f"shape={self.shape!r}; valid shapes are {list(SHAPES)}")
+        try:
+            validate_shape(self.shape)
+        except ValueError as exc:
+            raise ValueError(f"shape={self.shape!r}: {exc}") from None
         for name in ("total_steps", "batch_size", "train_freq", "gradient_steps", "horizon", "n_envs", "eval_episodes",
                      "torch_threads"):
             value = getattr(self, name)
@@ -100,6 +113,10 @@ class SACConfig:
                 raise ValueError(f"{name}={value!r} must lie in ({lo}, {hi}{')' if name == 'gamma' else ']'}")
         if not (math.isfinite(self.lateral_shaping) and self.lateral_shaping >= 0):
             raise ValueError(f"lateral_shaping={self.lateral_shaping!r} must be finite and >= 0")
+        for name in ("force_penalty_weight", "force_penalty_threshold_n"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name}={value!r} must be a finite number >= 0 (valid range [0, inf))")
         if self.success_bonus is not None and not (math.isfinite(self.success_bonus) and self.success_bonus >= 0):
             raise ValueError(f"success_bonus={self.success_bonus!r} must be None or finite and >= 0")
         if not self.net_arch or any(not isinstance(n, int) or n < 1 for n in self.net_arch):

@@ -5,17 +5,24 @@ Scenarios (200-step episodes, the policy acts deterministically):
 * ``fixed``: one start drawn from the seed, repeated every episode (friction and sensor noise still
   vary), on the training shape;
 * ``random``: a new random start each episode, training shape;
-* ``circle`` / ``triangle`` / ``hexagon`` / ``square``: random starts on that shape (for the
-  square-trained policy, ``square`` repeats ``random`` on other episodes; the rest test generalisation
-  to unseen shapes).
+* a peg shape the task accepts (:func:`robosuite_peg.models.shapes.validate_shape`: ``circle``,
+  ``triangle``, ``hexagon``, ``square``, ...): random starts on that shape (for the square-trained
+  policy, ``square`` repeats ``random`` on other episodes; the rest test generalisation to unseen shapes).
 
 Episode ``i`` of a scenario is seeded from ``(seed, scenario, i)`` only, so every policy meets the
 same starts, frictions and noise: comparisons between policies are paired.
 
+The success test reads the force by ``success_force``: ``"end"`` (default, the paper's: the end-of-step
+sample) or ``"mean"`` (the step's mean, the 10 Hz reading); the chosen rule drives ``success`` and the
+episode's termination, and every episode also records whether the test held at some step under each
+rule (``success_end``, ``success_mean``; the rule that does not end the episode is judged on the steps
+it ran).
+
 Per scenario (:func:`summarize`): outcome counts, success rate with a 95 % Wilson interval, adjustment
 steps of the successful episodes (min / median / max), final insertion depth, cumulative (paper)
-reward, peak contact force (largest single-substep force, ``info["peak_force_n"]``) and mean contact
-force (the mean over the episode of the 10 Hz F/T force reading, noise-free).
+reward, and the force metrics of :func:`episode_force_metrics` (statistics with median and 95th
+percentile): peak single-substep force, peak 10 Hz reading, time above 10 / 20 / 50 N, contact
+impulse, mean contact force, and the success rate under each force rule.
 """
 
 from __future__ import annotations
@@ -24,42 +31,83 @@ import json
 import math
 import multiprocessing
 import time
+import zlib
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from robosuite_peg.environments.peg_in_hole import OUTCOMES
-from robosuite_peg.models.shapes import SHAPES
+from robosuite_peg.environments.peg_in_hole import OUTCOMES, SUCCESS_FORCE_RULES
+from robosuite_peg.models.shapes import validate_shape
 
 SCENARIOS = ("fixed", "random", "circle", "triangle", "hexagon", "square")
-"""Valid evaluation scenarios."""
+"""The default evaluation scenarios (any shape the task accepts is a scenario too, see :func:`validate_scenario`)."""
+START_SCENARIOS = ("fixed", "random")
+"""Scenarios on the policy's training shape; every other scenario names a peg shape."""
 PAPER_SCENARIOS = ("fixed", "random", "circle", "triangle", "hexagon")
 """The scenarios of the paper's Section 3.2 (and of ``results.json``)."""
 BASELINE_POLICIES = ("scripted", "random")
 """Policies that need no training (``--policy scripted|random``)."""
 EVAL_HORIZON = 200
 """Steps per evaluation episode at most (paper)."""
+DEFAULT_SUCCESS_FORCE = "end"
+"""The force the success test reads by default: the end-of-step sample (the paper's)."""
+FORCE_LIMIT_N = 50.0
+"""The reference force line of the plots and report: a UR controller's minimum tool-force limit, N."""
 _SCENARIO_SEED = {s: k for k, s in enumerate(SCENARIOS)}
 EPISODE_SEED_STRIDE = 100_003
+_EXTRA_SCENARIO_SLOTS = 1_000
+"""Seed slots of scenarios beyond :data:`SCENARIOS` (a stable hash of the name picks one)."""
+RECORD_FORCE_FIELDS = ("peak_force_n", "peak_force_10hz_n", "mean_force_n", "time_above_n", "impulse_ns",
+                       "success_end", "success_mean")
+"""Per-episode force fields of an evaluation record (older records without them are re-run)."""
+
+
+def validate_scenario(scenario: str) -> str:
+    """Return ``scenario`` if it is ``fixed``, ``random`` or a peg shape the task accepts, else raise ``ValueError``."""
+    if scenario in START_SCENARIOS:
+        return scenario
+    try:
+        validate_shape(scenario)
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"scenario {scenario!r} is unknown; valid scenarios are {list(START_SCENARIOS)} or a peg "
+                         f"shape the task accepts ({exc})") from None
+    return scenario
 
 
 def validate_scenarios(scenarios) -> tuple[str, ...]:
-    scenarios = tuple(scenarios)
-    bad = [s for s in scenarios if s not in SCENARIOS]
-    if bad or not scenarios:
-        raise ValueError(f"scenario {bad[0] if bad else None!r} is unknown; valid scenarios are {list(SCENARIOS)}")
+    scenarios = (scenarios,) if isinstance(scenarios, str) else tuple(scenarios)
+    if not scenarios:
+        raise ValueError(f"no scenario given; valid scenarios are {list(START_SCENARIOS)} or a peg shape the task "
+                         f"accepts (default {list(SCENARIOS)})")
+    for s in scenarios:
+        validate_scenario(s)
+    if len(set(scenarios)) != len(scenarios):
+        raise ValueError(f"scenarios {list(scenarios)} repeat a scenario")
     return scenarios
+
+
+def validate_success_force(rule: str) -> str:
+    if rule not in SUCCESS_FORCE_RULES:
+        raise ValueError(f"success_force={rule!r}; valid rules are {list(SUCCESS_FORCE_RULES)}")
+    return rule
+
+
+def _scenario_slot(scenario: str) -> int:
+    if scenario in _SCENARIO_SEED:
+        return _SCENARIO_SEED[scenario]
+    return len(SCENARIOS) + zlib.crc32(scenario.encode()) % _EXTRA_SCENARIO_SLOTS  # stable across processes
 
 
 def episode_seed(seed: int, scenario: str, i: int) -> int:
     """Seed of episode ``i`` of ``scenario`` (independent of the policy)."""
-    return int(seed) * 1_000_000_007 % (2**31 - 1) + _SCENARIO_SEED[scenario] * EPISODE_SEED_STRIDE + i
+    return int(seed) * 1_000_000_007 % (2**31 - 1) + _scenario_slot(scenario) * EPISODE_SEED_STRIDE + i
 
 
 def scenario_shape(scenario: str, train_shape: str) -> str:
-    return scenario if scenario in SHAPES else train_shape
+    """The peg shape of ``scenario`` for a policy trained on ``train_shape``."""
+    return train_shape if scenario in START_SCENARIOS else validate_shape(validate_scenario(scenario))
 
 
 # ---------------------------------------------------------------------------------------- policies
@@ -135,8 +183,7 @@ class BaselineAgent(Agent):
         from robosuite_peg.fusion.preprocess import FORCE_SCALE_N
         from robosuite_peg.policies import RandomPolicy, ScriptedInserter
 
-        if shape not in SHAPES:
-            raise ValueError(f"shape={shape!r}; valid shapes are {list(SHAPES)}")
+        validate_shape(shape)
         self.name, self.shape, self.state = name, shape, "pose_ft"
         self._force_scale = FORCE_SCALE_N
         self._scripted = ScriptedInserter() if name == "scripted" else None
@@ -156,11 +203,11 @@ class BaselineAgent(Agent):
 
 
 def run_scenario(spec: PolicySpec, scenario: str, episodes: int, seed: int, trace_episodes: int = 0,
-                 video_episodes: int = 0, video_size: int = 192) -> dict:
+                 video_episodes: int = 0, video_size: int = 192, success_force: str = DEFAULT_SUCCESS_FORCE) -> dict:
     """Run ``episodes`` of ``scenario``; returns ``{"records", "traces", "frames", "wall_s"}``."""
     agent = spec.open()
     shape = scenario_shape(scenario, agent.shape)
-    env = agent.make_env(peg_shape=shape, horizon=EVAL_HORIZON, sensor_noise="default")
+    env = agent.make_env(peg_shape=shape, horizon=EVAL_HORIZON, sensor_noise="default", success_force=success_force)
     task = env.unwrapped.robosuite_env
     model = getattr(agent, "model", None)
     if model is not None and model.observation_space.shape != env.observation_space.shape:
@@ -179,19 +226,17 @@ def run_scenario(spec: PolicySpec, scenario: str, episodes: int, seed: int, trac
             options = None if fixed_start is None else {"start_pos": fixed_start}
             obs, _ = env.reset(seed=s, options=options)
             agent.reset(s)
-            total, peak, forces = 0.0, 0.0, []
-            trace = {"ft": [], "depth_mm": []} if i < trace_episodes else None
+            total, infos = 0.0, []
+            trace = {"ft": [], "depth_mm": [], "peak_force_n": []} if i < trace_episodes else None
             info = {}
             for _ in range(EVAL_HORIZON):
                 obs, reward, terminated, truncated, info = env.step(agent.act(obs, task))
                 total += reward
-                peak = max(peak, info["peak_force_n"])
-                # The 10 Hz F/T reading (noise-free, mean over the step's substeps): contact chatters
-                # within a step, so the end-of-step sample ``contact_force_n`` is a poor average.
-                forces.append(float(np.linalg.norm(task.ft_true[:3])))
+                infos.append(info)
                 if trace is not None:
                     trace["ft"].append(task.ft_true.round(4).tolist())
                     trace["depth_mm"].append(round(info["insertion_depth_mm"], 3))
+                    trace["peak_force_n"].append(round(info["peak_force_n"], 3))
                 if i < video_episodes:
                     frames.append(task._render_camera(task.camera_names[0], video_size, video_size)[0]
                                   if task.use_camera_obs else _render_front(task, video_size))
@@ -201,8 +246,7 @@ def run_scenario(spec: PolicySpec, scenario: str, episodes: int, seed: int, trac
                 "episode": i, "seed": s, "shape": shape, "start_pos": task.start_pos.round(5).tolist(),
                 "outcome": info["outcome"], "success": bool(info["is_success"]), "steps": int(info["step"]),
                 "final_depth_mm": round(info["insertion_depth_mm"], 3), "final_distance_mm": round(info["distance_mm"], 3),
-                "cumulative_reward": round(total, 3), "peak_force_n": round(peak, 3),
-                "mean_force_n": round(float(np.mean(forces)), 4), "sim_error": info.get("sim_error"),
+                "cumulative_reward": round(total, 3), **episode_force_metrics(infos), "sim_error": info.get("sim_error"),
             })
             if trace is not None:
                 trace.update(episode=i, outcome=info["outcome"], shape=shape)
@@ -210,6 +254,33 @@ def run_scenario(spec: PolicySpec, scenario: str, episodes: int, seed: int, trac
     finally:
         env.close()
     return {"records": records, "traces": traces, "frames": frames, "wall_s": time.perf_counter() - t0}
+
+
+def episode_force_metrics(infos: list[dict]) -> dict:
+    """Force metrics of one episode from its steps' ``info`` dicts (a recorded trace).
+
+    Returns:
+        ``peak_force_n``: the largest single-substep force (max of ``info["peak_force_n"]``), N;
+        ``peak_force_10hz_n``: the largest 10 Hz reading (max of ``info["mean_force_n"]``, the step's mean), N;
+        ``mean_force_n``: the mean over the steps of the 10 Hz reading, N (contact chatters within a step,
+        so the end-of-step sample ``contact_force_n`` is a poor average);
+        ``time_above_n``: ``{level: s}``, time with the force above each level (sum of ``info["time_above_n"]``);
+        ``impulse_ns``: contact impulse, the integral of the force magnitude (sum of ``info["impulse_ns"]``), N s;
+        ``success_end`` / ``success_mean``: whether the success test held at some step with the
+        end-of-step force / with the step's mean force.
+    """
+    if not infos:
+        raise ValueError("an episode needs at least one step to measure its forces")
+    levels = sorted({k for info in infos for k in info["time_above_n"]}, key=float)
+    return {
+        "peak_force_n": round(max(float(info["peak_force_n"]) for info in infos), 3),
+        "peak_force_10hz_n": round(max(float(info["mean_force_n"]) for info in infos), 3),
+        "mean_force_n": round(float(np.mean([info["mean_force_n"] for info in infos])), 4),
+        "time_above_n": {k: round(sum(float(info["time_above_n"].get(k, 0.0)) for info in infos), 4) for k in levels},
+        "impulse_ns": round(sum(float(info["impulse_ns"]) for info in infos), 4),
+        "success_end": any(bool(info["success_end"]) for info in infos),
+        "success_mean": any(bool(info["success_mean"]) for info in infos),
+    }
 
 
 def _render_front(task, size: int) -> np.ndarray:
@@ -238,19 +309,30 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
 
 
 def _stats(values) -> dict:
+    """Mean, std, min, max, median and 95th percentile (linear interpolation, numpy's default)."""
     v = np.asarray(values, dtype=float)
     return {"mean": round(float(v.mean()), 3), "std": round(float(v.std()), 3), "min": round(float(v.min()), 3),
-            "max": round(float(v.max()), 3)}
+            "max": round(float(v.max()), 3), "median": round(float(np.median(v)), 3),
+            "p95": round(float(np.percentile(v, 95)), 3)}
 
 
 def summarize(records: list[dict]) -> dict:
-    """Per-scenario statistics of episode records (the object stored in ``results.json``)."""
+    """Per-scenario statistics of episode records (the object stored in ``results.json``).
+
+    Force fields (see :func:`episode_force_metrics` for the per-episode values): ``peak_force_n``,
+    ``peak_force_10hz_n``, ``mean_force_n`` and ``impulse_ns`` as statistics (mean, std, min, max,
+    median, p95) over the episodes; ``time_above_n`` ``{level: mean s per episode}`` and
+    ``time_above_n_stats`` ``{level: statistics}``; ``success_rate_end`` / ``success_rate_mean``, the
+    fraction of episodes that succeeded under each force rule.
+    """
     if not records:
         raise ValueError("no episodes to summarize")
     n = len(records)
     counts = {o: sum(r["outcome"] == o for r in records) for o in OUTCOMES}
     succ = [r["steps"] for r in records if r["success"]]
     steps_all = [r["steps"] for r in records]
+    levels = sorted({k for r in records for k in r["time_above_n"]}, key=float)
+    above = {k: _stats([r["time_above_n"].get(k, 0.0) for r in records]) for k in levels}
 
     def span(x):
         return None if not x else {"min": int(np.min(x)), "median": float(np.median(x)), "max": int(np.max(x))}
@@ -265,7 +347,13 @@ def summarize(records: list[dict]) -> dict:
         "final_depth_mm": _stats([r["final_depth_mm"] for r in records]),
         "cumulative_reward": _stats([r["cumulative_reward"] for r in records]),
         "peak_force_n": _stats([r["peak_force_n"] for r in records]),
+        "peak_force_10hz_n": _stats([r["peak_force_10hz_n"] for r in records]),
         "mean_force_n": _stats([r["mean_force_n"] for r in records]),
+        "time_above_n": {k: round(float(np.mean([r["time_above_n"].get(k, 0.0) for r in records])), 4) for k in levels},
+        "time_above_n_stats": above,
+        "impulse_ns": _stats([r["impulse_ns"] for r in records]),
+        "success_rate_end": sum(bool(r["success_end"]) for r in records) / n,
+        "success_rate_mean": sum(bool(r["success_mean"]) for r in records) / n,
         "sim_errors": sum(r["sim_error"] is not None for r in records),
     }
 
@@ -275,16 +363,23 @@ def summarize(records: list[dict]) -> dict:
 
 def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0, out_dir: str | Path | None = None,
              workers: int = 1, device: str = "auto", shape: str | None = None, video_episodes: int = 3,
-             progress: bool = False, name: str | None = None) -> dict:
+             progress: bool = False, name: str | None = None, success_force: str = DEFAULT_SUCCESS_FORCE) -> dict:
     """Evaluate ``policy`` (a SAC run dir, ``"scripted"`` or ``"random"``) on ``scenarios``.
+
+    Args:
+        scenarios: ``fixed``, ``random`` or peg shapes the task accepts (see the module docstring).
+        success_force: the force the success test reads, ``"end"`` (the paper's) or ``"mean"``; it
+            decides ``success`` and termination and is recorded in every summary (``success_force``).
 
     Writes into ``out_dir`` (default ``RUN/eval`` for a SAC run): ``<scenario>/episodes.json`` and
     ``<scenario>/episodes.png`` (Figs. 7, 9-12 style), ``ft_trace.png`` (Fig. 8, first episode of the
-    first scenario), ``rollouts.gif`` (the first ``video_episodes`` episodes of the first scenario), and
+    first scenario), ``rollouts.gif`` (the first ``video_episodes`` episodes of the first scenario),
+    ``peak_forces.png`` (per-episode peak force per scenario against the 50 N line), and
     ``results.json`` (``{name: {scenario: summary}}``, merged with what is already there).
-    Returns ``{scenario: summary}``. Finished scenarios (same policy, episodes and seed) are not re-run.
+    Returns ``{scenario: summary}``. Finished scenarios (same policy, episodes, seed and success rule) are not re-run.
     """
     scenarios = validate_scenarios(scenarios)
+    validate_success_force(success_force)
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes={episodes!r} must be an integer >= 1")
     if workers < 1:
@@ -301,42 +396,60 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
     out.mkdir(parents=True, exist_ok=True)
     del agent
 
-    results, todo = {}, []
+    records, todo = {}, []
     for sc in scenarios:
-        done = out / sc / "episodes.json"
-        if done.exists():
-            saved = json.loads(done.read_text())
-            if saved.get("policy") == name and saved.get("seed") == seed and len(saved.get("records", [])) == episodes:
-                results[sc] = summarize(saved["records"])
-                continue
-        todo.append(sc)
+        saved = _finished(out / sc / "episodes.json", name, seed, episodes, success_force)
+        if saved is not None:
+            records[sc] = saved
+        else:
+            todo.append(sc)
     first = scenarios[0]
-    jobs = {sc: (spec, sc, episodes, seed, 1 if sc == first else 0, video_episodes if sc == first else 0) for sc in todo}
+    jobs = {sc: (spec, sc, episodes, seed, 1 if sc == first else 0, video_episodes if sc == first else 0, 192, success_force)
+            for sc in todo}
     if workers == 1 or len(todo) <= 1:
         outputs = ((sc, run_scenario(*args)) for sc, args in jobs.items())
-        _collect_outputs(outputs, out, name, seed, results, progress)
+        _collect_outputs(outputs, out, name, seed, success_force, records, progress)
     else:
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
             futures = {sc: pool.submit(run_scenario, *args) for sc, args in jobs.items()}
-            _collect_outputs(((sc, f.result()) for sc, f in futures.items()), out, name, seed, results, progress)
-    ordered = {sc: results[sc] for sc in scenarios}
+            _collect_outputs(((sc, f.result()) for sc, f in futures.items()), out, name, seed, success_force, records,
+                             progress)
+    ordered = {sc: {**summarize(records[sc]), "success_force": success_force} for sc in scenarios}
+    from robosuite_peg.rl.plots import plot_peak_forces
+
+    plot_peak_forces({name: {sc: [r["peak_force_n"] for r in records[sc]] for sc in scenarios}}, out / "peak_forces.png",
+                     f"{name}: per-episode peak contact force", limit_n=FORCE_LIMIT_N)
     merge_results(out / "results.json", {name: ordered})
     return ordered
 
 
-def _collect_outputs(outputs, out: Path, name: str, seed: int, results: dict, progress: bool) -> None:
+def _finished(path: Path, name: str, seed: int, episodes: int, success_force: str) -> list[dict] | None:
+    """The records of a finished scenario run with these settings (``None``: run it)."""
+    if not path.exists():
+        return None
+    saved = json.loads(path.read_text())
+    records = saved.get("records", [])
+    same = (saved.get("policy") == name and saved.get("seed") == seed and len(records) == episodes
+            and saved.get("success_force", DEFAULT_SUCCESS_FORCE) == success_force)
+    if not same or not all(k in r for r in records for k in RECORD_FORCE_FIELDS):
+        return None  # other settings, or written before the force metrics existed
+    return records
+
+
+def _collect_outputs(outputs, out: Path, name: str, seed: int, success_force: str, records: dict, progress: bool) -> None:
     from robosuite_peg.rl.plots import plot_episodes, plot_ft_trace
 
     for sc, res in outputs:
         folder = out / sc
         folder.mkdir(parents=True, exist_ok=True)
-        records = res["records"]
-        payload = {"policy": name, "scenario": sc, "seed": seed, "wall_s": round(res["wall_s"], 2), "records": records}
+        records[sc] = res["records"]
+        payload = {"policy": name, "scenario": sc, "seed": seed, "success_force": success_force,
+                   "wall_s": round(res["wall_s"], 2), "records": res["records"]}
         tmp = folder / "episodes.json.tmp"
         tmp.write_text(json.dumps(payload, indent=1) + "\n")
         tmp.replace(folder / "episodes.json")
-        plot_episodes(records, folder / "episodes.png", f"{name} on {sc}")
+        plot_episodes(res["records"], folder / "episodes.png", f"{name} on {sc}")
         if res["traces"]:
             tr = res["traces"][0]
             plot_ft_trace(tr, out / "ft_trace.png", f"{name}, {sc}, episode {tr['episode']} ({tr['outcome']}): F/T sensor")
@@ -345,12 +458,12 @@ def _collect_outputs(outputs, out: Path, name: str, seed: int, results: dict, pr
             import imageio.v2 as imageio
 
             imageio.mimsave(out / "rollouts.gif", [np.asarray(f) for f in res["frames"]], duration=0.1, loop=0)
-        results[sc] = summarize(records)
         if progress:
-            r = results[sc]
+            r = summarize(res["records"])
             lo, hi = r["success_rate_ci95"]
             print(f"  {name} {sc:8s}: success {100 * r['success_rate']:5.1f} % [{100 * lo:.0f}, {100 * hi:.0f}] of {r['episodes']}, "
-                  f"steps {r['steps']}, {res['wall_s']:.0f} s", flush=True)
+                  f"steps {r['steps']}, peak force median {r['peak_force_n']['median']:.0f} N / p95 "
+                  f"{r['peak_force_n']['p95']:.0f} N, {res['wall_s']:.0f} s", flush=True)
 
 
 def merge_results(path: Path, new: dict) -> dict:

@@ -1,5 +1,6 @@
 """Figures in the style of the paper's Section 3: training curves (Fig. 6), per-episode evaluation
-results (Figs. 7, 9-12), a force/torque trace (Fig. 8), and a success-rate comparison of policies."""
+results (Figs. 7, 9-12), a force/torque trace (Fig. 8), a success-rate comparison of policies, and the
+per-episode peak contact force of policies and scenarios against a force limit."""
 
 from __future__ import annotations
 
@@ -84,6 +85,8 @@ def plot_ft_trace(trace: dict, path: str | Path, title: str) -> None:
     fig, axes = plt.subplots(3, 1, figsize=(7, 6.5), sharex=True)
     for k, name in enumerate(("Fx", "Fy", "Fz")):
         axes[0].plot(t, ft[:, k], label=name)
+    if trace.get("peak_force_n"):  # the step's largest substep force: what the 10 Hz reading averages away
+        axes[0].plot(t, trace["peak_force_n"], color="0.5", ls=":", lw=1, label="|F| peak in step")
     for k, name in enumerate(("Tx", "Ty", "Tz")):
         axes[1].plot(t, ft[:, 3 + k], label=name)
     axes[2].plot(t, trace["depth_mm"], color="k", label="insertion depth")
@@ -121,6 +124,47 @@ def plot_comparison(results: dict, path: str | Path, scenarios: tuple[str, ...])
     ax.set_ylim(0, 105)
     ax.grid(alpha=0.3, axis="y")
     ax.legend(fontsize=8, ncol=min(len(policies), 5), loc="upper center", bbox_to_anchor=(0.5, -0.12))
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_peak_forces(peaks: dict[str, dict[str, list[float]]], path: str | Path, title: str = "peak contact force",
+                     limit_n: float = 50.0) -> None:
+    """Box and strip plot of the per-episode peak force (largest single-substep force), N.
+
+    Args:
+        peaks: ``{policy: {scenario: [peak force of each episode, N]}}``.
+        limit_n: a reference force drawn as a line (default 50 N, a UR controller's minimum tool-force limit).
+    """
+    plt = _plt()
+    policies = list(peaks)
+    scenarios = list(dict.fromkeys(sc for per in peaks.values() for sc in per))
+    width = 0.8 / max(len(policies), 1)
+    fig, ax = plt.subplots(figsize=(max(6, 1.4 * len(scenarios) * max(1, len(policies) / 3)), 3.8))
+    rng = np.random.default_rng(0)  # jitter of the strip points only
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for k, name in enumerate(policies):
+        color = colors[k % len(colors)]
+        for j, sc in enumerate(scenarios):
+            v = np.asarray(peaks[name].get(sc, []), dtype=float)
+            if not v.size:
+                continue
+            x = j + (k - (len(policies) - 1) / 2) * width
+            ax.boxplot(v, positions=[x], widths=width * 0.8, showfliers=False, patch_artist=True,
+                       boxprops={"facecolor": color, "alpha": 0.25, "edgecolor": color},
+                       medianprops={"color": color}, whiskerprops={"color": color}, capprops={"color": color})
+            ax.scatter(x + rng.uniform(-0.25, 0.25, v.size) * width, v, s=7, color=color, alpha=0.8, zorder=3,
+                       label=name if j == 0 else None)
+    ax.axhline(limit_n, color="tab:red", ls="--", lw=1, label=f"{limit_n:g} N")
+    ax.set_yscale("symlog", linthresh=1.0)  # spikes span 1-1000 N; symlog keeps 0 N (no contact) on the axis
+    ax.set_ylim(bottom=0.0)
+    ax.set_xticks(np.arange(len(scenarios)), scenarios)
+    ax.set_xlim(-0.6, len(scenarios) - 0.4)
+    ax.set_ylabel("peak force per episode (N)")
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=8, ncol=min(len(policies) + 1, 6), loc="upper center", bbox_to_anchor=(0.5, -0.12))
+    ax.set_title(title)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -6,7 +6,7 @@ import json
 import platform
 from pathlib import Path
 
-from robosuite_peg.rl.evaluate import PAPER_SCENARIOS
+from robosuite_peg.rl.evaluate import FORCE_LIMIT_N, PAPER_SCENARIOS
 
 PAPER_SUCCESS = {"fixed": 1.00, "random": 1.00, "circle": 1.00, "triangle": 0.84, "hexagon": 0.98}
 """Success rates of the paper's fused-state SAC policy (Section 3.2, 50 episodes each)."""
@@ -35,6 +35,41 @@ def _steps(r: dict) -> str:
 
 def _rel(run: Path, path: Path) -> str:
     return str(path.relative_to(run))
+
+
+def _level_key(r: dict, level: float) -> str | None:
+    """The ``time_above_n`` key of ``level`` N in a summary (keys are the env's levels, e.g. ``"50"``)."""
+    return next((k for k in r.get("time_above_n", {}) if float(k) == level), None)
+
+
+def force_table(results: dict, scenarios: list[str], limit_n: float = FORCE_LIMIT_N) -> list[str]:
+    """Markdown rows of the force metrics per policy x scenario (summaries without them are skipped)."""
+    lines = ["| policy | scenario | peak force N, median | peak force N, p95 | 10 Hz peak N, p95 | "
+             f"time > {limit_n:g} N, s per episode | success (end force) | success (mean force) |",
+             "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for name, per in results.items():
+        for s in scenarios:
+            r = per.get(s)
+            if not r or "peak_force_10hz_n" not in r:
+                continue
+            key = _level_key(r, limit_n)
+            above = "-" if key is None else f"{r['time_above_n'][key]:.3f}"
+            lines.append(f"| {POLICY_LABELS.get(name, name)} | {s} | {r['peak_force_n']['median']:.1f} | "
+                         f"{r['peak_force_n']['p95']:.1f} | {r['peak_force_10hz_n']['p95']:.1f} | {above} | "
+                         f"{100 * r['success_rate_end']:.0f} % | {100 * r['success_rate_mean']:.0f} % |")
+    return lines if len(lines) > 2 else []
+
+
+def _episode_peaks(run: Path, results: dict, scenarios: list[str]) -> dict:
+    """``{policy: {scenario: [peak force per episode]}}`` from the evaluation records under ``run/eval``."""
+    peaks = {}
+    for name in results:
+        for s in scenarios:
+            path = run / "eval" / name / s / "episodes.json"
+            if path.exists():
+                recs = json.loads(path.read_text()).get("records", [])
+                peaks.setdefault(name, {})[s] = [r["peak_force_n"] for r in recs if "peak_force_n" in r]
+    return peaks
 
 
 def write_report(run: str | Path, preset, state: dict) -> Path:
@@ -86,6 +121,24 @@ def write_report(run: str | Path, preset, state: dict) -> Path:
                          f"{r['final_depth_mm']['mean']:.1f} | {r['cumulative_reward']['mean']:.0f} | "
                          f"{r['peak_force_n']['mean']:.1f} / {r['peak_force_n']['max']:.1f} | {r['mean_force_n']['mean']:.2f} |")
         lines.append("")
+
+    table = force_table(results, scenarios)
+    if table:
+        rules = sorted({r.get("success_force", "end") for per in results.values() for r in per.values()})
+        lines += ["## Contact forces", "",
+                  "Per episode: the peak of the single-substep (2 ms) force and of the 10 Hz F/T reading (the step's mean), "
+                  f"and the time the force spent above {FORCE_LIMIT_N:g} N (a UR controller's minimum tool-force limit); "
+                  "the table gives their median / 95th percentile / mean over the episodes. The success test (depth > 30 mm "
+                  "inside the footprint, force < 2 N) reads the end-of-step force (`end`, the paper's) or the step's mean "
+                  "force (`mean`); an episode counts under a rule if the test held at some step. Success and termination "
+                  f"in this run follow `{'`, `'.join(rules)}`.", ""]
+        lines += table + [""]
+        peaks = _episode_peaks(run, results, scenarios)
+        if peaks:
+            from robosuite_peg.rl.plots import plot_peak_forces
+
+            plot_peak_forces(peaks, run / "force_peaks.png", "per-episode peak contact force", limit_n=FORCE_LIMIT_N)
+            lines += ["![peak forces](force_peaks.png)", ""]
 
     name = "fusion_sac"
     ev = run / "eval" / name

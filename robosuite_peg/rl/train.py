@@ -8,7 +8,8 @@
   evaluation (SB3's ``EvalCallback``), ``eval/evaluations.npz`` its history;
 * ``checkpoints/``: the latest model, replay buffer and step count, what ``resume=True`` continues from;
 * ``train_episodes.csv``: one row per training episode (the paper's reward, steps, final insertion
-  depth, outcome): the data of the paper's Fig. 6, plotted in ``training_curves.png``;
+  depth, peak force, the episode's sum of the force penalty, outcome): the data of the paper's Fig. 6,
+  plotted in ``training_curves.png``;
 * ``metrics.json``: wall time, steps, update rate and the training success rate; TensorBoard under ``tb/``.
 """
 
@@ -34,7 +35,7 @@ from robosuite_peg.rl.states import make_state_env
 RUN_FORMAT = "robosuite_peg.sac"
 RUN_VERSION = 1
 EPISODE_COLUMNS = ("episode", "timesteps", "env", "paper_reward", "steps", "final_depth_mm", "final_distance_mm",
-                   "peak_force_n", "outcome", "success")
+                   "peak_force_n", "force_penalty", "outcome", "success")
 RESUMABLE_FIELDS = ("total_steps", "device", "eval_freq", "eval_episodes", "checkpoint_freq", "save_replay_buffer",
                     "torch_threads")
 """Settings a resumed run may change (the rest must match the run being resumed)."""
@@ -42,19 +43,30 @@ EVAL_SEED_OFFSET = 1_000_003
 """Seed offset of the periodic-evaluation env (its episodes never repeat the training episodes')."""
 
 
+def force_penalty(force_n: float, threshold_n: float, weight: float) -> float:
+    """FORGE-style contact-force penalty ``weight * relu(force_n - threshold_n)`` (see
+    :attr:`SACConfig.force_penalty_weight`); 0 at or below the threshold and when ``weight`` is 0."""
+    return float(weight) * max(float(force_n) - float(threshold_n), 0.0)
+
+
 class TrainingReward(gymnasium.Wrapper):
-    """The reward SAC learns from: ``scale * (paper reward + shaping)`` plus ``bonus`` on the success step.
+    """The reward SAC learns from: ``scale * (paper reward + shaping) + bonus - force penalty``.
 
     ``shaping = gamma * phi(s') - phi(s)`` with ``phi = -lateral_weight * lateral_mm`` (``phi = 0`` once
     terminated), the potential-based term of :attr:`SACConfig.lateral_shaping`; ``lateral_mm`` is read
-    from ``info`` (``lateral_error_mm``) or, for the task, from the tip and the hole axis.
-    ``info["paper_reward"]`` keeps the paper's unscaled reward of the step (for logs and plots).
+    from ``info`` (``lateral_error_mm``) or, for the task, from the tip and the hole axis. ``bonus`` is
+    paid on the success step only. The force penalty :func:`force_penalty` of the step's
+    ``info["peak_force_n"]`` (:attr:`SACConfig.force_penalty_weight`; 0 when off) is subtracted after
+    scaling. ``info["paper_reward"]`` keeps the paper's unscaled reward of the step and
+    ``info["force_penalty"]`` the penalty subtracted (for logs and plots).
     """
 
-    def __init__(self, env: gymnasium.Env, scale: float, bonus: float, lateral_weight: float = 0.0, gamma: float = 0.98):
+    def __init__(self, env: gymnasium.Env, scale: float, bonus: float, lateral_weight: float = 0.0, gamma: float = 0.98,
+                 force_weight: float = 0.0, force_threshold_n: float = 20.0):
         super().__init__(env)
         self.scale, self.bonus = float(scale), float(bonus)
         self.lateral_weight, self.gamma = float(lateral_weight), float(gamma)
+        self.force_weight, self.force_threshold_n = float(force_weight), float(force_threshold_n)
         self._phi = 0.0
 
     def _lateral_mm(self, info: dict | None = None) -> float:
@@ -76,7 +88,9 @@ class TrainingReward(gymnasium.Wrapper):
             phi = 0.0 if terminated else -self.lateral_weight * self._lateral_mm(info)
             shaping = self.gamma * phi - self._phi
             self._phi = phi
-        shaped = self.scale * (float(reward) + shaping) + (self.bonus if info.get("is_success") else 0.0)
+        penalty = force_penalty(info.get("peak_force_n", 0.0), self.force_threshold_n, self.force_weight)
+        info["force_penalty"] = penalty
+        shaped = self.scale * (float(reward) + shaping) + (self.bonus if info.get("is_success") else 0.0) - penalty
         return obs, shaped, terminated, truncated, info
 
 
@@ -94,7 +108,8 @@ def build_env(config: SACConfig, encoder: str | None, training: bool, device: st
     env_kwargs = {"peg_shape": config.shape, "horizon": config.horizon, "sensor_noise": config.sensor_noise, **env_kwargs}
     env = make_state_env(config.state, encoder, device=device or config.device, **env_kwargs)
     if training:
-        env = TrainingReward(env, config.reward_scale, config.resolved_success_bonus, config.lateral_shaping, config.gamma)
+        env = TrainingReward(env, config.reward_scale, config.resolved_success_bonus, config.lateral_shaping, config.gamma,
+                             config.force_penalty_weight, config.force_penalty_threshold_n)
     return env
 
 
@@ -133,7 +148,10 @@ class EpisodeLog(BaseCallback):
         n = self.training_env.num_envs
         self._returns = np.zeros(n)
         self._peaks = np.zeros(n)
+        self._penalties = np.zeros(n)
         new = not self.path.exists()
+        if not new:
+            _upgrade_columns(self.path)
         self._file = open(self.path, "a", newline="")
         self._writer = csv.writer(self._file)
         if new:
@@ -146,18 +164,22 @@ class EpisodeLog(BaseCallback):
         for i, (info, done) in enumerate(zip(self.locals["infos"], self.locals["dones"], strict=True)):
             self._returns[i] += info.get("paper_reward", 0.0)
             self._peaks[i] = max(self._peaks[i], info.get("peak_force_n", 0.0))
+            self._penalties[i] += info.get("force_penalty", 0.0)
             if not done:
                 continue
             success = bool(info.get("is_success", False))
             self._episodes += 1
             self._writer.writerow([self._episodes, self.num_timesteps, i, round(float(self._returns[i]), 3), info["step"],
                                    round(info["insertion_depth_mm"], 3), round(info["distance_mm"], 3),
-                                   round(float(self._peaks[i]), 3), info["outcome"], int(success)])
+                                   round(float(self._peaks[i]), 3), round(float(self._penalties[i]), 4), info["outcome"],
+                                   int(success)])
             self.recent = (self.recent + [success])[-20:]
             self.logger.record("train/success_rate_last20", float(np.mean(self.recent)))
             self.logger.record("train/paper_return", float(self._returns[i]))
             self.logger.record("train/final_depth_mm", float(info["insertion_depth_mm"]))
-            self._returns[i] = self._peaks[i] = 0.0
+            self.logger.record("train/peak_force_n", float(self._peaks[i]))
+            self.logger.record("train/force_penalty", float(self._penalties[i]))
+            self._returns[i] = self._peaks[i] = self._penalties[i] = 0.0
             if self.progress and self._episodes % 10 == 0:
                 rate = (self.num_timesteps - self._steps0) / max(time.perf_counter() - self._t0, 1e-9)
                 print(f"  sac[{self.label}] {self.num_timesteps}/{self.total_steps} steps, {self._episodes} episodes, "
@@ -213,6 +235,27 @@ def save_checkpoint(model, folder: Path, save_buffer: bool) -> None:
 def count_rows(path: Path) -> int:
     with open(path, newline="") as f:
         return max(sum(1 for _ in f) - 1, 0)
+
+
+def _upgrade_columns(path: Path) -> None:
+    """Give a ``train_episodes.csv`` of an older run the columns it lacks (resumed runs append new rows).
+
+    The only column added since the first format is ``force_penalty``, 0 in runs that predate it."""
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows or tuple(rows[0]) == EPISODE_COLUMNS:
+        return
+    header = rows[0]
+    missing = [c for c in EPISODE_COLUMNS if c not in header]
+    unknown = [c for c in header if c not in EPISODE_COLUMNS]
+    if unknown or any(c != "force_penalty" for c in missing):
+        raise ValueError(f"{path} has columns {header}; expected {list(EPISODE_COLUMNS)}")
+    index = {c: k for k, c in enumerate(header)}
+    upgraded = [list(EPISODE_COLUMNS)] + [[r[index[c]] if c in index else "0" for c in EPISODE_COLUMNS] for r in rows[1:]]
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "w", newline="") as f:
+        csv.writer(f).writerows(upgraded)
+    tmp.replace(path)
 
 
 def read_episodes(path: str | Path) -> list[dict]:
