@@ -1,7 +1,8 @@
 """robosuite_peg: the visual-tactile peg-in-hole benchmark of Tang et al. (Machines 2025) as a robosuite plugin.
 
 ``import robosuite_peg`` registers the ``PegInHoleMultiShape`` task with robosuite, the
-``ADMITTANCE`` composite controller, and the Gymnasium id ``robosuite_peg/PegInHole-v0``.
+``ADMITTANCE`` composite controller, and the Gymnasium ids ``robosuite_peg/PegInHole-v0`` (the paper's
+task), ``robosuite_peg/PegInHoleUncertain-v0`` and ``robosuite_peg/PegInHoleTight-v0``.
 """
 
 from robosuite_peg import _gl
@@ -10,11 +11,11 @@ GL_BACKEND = _gl.select_backend()
 
 from robosuite_peg import controllers  # noqa: E402  (registers the controller)
 from robosuite_peg.environments import PegInHoleMultiShape  # noqa: E402  (registers the task)
-from robosuite_peg.environments.gym_env import GYM_ID, PegInHoleGymEnv, make_gym_env  # noqa: E402
+from robosuite_peg.environments.gym_env import GYM_ID, GYM_IDS, PegInHoleGymEnv, make_gym_env  # noqa: E402
 
 __version__ = "0.1.0"
 
-__all__ = ["GL_BACKEND", "GYM_ID", "PegInHoleGymEnv", "PegInHoleMultiShape", "controllers", "make_fusion_env", "make_gym_env"]
+__all__ = ["GL_BACKEND", "GYM_ID", "GYM_IDS", "PegInHoleGymEnv", "PegInHoleMultiShape", "controllers", "make_fusion_env", "make_gym_env"]
 
 
 def __getattr__(name: str):

@@ -30,7 +30,10 @@ from robosuite.wrappers import GymWrapper, Wrapper
 from robosuite_peg.environments.peg_in_hole import PegInHoleMultiShape
 
 GYM_ID = "robosuite_peg/PegInHole-v0"
-"""Gymnasium id of the task."""
+"""Gymnasium id of the task (the paper condition)."""
+GYM_IDS = {"paper": GYM_ID, "uncertain": "robosuite_peg/PegInHoleUncertain-v0", "tight": "robosuite_peg/PegInHoleTight-v0"}
+"""Gymnasium id of each named condition (explicit kwargs still override the condition's values)."""
+RESET_OPTIONS = ("start_pos", "start_offset", "hole_pose")
 OBS_MODES = ("flat", "dict")
 DEFAULT_FLAT_KEYS = ("peg_pose", "ft")
 RENDER_SIZE = 256
@@ -121,23 +124,32 @@ class PegInHoleGymEnv(GymWrapper):
     def reset(self, seed: int | None = None, options: dict | None = None):
         """Reset; with ``seed`` the task's generator and the global ``np.random`` are re-seeded.
 
-        ``options={"start_pos": xyz}`` starts the tip there (world frame, m; see
-        :meth:`PegInHoleMultiShape.set_next_start`) instead of a random start; no other option exists.
+        Options (each for this one episode): ``"start_pos"`` (world xyz of the tip, m) or
+        ``"start_offset"`` (the tip's offset from the episode's hole entry, m), see
+        :meth:`PegInHoleMultiShape.set_next_start`; ``"hole_pose"`` (world ``(x, y, yaw)``, see
+        :meth:`PegInHoleMultiShape.set_next_hole_pose`).
         """
         gymnasium.Env.reset(self, seed=seed)
         options = dict(options or {})
-        unknown = set(options) - {"start_pos"}
+        unknown = set(options) - set(RESET_OPTIONS)
         if unknown:
-            raise ValueError(f"reset options {sorted(unknown)} are unknown; valid options are ['start_pos']")
+            raise ValueError(f"reset options {sorted(unknown)} are unknown; valid options are {list(RESET_OPTIONS)}")
+        if "start_pos" in options and "start_offset" in options:
+            raise ValueError("reset options 'start_pos' and 'start_offset' exclude each other")
+        if "hole_pose" in options:
+            self.env.set_next_hole_pose(options["hole_pose"])
         if "start_pos" in options:
             self.env.set_next_start(options["start_pos"])
+        if "start_offset" in options:
+            self.env.set_next_start(offset=options["start_offset"])
         if seed is not None:
             if not isinstance(seed, (int, np.integer)):
                 raise TypeError(f"seed={seed!r} must be an int")
             np.random.seed(int(seed))
             self.env.rng = np.random.default_rng(int(seed))
         ob_dict = self.env.reset()
-        return self._convert(ob_dict), {"peg_shape": self.env.peg_shape, "start_pos": self.env.start_pos.copy()}
+        return self._convert(ob_dict), {"peg_shape": self.env.peg_shape, "start_pos": self.env.start_pos.copy(),
+                                        "condition": self.env.condition}
 
     def step(self, action):
         """Step; ``terminated`` on success or simulation error, ``truncated`` at the horizon."""
@@ -163,5 +175,7 @@ def make_gym_env(**kwargs) -> PegInHoleGymEnv:
     return PegInHoleGymEnv(**kwargs)
 
 
-if GYM_ID not in gymnasium.registry:
-    gymnasium.register(id=GYM_ID, entry_point="robosuite_peg.environments.gym_env:PegInHoleGymEnv")
+for _condition, _gym_id in GYM_IDS.items():
+    if _gym_id not in gymnasium.registry:
+        gymnasium.register(id=_gym_id, entry_point="robosuite_peg.environments.gym_env:PegInHoleGymEnv",
+                           kwargs={"condition": _condition})

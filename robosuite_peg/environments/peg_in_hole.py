@@ -390,6 +390,13 @@ class PegInHoleMultiShape(ManipulationEnv):
         return self._hole_pose.copy()
 
     @property
+    def peg_yaw(self) -> float:
+        """Yaw of the peg's cross-section about world z, rad (0: aligned with an unturned hole); compare
+        with ``hole_pose[2]`` modulo the shape's symmetry."""
+        rot = self.sim.data.site_xmat[self._nominal_tip_site].reshape(3, 3)
+        return float(math.atan2(rot[1, 0], rot[0, 0]))
+
+    @property
     def in_hand_error(self) -> placement.InHandError:
         """This episode's in-hand error of the peg (unreported by ``peg_pose``; privileged)."""
         return self._in_hand

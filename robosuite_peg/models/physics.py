@@ -18,6 +18,19 @@ MULTICCD = True
 get several contact points per pair instead of one, so a peg face resting on a wall does not rock."""
 
 
+CONTACT_SOLREF = (0.02, 1.0)
+"""``solref`` (time constant s, damping ratio) of the peg and hole-block geoms: MuJoCo's default. A
+stiffer time constant sinks less but raises impact spikes in proportion (measured, 0.2 mm fit, aligned
+insertion at 20 mm/s: 0.02 s -> 33 N single-substep peak, 0.01 s -> 68 N, 0.005 s -> 140 N)."""
+CONTACT_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
+"""``solimp`` of the peg and hole-block geoms: impedance 0.95 -> 0.99 over 1 mm of penetration (MuJoCo's
+default is 0.9 -> 0.95). Measured: a 24 N press of the square peg on the block top sinks 0.061 mm
+(0.124 mm with the default), i.e. ~0.05 mm at 20 N, well inside a 0.1 mm fit, with the same impact
+peaks as the default."""
+TASK_GEOM_PREFIXES = ("peg_", "hole_")
+"""Geoms the contact parameters apply to: the pegs (and the sensor housing) and the hole blocks' walls."""
+
+
 def _option(root: ET.Element) -> ET.Element:
     option = root.find("option")
     if option is None:
@@ -33,6 +46,10 @@ def configure_contacts(root: ET.Element) -> None:
         flag = ET.SubElement(option, "flag")
     if MULTICCD:
         flag.set("multiccd", "enable")
+    for geom in root.iter("geom"):
+        if geom.get("name", "").startswith(TASK_GEOM_PREFIXES):
+            geom.set("solref", " ".join(f"{v:g}" for v in CONTACT_SOLREF))
+            geom.set("solimp", " ".join(f"{v:g}" for v in CONTACT_SOLIMP))
 
 
 ARM_ARMATURE_KG_M2: float | None = 0.1
