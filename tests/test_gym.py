@@ -37,6 +37,16 @@ def test_check_env_passes(obs_mode):
     env.close()
 
 
+@pytest.mark.parametrize("condition", ["uncertain", "tight"])
+def test_condition_gym_ids_pass_check_env(condition):
+    env = gymnasium.make(robosuite_peg.GYM_IDS[condition], seed=0, render_mode="rgb_array").unwrapped
+    assert env.robosuite_env.condition == condition
+    assert env.action_space.shape == ((4,) if condition == "tight" else (3,))
+    _check(gym_check_env, env)
+    _check(sb3_check_env, env)
+    env.close()
+
+
 def test_gymnasium_make_and_spaces():
     env = gymnasium.make(robosuite_peg.GYM_ID, peg_shape="square")
     obs, info = env.reset(seed=0)

@@ -255,21 +255,6 @@ def test_scripted_inserter_turns_to_a_yawed_hole():
     env.close()
 
 
-# ------------------------------------------------------------------------------------------ gymnasium
-
-
-@pytest.mark.parametrize("condition", ["uncertain", "tight"])
-def test_condition_gym_ids_pass_both_checkers(condition):
-    from gymnasium.utils.env_checker import check_env as gym_check
-    from stable_baselines3.common.env_checker import check_env as sb3_check
-
-    env = gymnasium.make(GYM_IDS[condition])
-    gym_check(env.unwrapped, skip_render_check=True)
-    sb3_check(env.unwrapped, warn=True)
-    assert env.unwrapped.robosuite_env.condition == condition
-    env.close()
-
-
 # ------------------------------------------------------------------------------------------ bad input
 
 

@@ -148,6 +148,7 @@ class MultimodalDataset(Dataset):
                 "scenario": torch.tensor(int(s["scenario"][row])),
                 "contact": torch.tensor(bool(s["contact"][row])),
                 "target_offset": torch.from_numpy(np.asarray(s["target_offset"][row], dtype=np.float32)),
+                "hole_pose": torch.from_numpy(np.asarray(s["hole_pose"][row], dtype=np.float32)),
             }
         except (OSError, KeyError, ValueError) as exc:
             raise DatasetError(f"shard {self.files[shard]} failed to read sample {row} ({exc})") from exc
@@ -155,8 +156,9 @@ class MultimodalDataset(Dataset):
 
     def labels(self) -> dict[str, np.ndarray]:
         """Per-sample arrays of this split without images: ``reward, episode, step, shape, scenario,
-        contact, target_offset, action, command`` and ``pose`` (the current frame's pose)."""
-        keys = ("reward", "episode", "step", "shape", "scenario", "contact", "target_offset", "action", "command")
+        contact, target_offset, hole_pose, action, command`` and ``pose`` (the current frame's pose)."""
+        keys = ("reward", "episode", "step", "shape", "scenario", "contact", "target_offset", "hole_pose", "action",
+                "command")
         out = {k: [] for k in (*keys, "pose")}
         for i in range(len(self.files)):
             rows = self.index[self.index[:, 0] == i, 1]
@@ -198,7 +200,7 @@ def load_dataset(path: str | Path, split: str = "train", strict: bool = False) -
     Each item is a dict of tensors: ``rgb`` / ``next_rgb`` (3, 128, 128) float32 in [0, 1], ``depth`` /
     ``next_depth`` (1, 128, 128) float32 metres, ``pose`` / ``next_pose`` (6,), ``ft`` / ``next_ft`` (6,),
     ``action`` (3,) executed displacement in metres, and the labels ``reward, episode, step, shape,
-    scenario, contact, target_offset``. The split is by episode (80/20 by default), deterministic
+    scenario, contact, target_offset, hole_pose``. The split is by episode (80/20 by default), deterministic
     from the collection seed.
 
     A shard that is unreadable, truncated or inconsistent is skipped with a warning naming it (listed

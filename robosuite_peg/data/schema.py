@@ -1,4 +1,4 @@
-"""Multimodal dataset schema (version 1): what a shard holds and what a sample is.
+"""Multimodal dataset schema (version 2): what a shard holds and what a sample is.
 
 A dataset is a directory with ``manifest.json`` and HDF5 shards ``shard_NNNNN.h5``. Consecutive
 samples of an episode share frames (the next state of step ``t`` is the state of step ``t + 1``), so a
@@ -25,7 +25,11 @@ dataset                shape               dtype     meaning
 ``samples/scenario``   (n,)                uint8     index into ``SCENARIOS``
 ``samples/contact``    (n,)                bool      peg touching block or table at ``t``
 ``samples/target_offset`` (n, 3)           float32   tip minus hole target at ``t``, world, m
+``samples/hole_pose``  (n, 3)              float32   the episode's hole pose, world (x m, y m, yaw rad)
 =====================  ==================  ========  ==========================================
+
+Version 2 added ``samples/hole_pose`` (the hole moves per episode under the ``uncertain`` and ``tight``
+conditions; the manifest's ``config.condition`` names the condition).
 
 The executed displacement (not the command) is the action, as in the paper (Section 2.2.3: "the
 execution action information is obtained by calculating the pose changes of the robot before and
@@ -34,7 +38,7 @@ after the movement").
 
 from __future__ import annotations
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 """Bumped whenever a stored array changes meaning, shape or dtype."""
 
 FORMAT = "robosuite_peg.multimodal"
@@ -45,10 +49,10 @@ SCENARIOS = ("workspace", "around", "inside")
 IMAGE_SIZE = 128
 FRAME_KEYS = ("rgb", "depth", "pose", "ft")
 SAMPLE_KEYS = ("frame", "action", "command", "reward", "episode", "step", "shape", "scenario", "contact",
-               "target_offset")
+               "target_offset", "hole_pose")
 SAMPLE_TENSOR_KEYS = ("rgb", "depth", "pose", "ft", "action", "next_rgb", "next_depth", "next_pose", "next_ft")
 """Keys of every sample the reader returns (plus the labels ``reward, episode, step, shape, scenario,
-contact, target_offset``)."""
+contact, target_offset, hole_pose``)."""
 
 EPISODE_STRIDE = 100_000
 """Global episode id = shard index * EPISODE_STRIDE + episode number within the shard."""

@@ -48,8 +48,8 @@ from robosuite.models.tasks import ManipulationTask
 from robosuite.utils.control_utils import orientation_error
 from robosuite.utils.observables import Observable, sensor
 
-from robosuite_peg.models import shapes
 from robosuite_peg.environments import placement
+from robosuite_peg.models import shapes
 from robosuite_peg.models.arenas import HOLE_XY, PegInHoleArena, block_body_name
 from robosuite_peg.models.objects import FT_HOUSING_LENGTH_M, HIDDEN_GROUP, build_tool
 from robosuite_peg.models.physics import configure_arm, configure_contacts
@@ -612,7 +612,9 @@ class PegInHoleMultiShape(ManipulationEnv):
         Used by the evaluation's *fixed start* scenario (paper Section 3.2): with a moving hole an
         ``offset`` keeps the start fixed relative to the hole. The start must be finite and above the
         hole entry by ``(0, 0.25]`` m, within ``SETPOINT_LATERAL_LIMIT_M`` (0.11 m) laterally (checked
-        against the nominal hole here, and against the episode's hole at reset).
+        against the nominal hole here, and against the episode's hole at reset), or *inside* the hole:
+        at most ``clearance / 2`` off its axis and ``[0, hole_depth - 2 mm]`` below the entry (the peg
+        then starts turned to the hole's yaw). The collector's ``around`` / ``inside`` starts use this.
         """
         if start_pos is not None and offset is not None:
             raise ValueError("set_next_start takes start_pos or offset, not both")
@@ -628,11 +630,15 @@ class PegInHoleMultiShape(ManipulationEnv):
         self._check_start_offset(name, start, rel)
         self._start_override = ("world" if offset is None else "offset", start)
 
-    @staticmethod
-    def _check_start_offset(name: str, start: np.ndarray, rel: np.ndarray) -> None:
-        if np.any(np.abs(rel[:2]) > SETPOINT_LATERAL_LIMIT_M) or not 0.0 < rel[2] <= 0.25:
+    def _start_is_inside(self, rel: np.ndarray) -> bool:
+        return bool(math.hypot(rel[0], rel[1]) <= self.clearance / 2 + 1e-12 and -(self.hole_depth - 0.002) <= rel[2] <= 0.0)
+
+    def _check_start_offset(self, name: str, start: np.ndarray, rel: np.ndarray) -> None:
+        above = np.all(np.abs(rel[:2]) <= SETPOINT_LATERAL_LIMIT_M) and 0.0 < rel[2] <= 0.25
+        if not (above or self._start_is_inside(rel)):
             raise ValueError(f"{name}={start.tolist()} is {rel.round(4).tolist()} m from the hole entry; valid: "
-                             f"|dx|, |dy| <= {SETPOINT_LATERAL_LIMIT_M} m and 0 < dz <= 0.25 m")
+                             f"|dx|, |dy| <= {SETPOINT_LATERAL_LIMIT_M} m and 0 < dz <= 0.25 m, or inside the hole "
+                             f"(<= {self.clearance / 2:.5f} m off its axis, 0 to {self.hole_depth - 0.002:.3f} m deep)")
 
     def set_next_hole_pose(self, pose) -> None:
         """Make the next reset put the hole at ``pose`` = world ``(x, y, yaw)`` (m, m, rad) instead of a draw
@@ -682,12 +688,15 @@ class PegInHoleMultiShape(ManipulationEnv):
         n = self._episode.get("n_sub", 0)
         return (self._episode["wrench_sum"] / n if n else self._wrench).copy()
 
-    def place_tip(self, target: np.ndarray, max_iter: int = 200, tol: float = 1e-6) -> float:
+    def place_tip(self, target: np.ndarray, max_iter: int = 200, tol: float = 1e-6, yaw: float = 0.0) -> float:
         """Put the (true) peg tip at ``target`` (world, m), the tool in the nominal orientation, by inverse kinematics.
 
         Sets the arm's joints (velocities zero), applies holding torques so the arm starts static,
         resets the controller to hold this pose, and returns the remaining position error (m).
+        ``yaw`` (rad, about world z) turns the tool from the nominal orientation (a start inside a yawed hole).
         """
+        c, s = math.cos(yaw), math.sin(yaw)
+        goal_rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ NOMINAL_ROTATION
         m, d = self.sim.model._model, self.sim.data._data
         scratch = mujoco.MjData(m)
         scratch.qpos[:] = d.qpos
@@ -700,7 +709,7 @@ class PegInHoleMultiShape(ManipulationEnv):
             # The true tip goes to the target; the *tool* (nominal frame) gets the nominal orientation,
             # so an in-hand tilt stays a tilt of the peg.
             pos_err = target - scratch.site_xpos[self._tip_site]
-            rot_err = orientation_error(NOMINAL_ROTATION, scratch.site_xmat[self._nominal_tip_site].reshape(3, 3))
+            rot_err = orientation_error(goal_rot, scratch.site_xmat[self._nominal_tip_site].reshape(3, 3))
             e = np.concatenate([pos_err, rot_err])
             err = float(np.linalg.norm(pos_err))
             if err < tol and np.linalg.norm(rot_err) < 1e-5:
@@ -746,7 +755,8 @@ class PegInHoleMultiShape(ManipulationEnv):
             self._check_start_offset("start", self.start_pos, self.start_pos - self.hole_entry_pos)
         else:
             self.start_pos = self.sample_start()
-        self.place_tip(self.start_pos)
+        inside = self._start_is_inside(self.start_pos - self.hole_entry_pos)
+        self.place_tip(self.start_pos, yaw=float(self._hole_pose[2]) if inside else 0.0)
         ctrl = self.controller
         if hasattr(ctrl, "set_position_limits"):
             # Keep the set-point over the block (so the tip can only get below the entry through the

@@ -15,6 +15,11 @@ Episodes (up to ``episode_steps`` steps, ending early on success) start in one o
 * ``around``: the tip within ``around_xy_m`` of the hole axis, ``around_z_m`` above the entry;
 * ``inside``: the tip in the hole, ``inside_depth_m`` below the entry, laterally within
   ``inside_xy_fraction`` of the clearance (so the peg starts free of the walls).
+
+Starts come from the task's one placement seam (:class:`robosuite_peg.environments.placement.PlacementSampler`),
+relative to the episode's hole, which moves under the ``uncertain`` and ``tight`` conditions: the
+dataset covers the hole-pose range, so the fusion code can learn where the hole is (each sample
+records ``hole_pose``).
 """
 
 from __future__ import annotations
@@ -70,7 +75,11 @@ class CollectConfig:
     inside_xy_fraction: float = 0.7
     """'inside' start: lateral offset up to this fraction of clearance / 2."""
     sensor_noise: str | None = "default"
-    """The task's ``sensor_noise`` (``"default"`` or ``None``)."""
+    """The task's ``sensor_noise`` (``"default"``: the condition's, or ``None``: off)."""
+    condition: str = "paper"
+    """The task condition (``paper``, ``uncertain``, ``tight``): hole pose, fit, in-hand error, noise."""
+    task_kwargs: dict = field(default_factory=dict)
+    """Explicit task kwargs on top of the condition (e.g. ``{"clearance": 0.001}``), JSON values."""
     exploration: ExplorationConfig = field(default_factory=ExplorationConfig)
     """Constants of the reward-based random exploration strategy."""
 
@@ -101,6 +110,15 @@ class CollectConfig:
             raise ValueError(f"inside_xy_fraction={self.inside_xy_fraction!r} must be in (0, 1)")
         if self.sensor_noise not in (None, "default"):
             raise ValueError(f"sensor_noise={self.sensor_noise!r} must be 'default' or None")
+        from robosuite_peg.environments.peg_in_hole import CONDITIONS
+
+        if self.condition not in CONDITIONS:
+            raise ValueError(f"condition={self.condition!r}; valid conditions are {list(CONDITIONS)}")
+        reserved = {"peg_shape", "sensor_noise", "condition", "camera_names", "camera_heights", "camera_widths",
+                    "horizon", "seed", "action_scale_m"}
+        bad = sorted(set(self.task_kwargs) & reserved)
+        if not isinstance(self.task_kwargs, dict) or bad:
+            raise ValueError(f"task_kwargs={self.task_kwargs!r} must be a dict without the collector's own keys {bad}")
 
     @property
     def shard_sizes(self) -> list[int]:
@@ -131,23 +149,21 @@ def make_collection_env(config: CollectConfig):
 
     import robosuite_peg  # noqa: F401  (registers the task)
 
+    noise = {} if config.sensor_noise == "default" else {"sensor_noise": None}
     return robosuite.make(
-        "PegInHoleMultiShape", robots="UR5e", peg_shape=list(config.shapes), sensor_noise=config.sensor_noise,
+        "PegInHoleMultiShape", robots="UR5e", peg_shape=list(config.shapes), condition=config.condition,
         camera_names=CAMERA, camera_heights=IMAGE_SIZE, camera_widths=IMAGE_SIZE, horizon=200, seed=config.seed,
-        action_scale_m=config.to_dict()["env"]["action_scale_m"],
+        action_scale_m=config.to_dict()["env"]["action_scale_m"], **noise, **config.task_kwargs,
     )
 
 
-def _start(env, scenario: str, config: CollectConfig, rng: np.random.Generator) -> np.ndarray | None:
-    entry = env.hole_entry_pos
-    if scenario == "around":
-        a = config.around_xy_m
-        return entry + np.array([rng.uniform(-a, a), rng.uniform(-a, a), rng.uniform(*config.around_z_m)])
-    if scenario == "inside":
-        r = config.inside_xy_fraction * env.clearance / 2 * math.sqrt(rng.random())
-        theta = rng.uniform(0, 2 * math.pi)
-        return entry + np.array([r * math.cos(theta), r * math.sin(theta), -rng.uniform(*config.inside_depth_m)])
-    return None  # workspace: the task's own start
+def _start_offset(env, scenario: str, config: CollectConfig, rng: np.random.Generator) -> np.ndarray | None:
+    """The start's offset from the episode's hole entry (m) from the placement seam; ``None``: the task's own."""
+    if scenario == "workspace":
+        return None
+    return env.placement.start(rng, np.zeros(3), scenario, around_xy_m=config.around_xy_m, around_z_m=config.around_z_m,
+                               inside_radius_m=config.inside_xy_fraction * env.clearance / 2,
+                               inside_depth_m=config.inside_depth_m)
 
 
 def collect_shard(env, config: CollectConfig, index: int, n_samples: int,
@@ -155,7 +171,7 @@ def collect_shard(env, config: CollectConfig, index: int, n_samples: int,
     """Run episodes until shard ``index`` has ``n_samples`` samples; returns (frames, samples, stats)."""
     frames = {k: [] for k in ("rgb", "depth", "pose", "ft")}
     samples = {k: [] for k in ("frame", "action", "command", "reward", "episode", "step", "shape", "scenario",
-                               "contact", "target_offset")}
+                               "contact", "target_offset", "hole_pose")}
     mix = np.asarray(config.scenario_mix, dtype=float)
     mix = mix / mix.sum()
     scale = env.action_scale_m
@@ -165,12 +181,12 @@ def collect_shard(env, config: CollectConfig, index: int, n_samples: int,
         # robosuite still draws from the global np.random (init noise): seed it per episode too.
         np.random.seed(int(rng.integers(2**31)))
         env.rng = np.random.default_rng(int(rng.integers(2**63)))
-        obs = env.reset()
         scenario = int(rng.choice(len(SCENARIOS), p=mix))
-        start = _start(env, SCENARIOS[scenario], config, rng)
-        if start is not None:
-            env.place_tip(start)
-            obs = env._get_observations(force_update=True)
+        start_offset = _start_offset(env, SCENARIOS[scenario], config, rng)
+        if start_offset is not None:
+            env.set_next_start(offset=start_offset)
+        obs = env.reset()
+        hole_pose = env.hole_pose
         explorer = RewardExplorer(config.exploration, rng, action_dim=env.action_dim)
         shape = SHAPES.index(env.peg_shape)
         gid = index * EPISODE_STRIDE + episode
@@ -186,7 +202,7 @@ def collect_shard(env, config: CollectConfig, index: int, n_samples: int,
             if len(samples["frame"]) >= n_samples:
                 break
             tip = env.peg_tip_pos
-            command, _ = explorer.select(tip, lambda c, tip=tip: env.reward_at(tip + c * scale))
+            command, _ = explorer.select(tip, lambda c, tip=tip: env.reward_at(tip + c[..., :3] * scale))
             contact, offset = env.in_contact, tip - env.hole_target_pos
             next_obs, reward, done, info = env.step(command)
             samples["frame"].append(len(frames["rgb"]) - 1)
@@ -199,6 +215,7 @@ def collect_shard(env, config: CollectConfig, index: int, n_samples: int,
             samples["scenario"].append(scenario)
             samples["contact"].append(contact)
             samples["target_offset"].append(offset)
+            samples["hole_pose"].append(hole_pose)
             add_frame(next_obs)
             obs = next_obs
             if progress is not None:
@@ -209,7 +226,8 @@ def collect_shard(env, config: CollectConfig, index: int, n_samples: int,
     dtypes = {"rgb": np.uint8, "depth": np.float32, "pose": np.float32, "ft": np.float32}
     frames = {k: np.asarray(v, dtype=dtypes[k]) for k, v in frames.items()}
     sdt = {"frame": np.int64, "action": np.float32, "command": np.float32, "reward": np.float32, "episode": np.int64,
-           "step": np.int32, "shape": np.uint8, "scenario": np.uint8, "contact": bool, "target_offset": np.float32}
+           "step": np.int32, "shape": np.uint8, "scenario": np.uint8, "contact": bool, "target_offset": np.float32,
+           "hole_pose": np.float32}
     samples = {k: np.asarray(v, dtype=sdt[k]) for k, v in samples.items()}
     stats = _shard_stats(samples)
     return frames, samples, stats

@@ -7,7 +7,6 @@ is what makes a shape switch at reset cost microseconds instead of a ~150 ms mod
 
 from __future__ import annotations
 
-import math
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
