@@ -1,4 +1,5 @@
-"""Steps/s of PegInHoleMultiShape (no camera, RGB-D camera), stock Lift-UR5e, raw mj_step, shape-switch reset.
+"""Steps/s of PegInHoleMultiShape (no camera, RGB-D camera, each condition), stock Lift-UR5e, raw mj_step,
+shape-switch reset.
 
 Run: ``python benchmarks/env_speed.py [--steps 600 --chunk 20]``. All figures come from one run; the
 three envs take turns every ``--chunk`` steps so that the shared machine's drifting speed cancels in
@@ -57,6 +58,11 @@ def main() -> None:
     # The envs take turns in short chunks, so a drift of this shared machine's speed (which is large
     # over seconds) hits all three alike and cancels in the ratios.
     steppers = {"task": Stepper(task), "cam": Stepper(task_cam), "lift": Stepper(lift)}
+    # The other conditions (moving hole, tight chamfered fits, in-hand error; tight: 4-D action), no camera.
+    for condition in ("uncertain", "tight"):
+        env = robosuite.make("PegInHoleMultiShape", condition=condition, use_camera_obs=False,
+                             has_offscreen_renderer=False, **common)
+        steppers[condition] = Stepper(env)
     for _ in range(max(1, args.steps // args.chunk)):
         for s in steppers.values():
             s.run(args.chunk)
@@ -83,6 +89,9 @@ def main() -> None:
     print(f"ratio task / Lift        : {r_task / r_lift:6.2f}  (target >= 1.0)")
     print(f"ratio camera / no camera : {r_cam / r_task:6.2f}  (target >= 0.75)")
     print(f"reset switching shape   : {reset_ms:6.1f} ms median (target <= 20 ms)")
+    for condition in ("uncertain", "tight"):
+        rate = steppers[condition].rate
+        print(f"condition {condition:9s}, no camera: {rate:8.1f} steps/s, ratio to paper {rate / r_task:5.2f}")
 
 
 if __name__ == "__main__":

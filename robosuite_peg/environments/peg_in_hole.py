@@ -9,7 +9,20 @@ Task description:
     Four cross-sections share one envelope: circle, triangle, square, hexagon (``peg_size`` is the
     circumscribed diameter; the hole is the peg offset outward by ``clearance / 2``).
 
-Randomizations:
+Conditions (``condition=``, :data:`CONDITIONS`; explicit kwargs override a condition's values):
+    ``"paper"`` (default): the paper's task below, the hole fixed, a 2 mm square-edged fit.
+    ``"uncertain"``: hole x, y +-20 mm per episode, 0.5 mm clearance with a 1 mm chamfer, in-hand
+    offset +-1 mm, F/T noise 0.5 N / 0.02 N m. ``"tight"``: ``uncertain`` plus hole yaw +-5 deg with the
+    4-D action, 0.2 mm clearance, in-hand tilt +-0.2 deg.
+
+Randomizations (all drawn from ``env.rng`` at reset; hole pose, in-hand error and start through the
+one placement seam :class:`~robosuite_peg.environments.placement.PlacementSampler`):
+    * hole pose (``hole_pose_range={"xy": r_m, "yaw": r_rad}``, default ``None``: fixed): uniform in
+      ``[-r, r]`` per axis; the block, target, start volume and set-point box follow it, the camera
+      stays; only the camera observation shows it (``env.hole_pose`` is privileged);
+    * in-hand error (``peg_offset_range={"xy": m, "tilt": rad}``, default ``None``): the peg sits off
+      the sensor axis by uniform ``[-xy, xy]`` per axis and tilted by ``[-tilt, tilt]`` about x and y;
+      ``peg_pose`` keeps reporting the nominal tool tip, ``env.peg_tip_pos`` is the true tip;
     * start: the peg tip starts at ``hole entry + (dx, dy, dz)`` with ``|dx|, |dy|`` uniform in
       ``initial_offset_range["xy"]`` (default [0.060, 0.100] m) with random signs and ``dz`` uniform
       in ``initial_offset_range["z"]`` (default [0.060, 0.100] m above the entry), placed exactly by
@@ -20,9 +33,15 @@ Randomizations:
     * sensor noise (``sensor_noise``): additive Gaussian RGB (default sigma 2 of 255), depth (1 mm)
       and F/T (0.05 N, 0.002 N m); ``None`` turns all noise off.
 
+Geometry (build time): ``clearance`` (default 2 mm, down to 0.1 mm), a 45-degree entry chamfer
+``chamfer_m`` (default 0), the four paper shapes plus any regular n-gon (``"pentagon"``,
+``"octagon"``, ``"ngon:N"``). Contact settings that hold at these fits: ``models/physics.py``.
+
 Success conditions:
     ``insertion_depth_mm > 30`` (peg tip more than 30 mm below the hole entry, inside the hole's
-    footprint) and the noise-free, compensated contact force ``< 2 N`` (paper Section 3.1 (4)).
+    footprint) and the noise-free, compensated contact force ``< 2 N`` (paper Section 3.1 (4)):
+    with ``success_force="end"`` (default, the paper's) the end-of-step force, with ``"mean"`` the
+    step's mean force (``info`` reports both as ``success_end`` / ``success_mean``).
     The set-point stays within ``SETPOINT_LATERAL_LIMIT_M`` of the hole axis, over the block, so the
     tip gets below the entry only through the hole. ``info["outcome"]`` is the best outcome so far: failure < contact (touched block or table) < inserted (tip > 1 mm below
     the entry and inside the hole's footprint) < success.
