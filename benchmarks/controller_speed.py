@@ -18,9 +18,14 @@ from _timing import Stopwatch
 from robosuite.controllers import load_composite_controller_config
 
 import robosuite_peg  # noqa: F401
+from robosuite_peg.controllers import load_admittance_config
+from robosuite_peg.controllers.admittance import LEGACY_OVERRIDES
+from robosuite_peg.controllers.experiments import legacy_arm
 
 
-def make(controller: str):
+def make(controller: str, legacy: bool = False):
+    """The task with ``controller`` (``"admittance"`` or ``"osc"``); ``legacy``: the admittance controller
+    and arm as before the contact-force fixes (``robosuite_peg.controllers.experiments.make_push_env``)."""
     kwargs = dict(robots="UR5e", use_camera_obs=False, has_offscreen_renderer=False, sensor_noise=None,
                   peg_shape="square", seed=0, horizon=10_000)
     if controller == "osc":
@@ -28,7 +33,10 @@ def make(controller: str):
         # Stock gains, delta input; the step size matched to the task action (10 mm at full action).
         config["body_parts"]["right"].update(type="OSC_POSITION", output_max=0.01, output_min=-0.01)
         kwargs["controller_configs"] = config
-    return robosuite.make("PegInHoleMultiShape", **kwargs)
+    elif legacy:
+        kwargs["controller_configs"] = load_admittance_config(**LEGACY_OVERRIDES)
+    with legacy_arm(legacy):
+        return robosuite.make("PegInHoleMultiShape", **kwargs)
 
 
 class Timed(Stopwatch):
@@ -59,19 +67,28 @@ class Runner:
         self.steps += steps
 
 
+def measure(controllers: dict, steps: int = 600, chunk: int = 20) -> dict:
+    """Controller cost (ms per env step) and env steps/s per name in ``controllers`` (name -> env
+    factory), the envs taking turns every ``chunk`` steps."""
+    runners = {name: Runner(factory()) for name, factory in controllers.items()}
+    # Short alternating chunks: the shared machine's speed drifts over seconds, and this way the
+    # drift hits both controllers alike instead of deciding the ratio.
+    for _ in range(max(1, steps // chunk)):
+        for r in runners.values():
+            r.run(chunk)
+    out = {name: (1e3 * r.timer.total / r.steps, r.steps / r.wall) for name, r in runners.items()}
+    for r in runners.values():
+        r.env.close()
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--steps", type=int, default=600, help="steps per controller in total")
     parser.add_argument("--chunk", type=int, default=20, help="the two envs take turns every this many steps")
     parser.add_argument("--rounds", type=int, default=None, help=argparse.SUPPRESS)  # accepted for old commands
     args = parser.parse_args()
-    runners = {c: Runner(make(c)) for c in ("admittance", "osc")}
-    # Short alternating chunks: the shared machine's speed drifts over seconds, and this way the
-    # drift hits both controllers alike instead of deciding the ratio.
-    for _ in range(max(1, args.steps // args.chunk)):
-        for r in runners.values():
-            r.run(args.chunk)
-    med = {c: (1e3 * r.timer.total / r.steps, r.steps / r.wall) for c, r in runners.items()}
+    med = measure({c: (lambda c=c: make(c)) for c in ("admittance", "osc")}, args.steps, args.chunk)
     for c, (ms, sps) in med.items():
         print(f"{c:<11}: controller {ms:6.2f} ms per env step ({ms * 20:5.1f} us per sim step), env {sps:6.1f} steps/s")
     ratio = med["admittance"][0] / med["osc"][0]

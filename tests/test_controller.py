@@ -58,11 +58,49 @@ def test_registration_through_robosuite():
 @pytest.mark.parametrize(
     "override, key",
     [({"kp": -1}, "kp"), ({"admittance_stiffness": 0}, "admittance_stiffness"), ({"admittance_mass": [1, 2]}, "admittance_mass"),
-     ({"kpp": 3}, "kpp"), ({"output_max": [0.01, 0.01]}, "output_max"), ({"force_limit": 0}, "force_limit")],
+     ({"kpp": 3}, "kpp"), ({"output_max": [0.01, 0.01]}, "output_max"), ({"force_limit": 0}, "force_limit"),
+     ({"control_mode": "position_yaw", "output_max": [0.01] * 3}, "output_max"), ({"control_mode": "yaw"}, "control_mode"),
+     ({"limit_retreat_direction": "sideways"}, "limit_retreat_direction")],
 )
 def test_bad_config_names_the_key(override, key):
     with pytest.raises(ValueError, match=key):
         load_admittance_config(robot="UR5e", **override)
+
+
+@pytest.mark.parametrize(
+    "key, value, valid",
+    [("contact_speed_limit", -0.01, r"\[0, inf\) m/s"), ("contact_speed_limit", float("nan"), r"\[0, inf\) m/s"),
+     ("contact_speed_limit", float("inf"), r"\[0, inf\) m/s"), ("slow_zone_speed", -1, r"\[0, inf\) m/s"),
+     ("slow_zone_speed", "fast", r"\[0, inf\) m/s"), ("contact_force_threshold", -1.0, r"\[0.0, inf\] N"),
+     ("contact_force_threshold", float("nan"), r"\[0.0, inf\] N"), ("slow_zone_height", -0.001, r"\[0.0, inf\] m"),
+     ("force_limit_band", 0.0, r"\(0.0, 1.0\]"), ("force_limit_band", 1.2, r"\(0.0, 1.0\]"),
+     ("force_limit_band", float("nan"), r"\(0.0, 1.0\]")],
+)
+def test_bad_thresholds_and_speed_limits_name_the_value_and_range(key, value, valid):
+    with pytest.raises(ValueError, match=rf"{key}=.*{valid}"):
+        load_admittance_config(robot="UR5e", **{key: value})
+
+
+def test_speed_limits_off_values_are_accepted():
+    for value in (None, 0, 0.0):
+        load_admittance_config(robot="UR5e", contact_speed_limit=value, slow_zone_speed=value)
+    load_admittance_config(robot="UR5e", force_limit_band=1.0, contact_force_threshold=0.0, slow_zone_height=0.0)
+
+
+def test_ramp_segments_join_at_constant_velocity():
+    """Consecutive ramps (the speed-limited reference) move at one speed, with no stop between them."""
+    traj = MinJerkTrajectory(ndim=1, duration=0.1, n_ticks=50)
+    traj.reset(np.zeros(1))
+    velocities = []
+    for k in range(3):
+        traj.set_ramp(np.array([0.003 * (k + 1)]))
+        velocities += [traj.next()[1][0] for _ in range(50)]
+    np.testing.assert_allclose(velocities, 0.03, rtol=1e-9)
+    np.testing.assert_array_equal(traj.pos, [0.003 * 3])  # lands exactly on the goal
+    traj.set_goal(np.array([0.010]))  # a min-jerk segment from the moving state brings it to rest
+    for _ in range(50):
+        pos, vel, _ = traj.next()
+    np.testing.assert_allclose([pos[0], vel[0]], [0.010, 0.0], atol=1e-12)
 
 
 def test_stock_osc_still_works_for_lift():
@@ -204,3 +242,207 @@ def test_stock_lift_unchanged_by_import(tmp_path):
         out[mode] = np.load(path)
     assert out["with"].shape == (15, out["with"].shape[1]) and np.ptp(out["with"][:, :6]) > 0  # the arm moved
     np.testing.assert_array_equal(out["with"], out["without"])
+
+
+# ---------------------------------------------------------------------------- contact forces (issue 12)
+
+
+@pytest.fixture(scope="module")
+def push25_env():
+    from robosuite_peg.controllers.experiments import PUSH_25N_OVERRIDES, make_push_env
+
+    env = make_push_env("admittance", overrides=PUSH_25N_OVERRIDES)
+    yield env
+    env.close()
+
+
+def test_sustained_25n_push_neither_drifts_nor_chatters(push25_env):
+    """Straight down on the block top at full action for 30 steps, held at the 25 N force limit:
+    the tip moves <= 2 mm sideways and the end-of-step force is within 20 % of the step mean."""
+    from robosuite_peg.controllers.experiments import top_push
+
+    res = top_push(push25_env, steps=30)
+    assert res.mean_n[-10:].mean() > 20.0, f"it did not push: {res.mean_n[-10:].round(1)} N"
+    assert res.mean_n.max() < 1.2 * 25.0
+    assert res.drift_mm[-1] <= 2.0, f"drift {res.drift_mm[-1]:.2f} mm"
+    assert len(res.steady()) >= 15
+    assert res.chatter() <= 0.20, f"end/mean {res.end_over_mean().round(2)}"
+
+
+def test_default_push_on_block_top_neither_drifts_nor_chatters(adm_env):
+    """The same push with the packaged config (the set-point box bounds it near 11 N)."""
+    from robosuite_peg.controllers.experiments import top_push
+
+    res = top_push(adm_env, steps=30)
+    assert res.mean_n[-10:].mean() > 5.0
+    assert res.drift_mm[-1] <= 2.0, f"drift {res.drift_mm[-1]:.2f} mm"
+    assert res.chatter() <= 0.20, f"end/mean {res.end_over_mean().round(2)}"
+
+
+FAST_APPROACH_PEAK_N = 100.0
+"""Bound on the per-episode peak single-substep force of a full-speed descent onto the block (issue 12)."""
+
+
+@pytest.mark.parametrize("limited", [True, False])
+def test_fast_approach_is_bounded_by_the_speed_limit(adm_env, limited):
+    """A full-action descent onto the block top stays under the peak bound with the speed limits and
+    exceeds it without them (same arm, same everything else): the limit is what bounds it."""
+    from robosuite_peg.controllers.experiments import fast_descent, make_push_env
+
+    if limited:
+        res = fast_descent(adm_env, episodes=1, steps=18)
+    else:
+        env = make_push_env("admittance", overrides={"contact_speed_limit": None, "slow_zone_speed": None})
+        try:
+            res = fast_descent(env, episodes=1, steps=18)
+        finally:
+            env.close()
+    assert res.contact_step[0] >= 0, "never reached the block"
+    peak = float(res.peak_n.max())
+    if limited:
+        assert peak <= FAST_APPROACH_PEAK_N, f"peak {peak:.0f} N with the speed limit"
+    else:
+        assert peak > FAST_APPROACH_PEAK_N, f"peak {peak:.0f} N without the speed limit"
+
+
+def test_slow_zone_caps_the_reference_speed_near_the_surface(adm_env):
+    """Above the zone a full action moves ~10 mm per step; inside it at most the zone speed x 0.1 s."""
+    env = adm_env
+    env.reset()
+    ctrl = env.controller
+    top = float(env.hole_entry_pos[2])
+    env.place_tip(env.hole_entry_pos + np.array([0.06, 0.0, 0.06]))
+    ctrl.set_slow_zone(top, height_m=0.02, speed_m_s=0.02)
+    z = [ctrl.goal_pos[2]]
+    for _ in range(8):
+        env.step(np.array([0.0, 0.0, -1.0]))
+        z.append(ctrl.goal_pos[2])
+    steps = -np.diff(z)
+    assert steps[0] == pytest.approx(0.01)  # 60 mm up: free
+    starts_inside = np.array(z[:-1]) < top + 0.02  # the step starts in the zone (a ramp at the cap)
+    assert starts_inside.sum() >= 2
+    np.testing.assert_allclose(steps[starts_inside], 0.02 * 0.1, rtol=1e-6)
+    ctrl.set_slow_zone(None)
+    env.step(np.array([0.0, 0.0, -1.0]))
+    assert ctrl.goal_pos[2] == pytest.approx(z[-1] - 0.01)
+    with pytest.raises(ValueError, match="surface_z"):
+        ctrl.set_slow_zone(float("nan"))
+    with pytest.raises(ValueError, match="height_m"):
+        ctrl.set_slow_zone(top, height_m=-0.01)
+    with pytest.raises(ValueError, match="speed_m_s"):
+        ctrl.set_slow_zone(top, speed_m_s=-0.01)
+
+
+def _push_with_force(env, force_n: float, steps: int = 4) -> float:
+    """Command full actions down in free space while the controller reads a constant upward force
+    ``force_n`` (world z, as the block top would push back); return the set-point's descent in the
+    last step, m."""
+    env.reset()
+    ctrl = env.controller
+    env.place_tip(env.hole_entry_pos + np.array([0.06, 0.0, 0.06]))
+    ctrl.set_slow_zone(None)
+    rot = env.sim.data.site_xmat[ctrl.wrench_estimator.site_id].reshape(3, 3)
+    wrench = np.concatenate([rot.T @ np.array([0.0, 0.0, force_n]), np.zeros(3)])
+    ctrl.wrench_source = lambda: wrench
+    ctrl.filtered_force = np.array([0.0, 0.0, force_n])  # as if it had been pressing for a while
+    z = ctrl.goal_pos[2]
+    for _ in range(steps):
+        z = ctrl.goal_pos[2]
+        env.step(np.array([0.0, 0.0, -1.0]))
+    return z - ctrl.goal_pos[2]
+
+
+@pytest.mark.parametrize("band, force_n, share", [(0.8, 10.0, 1.0), (0.8, 18.0, 0.5), (0.8, 21.0, 0.0),
+                                                  (1.0, 18.0, 1.0), (1.0, 21.0, 0.0)])
+def test_soft_force_limit_band(band, force_n, share):
+    """Under a 20 N limit the set-point advances into the contact at the contact speed limit below the
+    band, at the band's share inside it (18 N: halfway through [16, 20] N), not at all (it backs off)
+    over the limit; a band of 1 is a hard switch at the limit."""
+    from robosuite_peg.controllers.experiments import make_push_env
+
+    env = make_push_env("admittance", overrides={"force_limit_band": band})
+    try:
+        descent = _push_with_force(env, force_n)
+        ctrl = env.controller
+        assert ctrl.limited == (force_n > band * ctrl.force_limit)
+    finally:
+        env.close()
+    full = ctrl.contact_speed_limit * 0.1
+    if share > 0:
+        assert descent == pytest.approx(share * full, rel=0.05), f"{descent * 1e3:.2f} mm vs {share * full * 1e3:.2f} mm"
+    else:
+        assert descent < 0.0, f"no retreat over the limit: {descent * 1e3:.2f} mm"
+
+
+def test_limit_retreats_along_the_normal_not_the_friction():
+    """Over the limit with a tilted force (friction 0.5 x the push across the tool axis), the "normal"
+    retreat moves the set-point along the tool axis only; "force" follows the friction sideways."""
+    from robosuite_peg.controllers.experiments import make_push_env
+
+    moved = {}
+    for direction in ("normal", "force"):
+        env = make_push_env("admittance", overrides={"limit_retreat_direction": direction})
+        try:
+            env.reset()
+            ctrl = env.controller
+            env.place_tip(env.hole_entry_pos + np.array([0.06, 0.0, 0.06]))
+            rot = env.sim.data.site_xmat[ctrl.wrench_estimator.site_id].reshape(3, 3)
+            world = np.array([12.0, 0.0, 24.0])  # 26.8 N, over the 20 N limit
+            wrench = np.concatenate([rot.T @ world, np.zeros(3)])
+            ctrl.wrench_source = lambda wrench=wrench: wrench
+            ctrl.filtered_force = world.copy()
+            start = ctrl.goal_pos.copy()
+            for _ in range(3):
+                env.step(np.zeros(3))
+            moved[direction] = ctrl.goal_pos - start
+        finally:
+            env.close()
+    # "normal": along the tool axis, which the 12 N sideways pull on the (lateral) admittance tilts by
+    # ~1 degree while the arm moves; "force": ~half as much sideways as up.
+    assert moved["normal"][2] > 1e-3 and abs(moved["normal"][0]) < 0.05 * moved["normal"][2]
+    assert moved["force"][0] > 0.3 * moved["force"][2] > 0
+
+
+def test_position_yaw_turns_about_z_and_holds_roll_pitch():
+    """4-d actions: the yaw increments (0.05 rad at full action by default) turn the peg about the
+    world z axis; roll, pitch and the tip position are held."""
+    from scipy.spatial.transform import Rotation
+
+    from robosuite_peg.controllers.experiments import make_push_env
+
+    for output_max, step in ((0.01, 0.05), ([0.01, 0.01, 0.01, 0.02], 0.02)):
+        out_min = -np.asarray(output_max)
+        env = make_push_env("admittance", overrides={"control_mode": "position_yaw", "input_max": [1.0] * 4,
+                                                     "input_min": [-1.0] * 4, "output_max": output_max,
+                                                     "output_min": out_min.tolist()})
+        try:
+            assert env.action_dim == 4
+            env.reset()
+            ctrl = env.controller
+            rot0, tip0 = ctrl.ref_ori_mat.copy(), env.peg_tip_pos.copy()
+            commanded = [1.0, 1.0, 0.5, -0.5, 1.0, 1.0]
+            for a in commanded:
+                env.step(np.array([0.0, 0.0, 0.0, a]))
+            for _ in range(10):
+                env.step(np.zeros(4))
+            turn = Rotation.from_matrix(ctrl.ref_ori_mat @ rot0.T).as_rotvec()
+            tip_moved = np.linalg.norm(env.peg_tip_pos - tip0)
+        finally:
+            env.close()
+        assert turn[2] == pytest.approx(step * sum(commanded), abs=2e-3)
+        assert np.all(np.abs(turn[:2]) < 2e-3), f"roll/pitch moved {turn[:2]} rad"
+        assert tip_moved < 1e-3
+
+
+def test_legacy_overrides_restore_the_old_failure():
+    """The old behaviour is reachable: with LEGACY_OVERRIDES and robosuite's armature the block-top push
+    bounces (end-of-step force 0 N in contact steps) and walks sideways, as the issue reports."""
+    from robosuite_peg.controllers.experiments import make_push_env, top_push
+
+    env = make_push_env("admittance", legacy=True)
+    try:
+        res = top_push(env, steps=30)
+    finally:
+        env.close()
+    assert res.drift_mm[-1] > 10.0
+    assert res.chatter() > 0.5

@@ -19,13 +19,30 @@ Forces are reported two ways:
   a rigid MuJoCo contact stops the arm's reflected inertia (tens of kg at the tip, joint armature
   included) within one or two 2 ms steps, so this shows an impact spike of ``m_eff * v / dt`` that no
   controller running at the simulation rate can prevent; it scales with the approach speed.
+
+Contact-force realism (``benchmarks/force_realism.py``, ``tests/test_controller.py``):
+
+* :func:`fast_descent`: full-action descents (action z = -1) from above onto the block top beside the
+  hole; the per-episode peak single-substep force (the impact).
+* :func:`top_push`: the tip starts 2 mm above the block top and the policy pushes straight down at
+  full action for 30 steps; lateral drift of the tip and the end-of-step force against the step's
+  mean (chatter).
+* :func:`reflected_mass`: the operational-space inertia at the tool, what an impact has to stop.
+
+``legacy=True`` in :func:`make_push_env` builds the controller and arm as they were before the
+contact-force fixes (:data:`~robosuite_peg.controllers.admittance.LEGACY_OVERRIDES` and robosuite's
+joint armature), so one run can measure both.
 """
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
+
+from robosuite_peg.models import physics
 
 CONTROLLERS = ("admittance", "osc")
 """Controllers :func:`block_push` compares: this package's admittance controller, robosuite's OSC_POSITION."""
@@ -62,10 +79,34 @@ class PushResult:
         return float(-np.mean(self.ft_z[-n:]))
 
 
-def make_push_env(controller: str, seed: int = 0, **env_kwargs):
-    """A camera-free, noise-free square-peg task with the given controller (see :data:`CONTROLLERS`)."""
+PUSH_25N_OVERRIDES = {"force_limit": 25.0, "admittance_stiffness": [200.0, 200.0, 2000.0]}
+"""Controller overrides of the sustained 25 N push: a stiff tool axis (``K_z d`` = 25 N at 12.5 mm) so
+that the force limit, set to 25 N, is what holds the push. With the default ``K_z`` = 200 N/m a push
+reaches only ~10-12 N before the set-point meets the floor of the task's set-point box (5 mm below the
+hole's bottom), which bounds a policy's steady push on the block top by itself."""
+
+
+def make_push_env(controller: str, seed: int = 0, legacy: bool = False, overrides: dict | None = None,
+                  legacy_armature: bool | None = None, **env_kwargs):
+    """A camera-free, noise-free square-peg task with the given controller (see :data:`CONTROLLERS`).
+
+    Args:
+        controller: ``"admittance"`` or ``"osc"``.
+        seed: env seed.
+        legacy: admittance only: the controller and the arm's joint armature as they were before the
+            contact-force fixes (:data:`~robosuite_peg.controllers.admittance.LEGACY_OVERRIDES`,
+            robosuite's armature instead of :data:`~robosuite_peg.models.physics.ARM_ARMATURE_KG_M2`).
+        overrides: admittance config overrides (on top of ``legacy``'s); ignored when ``env_kwargs``
+            holds ``controller_configs``.
+        legacy_armature: robosuite's joint armature (``True``) or the task's (``False``) whatever the
+            controller; default: as ``legacy``.
+        **env_kwargs: passed to ``robosuite.make``.
+    """
     import robosuite
     from robosuite.controllers import load_composite_controller_config
+
+    from robosuite_peg.controllers import load_admittance_config
+    from robosuite_peg.controllers.admittance import LEGACY_OVERRIDES
 
     if controller not in CONTROLLERS:
         raise ValueError(f"controller={controller!r}; valid controllers are {list(CONTROLLERS)}")
@@ -76,7 +117,152 @@ def make_push_env(controller: str, seed: int = 0, **env_kwargs):
         config = load_composite_controller_config(controller="BASIC", robot="UR5e")
         config["body_parts"]["right"].update(type="OSC_POSITION", input_type="absolute", input_ref_frame="world")
         kwargs["controller_configs"] = config
-    return robosuite.make("PegInHoleMultiShape", robots="UR5e", **kwargs)
+    elif "controller_configs" not in kwargs and (legacy or overrides):
+        kwargs["controller_configs"] = load_admittance_config(**{**(LEGACY_OVERRIDES if legacy else {}),
+                                                                 **(overrides or {})})
+    with legacy_arm(legacy if legacy_armature is None else legacy_armature):
+        return robosuite.make("PegInHoleMultiShape", robots="UR5e", **kwargs)
+
+
+@contextlib.contextmanager
+def legacy_arm(enabled: bool = True) -> Iterator[None]:
+    """While active, envs are built with robosuite's joint armature (``enabled``) or with
+    :data:`~robosuite_peg.models.physics.ARM_ARMATURE_KG_M2`'s default (not ``enabled``); the constant
+    is read by ``configure_arm`` at build time and restored on exit."""
+    armature = physics.ARM_ARMATURE_KG_M2
+    try:
+        physics.ARM_ARMATURE_KG_M2 = None if enabled else armature
+        yield
+    finally:
+        physics.ARM_ARMATURE_KG_M2 = armature
+
+
+def _block_top(env) -> tuple[float, np.ndarray]:
+    """Height of the block top and a point on it 60 mm beside the hole (world, m); names the slow zone."""
+    top = float(env.hole_entry_pos[2])
+    if hasattr(env.controller, "set_slow_zone"):
+        env.controller.set_slow_zone(top)  # what the task does at reset (idempotent)
+    return top, env.hole_entry_pos[:2] + np.array([0.06, 0.0])
+
+
+def reflected_mass(env) -> np.ndarray:
+    """(3, 3) operational-space inertia of the arm at the controller's reference site now, kg
+    (``Lambda = (J M^-1 J^T)^-1`` of the translational rows, orientation coupled in): the mass a
+    contact at the tool has to stop."""
+    from robosuite.utils.control_utils import opspace_matrices
+
+    ctrl = env.controller
+    ctrl.update(force=True)
+    _, lambda_pos, _, _ = opspace_matrices(ctrl.mass_matrix, ctrl.J_full, ctrl.J_pos, ctrl.J_ori)
+    return np.array(lambda_pos)
+
+
+@dataclass
+class DescentResult:
+    """Full-action descents onto the block top (:func:`fast_descent`).
+
+    Attributes:
+        peak_n: per episode, the largest single-substep force magnitude, N.
+        peak_10hz_n: per episode, the largest step-mean force (the 10 Hz reading), N.
+        contact_step: per episode, the first step with a substep force over 1 N (-1: none).
+        mass_z_kg: reflected mass along z at the start pose, kg.
+    """
+
+    peak_n: np.ndarray
+    peak_10hz_n: np.ndarray
+    contact_step: np.ndarray
+    mass_z_kg: float
+
+
+def fast_descent(env, episodes: int = 3, steps: int = 25, heights_m=(0.06, 0.08, 0.10), seed: int = 0) -> DescentResult:
+    """Come down on the block top at full action (z = -1) from ``heights_m`` above it (the task's start
+    heights), 60 mm beside the hole, ``steps`` steps per episode (cycled over the heights).
+
+    Args:
+        env: made by :func:`make_push_env` (any controller config).
+        episodes: number of descents (> 0).
+        steps: steps per descent (> 0); enough to reach the block and push on it.
+        heights_m: start heights of the tip above the block top, m (> 0).
+        seed: seeds the small lateral start jitter (+-5 mm).
+    """
+    if episodes < 1 or steps < 1 or not all(np.isfinite(h) and h > 0 for h in heights_m):
+        raise ValueError(f"episodes={episodes}, steps={steps} must be >= 1 and heights_m={heights_m} > 0")
+    rng = np.random.default_rng(seed)
+    peaks, peaks_10, first, mass = [], [], [], float("nan")
+    for k in range(episodes):
+        env.reset()
+        top, xy = _block_top(env)
+        xy = xy + rng.uniform(-0.005, 0.005, 2)
+        env.place_tip(np.array([xy[0], xy[1], top + heights_m[k % len(heights_m)]]))
+        if k == 0:
+            mass = float(reflected_mass(env)[2, 2])
+        rows = []
+        for _ in range(steps):
+            info = env.step(np.concatenate([[0.0, 0.0, -1.0], np.zeros(env.action_dim - 3)]))[3]
+            rows.append((info["peak_force_n"], info["mean_force_n"]))
+        rows = np.array(rows)
+        touched = np.flatnonzero(rows[:, 0] > 1.0)
+        peaks.append(rows[:, 0].max())
+        peaks_10.append(rows[:, 1].max())
+        first.append(int(touched[0]) if touched.size else -1)
+    return DescentResult(np.array(peaks), np.array(peaks_10), np.array(first), mass)
+
+
+@dataclass
+class TopPushResult:
+    """A straight-down push on the block top (:func:`top_push`), one entry per step.
+
+    Attributes:
+        end_n: force magnitude at the end of each step (``info["contact_force_n"]``), N.
+        mean_n: magnitude of each step's mean force (``info["mean_force_n"]``), N.
+        peak_n: largest single-substep force in each step, N.
+        drift_mm: lateral (x, y) distance of the tip from its start after each step, mm.
+    """
+
+    end_n: np.ndarray
+    mean_n: np.ndarray
+    peak_n: np.ndarray
+    drift_mm: np.ndarray
+
+    def steady(self, settle_steps: int = 10, min_force_n: float = 2.0) -> np.ndarray:
+        """Indices of the steady-contact steps: after ``settle_steps``, with a step mean > ``min_force_n``."""
+        idx = np.arange(len(self.mean_n))
+        return idx[(idx >= settle_steps) & (self.mean_n > min_force_n)]
+
+    def end_over_mean(self, settle_steps: int = 10) -> np.ndarray:
+        """End-of-step force over the step's mean force in the steady steps (1: no chatter)."""
+        idx = self.steady(settle_steps)
+        return self.end_n[idx] / self.mean_n[idx]
+
+    def chatter(self, settle_steps: int = 10) -> float:
+        """Worst ``|end / mean - 1|`` over the steady steps (``inf`` if there is no steady contact)."""
+        ratio = self.end_over_mean(settle_steps)
+        return float(np.max(np.abs(ratio - 1.0))) if ratio.size else float("inf")
+
+
+def top_push(env, steps: int = 30, approach_m: float = 0.002) -> TopPushResult:
+    """Push straight down (action z = -1) on the block top, 60 mm beside the hole, for ``steps`` steps,
+    starting ``approach_m`` above it at rest (the user's "push on the block top for 30 steps").
+
+    Args:
+        env: made by :func:`make_push_env` (any admittance config: the force limit sets the push).
+        steps: number of steps (> 0).
+        approach_m: start height of the tip above the block top, m (>= 0).
+    """
+    if steps < 1 or not np.isfinite(approach_m) or approach_m < 0:
+        raise ValueError(f"steps={steps} must be >= 1 and approach_m={approach_m!r} >= 0")
+    env.reset()
+    top, xy = _block_top(env)
+    env.place_tip(np.array([xy[0], xy[1], top + approach_m]))
+    start = env.peg_tip_pos[:2].copy()
+    action = np.concatenate([[0.0, 0.0, -1.0], np.zeros(env.action_dim - 3)])
+    rows = []
+    for _ in range(steps):
+        info = env.step(action)[3]
+        rows.append((info["contact_force_n"], info["mean_force_n"], info["peak_force_n"],
+                     1e3 * float(np.linalg.norm(env.peg_tip_pos[:2] - start))))
+    data = np.array(rows)
+    return TopPushResult(end_n=data[:, 0], mean_n=data[:, 1], peak_n=data[:, 2], drift_mm=data[:, 3])
 
 
 def block_push(
@@ -108,8 +294,7 @@ def block_push(
     env = make_push_env(controller, seed) if own_env else env
     try:
         env.reset()
-        top = float(env.hole_entry_pos[2])
-        xy = env.hole_entry_pos[:2] + np.array([0.06, 0.0])  # on the block top, beside the hole
+        top, xy = _block_top(env)  # on the block top, beside the hole
         env.place_tip(np.array([xy[0], xy[1], top + approach_m]))
         ctrl = env.controller
         descent_steps = int(np.ceil((approach_m + depth_m) / speed_m_per_step))

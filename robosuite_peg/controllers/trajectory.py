@@ -5,6 +5,11 @@ A segment goes from the current reference state (position, velocity, acceleratio
 is reached at rest (zero velocity and acceleration) exactly at the end of the policy step. The
 quintic that does this minimises the integrated squared jerk (Flash & Hogan 1985); from rest it is
 ``x(s) = x0 + (xg - x0) (10 s^3 - 15 s^4 + 6 s^5)``, ``s = t / T``.
+
+A *ramp* segment (:meth:`MinJerkTrajectory.set_ramp`) goes to the goal at constant velocity instead and
+keeps that velocity at its end, so consecutive ramps join into one steady motion: what the controller
+uses under a speed limit, where min-jerk's stop at every policy step would make a pushing tool's
+force saw-tooth at 10 Hz.
 """
 
 from __future__ import annotations
@@ -57,6 +62,7 @@ class MinJerkTrajectory:
         self.vel = np.zeros(ndim)
         self.acc = np.zeros(ndim)
         self.goal = np.zeros(ndim)
+        self._end_vel = np.zeros(ndim)
 
     def reset(self, pos: np.ndarray) -> None:
         """Hold still at ``pos``."""
@@ -67,6 +73,7 @@ class MinJerkTrajectory:
         self._coef[:] = 0.0
         self._coef[0] = self.pos
         self._tick = self.n_ticks
+        self._end_vel = np.zeros(self.ndim)
 
     def set_goal(self, goal: np.ndarray) -> None:
         """Start a new segment from the current state to ``goal`` (reached at rest after ``duration``)."""
@@ -75,7 +82,23 @@ class MinJerkTrajectory:
             raise ValueError(f"goal has shape {goal.shape}, expected ({self.ndim},)")
         self.goal = goal
         self._coef = self.quintic(self.pos, self.vel, self.acc, goal, self.duration)
+        self._start_segment(np.zeros(self.ndim))
+
+    def set_ramp(self, goal: np.ndarray) -> None:
+        """Start a constant-velocity segment from the current position to ``goal``, reached after
+        ``duration`` while still moving at that velocity (the next ramp carries on from it)."""
+        goal = np.array(goal, dtype=float)
+        if goal.shape != (self.ndim,):
+            raise ValueError(f"goal has shape {goal.shape}, expected ({self.ndim},)")
+        self.goal = goal
+        vel = (goal - self.pos) / self.duration
+        self._coef = np.zeros((6, self.ndim))
+        self._coef[0], self._coef[1] = self.pos, vel
+        self._start_segment(vel)
+
+    def _start_segment(self, end_vel: np.ndarray) -> None:
         self._tick = 0
+        self._end_vel = end_vel
         # The whole segment, tick by tick, in one vectorised evaluation: next() runs at the simulation
         # rate and only indexes these rows.
         t = (np.arange(1, self.n_ticks + 1) * self.dt)[:, None]
@@ -125,7 +148,7 @@ class MinJerkTrajectory:
             # used for this tick only, so no copy is needed here; the caller gets copies below.
             self.pos, self.vel, self.acc = self._table[0][k], self._table[1][k], self._table[2][k]
             if self._tick == self.n_ticks:  # land exactly, free of round-off
-                self.pos, self.vel, self.acc = self.goal.copy(), np.zeros(self.ndim), np.zeros(self.ndim)
+                self.pos, self.vel, self.acc = self.goal.copy(), self._end_vel.copy(), np.zeros(self.ndim)
         return self.pos.copy(), self.vel.copy(), self.acc.copy()
 
     @property
