@@ -13,29 +13,64 @@ Subcommands:
   per-scenario episodes and plots.
 * ``pipeline --preset quick|paper --out RUN``: collect -> train-fusion -> train-sac (+ baselines) ->
   evaluate -> ``RUN/report.md``, resumable stage by stage (re-run the same command).
+
+Every one of them takes the task condition, ``--condition paper|uncertain|tight``, and explicit task
+kwargs on top of it, ``--task-kwargs '{"clearance": 0.001}'`` (a JSON object; the valid names are
+``robosuite_peg.rl.config.TASK_KWARGS``). ``collect``, ``train-sac`` and ``pipeline`` default to
+their config's condition (``paper``); ``train-fusion`` records the dataset's (``--condition`` only
+checks it); ``evaluate`` defaults to the policy's own (another one is a generalisation probe).
+``train-sac --allow-condition-mismatch`` accepts an encoder trained under another condition.
+
+Defaults come from the configs (:class:`CollectConfig`, :class:`TrainConfig`, :class:`SACConfig`,
+the presets): one place to change them.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from pathlib import Path
 
 
+def _default(cls, name: str):
+    """The default of dataclass field ``name`` of ``cls`` (the CLI's defaults are the configs')."""
+    f = next(f for f in dataclasses.fields(cls) if f.name == name)
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    return f.default_factory()
+
+
+def _task_kwargs(args: argparse.Namespace) -> dict | None:
+    """``--task-kwargs`` parsed (``None``: not given); the configs check the names and values."""
+    text = getattr(args, "task_kwargs", None)
+    if text is None:
+        return None
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--task-kwargs {text!r} is not valid JSON ({exc})") from None
+    if not isinstance(value, dict):
+        raise ValueError(f"--task-kwargs {text!r} must be a JSON object of task kwargs, e.g. '{{\"clearance\": 0.001}}'")
+    return value
+
+
 def _collect(args: argparse.Namespace) -> int:
     from robosuite_peg.exploration import CollectConfig, ExplorationConfig, collect
+    from robosuite_peg.rl.config import validate_task_kwargs
 
     config = CollectConfig(
         samples=args.samples, seed=args.seed, shard_size=args.shard_size, shapes=tuple(args.shapes),
         scenario_mix=tuple(args.scenario_mix), episode_steps=args.episode_steps,
         sensor_noise=None if args.no_noise else "default",
         exploration=ExplorationConfig(n_candidates=args.candidates, threshold=args.threshold),
+        condition=args.condition, task_kwargs=validate_task_kwargs(_task_kwargs(args) or {}, args.condition),
     )
     summary = collect(args.out, config, workers=args.workers, progress=not args.quiet)
     (Path(args.out) / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     rate = summary["collected_now"] / summary["wall_s"] if summary["wall_s"] > 0 and summary["collected_now"] else 0.0
-    print(f"dataset {args.out}: {summary['samples']} samples, {summary['episodes']} episodes, "
+    print(f"dataset {args.out} (condition {config.condition}): {summary['samples']} samples, {summary['episodes']} episodes, "
           f"{summary['shards']} shards ({summary['collected_now']} collected now, {rate:.1f} samples/s)")
     print("  per scenario: " + ", ".join(f"{k} {v}" for k, v in summary["scenario_counts"].items()))
     print("  per shape   : " + ", ".join(f"{k} {v}" for k, v in summary["shape_counts"].items()))
@@ -53,13 +88,19 @@ def _train_fusion(args: argparse.Namespace) -> int:
     config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, device=args.device, seed=args.seed,
                          patience=args.patience, num_workers=args.num_workers, rgb_weight=args.rgb_weight,
                          depth_weight=args.depth_weight, pose_weight=args.pose_weight)
-    metrics = train_fusion(args.data, args.out, config, resume=args.resume, progress=not args.quiet)
+    metrics = train_fusion(args.data, args.out, config, resume=args.resume, progress=not args.quiet,
+                           condition=args.condition, task_kwargs=_task_kwargs(args))
     t, p = metrics["test"], metrics["probe"]
-    print(f"fusion run {args.out}: best epoch {metrics['best_epoch']}, test total {t['total']:.4g} "
-          f"(rgb {t['rgb']:.4g}, depth {t['depth']:.4g}, pose {t['pose']:.4g})")
+    print(f"fusion run {args.out} (dataset condition {metrics['condition']}): best epoch {metrics['best_epoch']}, "
+          f"test total {t['total']:.4g} (rgb {t['rgb']:.4g}, depth {t['depth']:.4g}, pose {t['pose']:.4g})")
     print(f"  linear probe of the frozen code: tip offset R^2 {p['target_offset_r2']:.3f} "
           f"(RMSE {p['target_offset_rmse_mm']:.1f} mm), contact accuracy {p['contact_accuracy']:.3f} "
           f"(majority class {p['contact_majority_accuracy']:.3f})")
+    if p["hole_xy_r2"] is None:
+        print(f"  hole position probe: none ({p['hole_xy_note']})")
+    else:
+        print(f"  hole position probe: R^2 {p['hole_xy_r2']:.3f} (RMSE {p['hole_xy_rmse_mm']:.1f} mm, hole std "
+              f"{' / '.join(f'{v:.1f}' for v in p['hole_xy_std_mm'])} mm in x / y)")
     print(f"  wrote {Path(args.out) / 'fusion.pt'}, metrics.json, loss_curves.png, predictions.png")
     return 0
 
@@ -75,13 +116,15 @@ def _train_sac(args: argparse.Namespace) -> int:
         force_penalty_threshold_n=args.force_penalty_threshold, eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes, checkpoint_freq=args.checkpoint_freq,
         save_replay_buffer=not args.no_replay_buffer, torch_threads=args.torch_threads,
+        condition=args.condition, task_kwargs=_task_kwargs(args) or {},
+        allow_condition_mismatch=args.allow_condition_mismatch,
     )
     encoder = args.encoder if args.state == "fusion" else None
     if args.state != "fusion" and args.encoder is not None:
         print(f"robosuite-peg train-sac: note: --encoder is not used by state {args.state!r}", file=sys.stderr)
     metrics = train_sac(args.out, config, encoder=encoder, resume=args.resume, progress=not args.quiet)
     rate = metrics["train_success_rate_last20"]
-    print(f"SAC run {args.out}: {metrics['timesteps']} steps, {metrics['episodes']} episodes in {metrics['wall_s']:.0f} s; "
+    print(f"SAC run {args.out} (condition {config.condition}): {metrics['timesteps']} steps, {metrics['episodes']} episodes in {metrics['wall_s']:.0f} s; "
           f"training success (last 20 episodes) {'-' if rate is None else f'{100 * rate:.0f} %'}, "
           f"first success at episode {metrics['first_success_episode']}")
     print(f"  wrote {Path(args.out) / 'policy.zip'}, config.json, metrics.json, train_episodes.csv, training_curves.png, tb/")
@@ -93,7 +136,12 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     results = evaluate(args.policy, scenarios=args.scenario, episodes=args.episodes, seed=args.seed, out_dir=args.out,
                        workers=args.workers, device=args.device, shape=args.shape, video_episodes=args.video_episodes,
-                       progress=not args.quiet, success_force=args.success_force)
+                       progress=not args.quiet, success_force=args.success_force, condition=args.condition,
+                       task_kwargs=_task_kwargs(args))
+    first = next(iter(results.values()))
+    trained = first["train_condition"]
+    print(f"condition {first['condition']}" + (f", task kwargs {first['task_kwargs']}" if first["task_kwargs"] else "")
+          + ("" if trained is None else f" (policy trained under {trained})"))
     print(f"success test reads the {args.success_force!r} force; peak force: median / p95 of the per-episode peak (N)")
     print(f"{'scenario':9s} {'success':>8s} {'95 % CI':>12s} {'ins':>4s} {'cont':>4s} {'fail':>4s} {'steps min/med/max':>18s} "
           f"{'peak N med/p95':>15s} {'succ end/mean':>14s}")
@@ -109,10 +157,13 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def _pipeline(args: argparse.Namespace) -> int:
-    from robosuite_peg.pipeline import run_pipeline
+    from robosuite_peg.pipeline import get_preset, run_pipeline
 
-    summary = run_pipeline(args.out, args.preset, progress=not args.quiet, device=args.device, workers=args.workers)
-    print(f"pipeline {args.out} ({args.preset}): done in {summary['wall_s']:.0f} s; report {Path(args.out) / 'report.md'}")
+    preset = get_preset(args.preset)
+    condition = preset.condition if args.condition is None else args.condition
+    summary = run_pipeline(args.out, preset, progress=not args.quiet, device=args.device, workers=args.workers,
+                           condition=args.condition, task_kwargs=_task_kwargs(args))
+    print(f"pipeline {args.out} ({args.preset}, condition {condition}): done in {summary['wall_s']:.0f} s; report {Path(args.out) / 'report.md'}")
     return 0
 
 
@@ -145,39 +196,63 @@ def _shape(text: str) -> str:
     return text
 
 
+def _add_task_args(p: argparse.ArgumentParser, default: str | None, what: str) -> None:
+    from robosuite_peg.environments.peg_in_hole import CONDITIONS
+    from robosuite_peg.rl.config import TASK_KWARGS
+
+    p.add_argument("--condition", choices=list(CONDITIONS), default=default,
+                   help=f"task condition ({', '.join(CONDITIONS)}; default: {what})")
+    p.add_argument("--task-kwargs", default=None, metavar="JSON",
+                   help="explicit task kwargs on top of the condition, a JSON object, e.g. '{\"clearance\": 0.001}'; "
+                        f"valid names: {', '.join(TASK_KWARGS)}")
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from robosuite_peg.exploration import CollectConfig, ExplorationConfig
+    from robosuite_peg.fusion import TrainConfig
     from robosuite_peg.models.shapes import SHAPES
 
     parser = argparse.ArgumentParser(prog="robosuite-peg", description="robosuite_peg: peg-in-hole benchmark tools")
     sub = parser.add_subparsers(dest="command", required=True)
+
+    def col(name):  # the CLI's defaults are the configs' (one place to change them)
+        return _default(CollectConfig, name)
+
     p = sub.add_parser("collect", help="collect the multimodal dataset (reward-based random exploration)")
     p.add_argument("--out", type=Path, required=True, help="dataset directory (re-run the same command to resume)")
     p.add_argument("--samples", type=_positive_int, required=True, help="total samples (>= 1)")
     p.add_argument("--workers", type=_positive_int, default=1, help="processes (>= 1); the result does not depend on it")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--shapes", nargs="+", choices=SHAPES, default=list(SHAPES))
-    p.add_argument("--shard-size", type=_positive_int, default=500, help="samples per shard (>= 1)")
-    p.add_argument("--episode-steps", type=_positive_int, default=50, help="steps per episode at most (1..200)")
-    p.add_argument("--scenario-mix", type=float, nargs=3, default=[0.5, 0.3, 0.2], metavar=("WORKSPACE", "AROUND", "INSIDE"))
-    p.add_argument("--candidates", type=_positive_int, default=50, help="random candidate actions per step (paper: 50)")
-    p.add_argument("--threshold", type=float, default=0.65, help="random number above it takes the best candidate (paper: 0.65)")
+    p.add_argument("--seed", type=int, default=col("seed"))
+    p.add_argument("--shapes", nargs="+", choices=SHAPES, default=list(col("shapes")))
+    p.add_argument("--shard-size", type=_positive_int, default=col("shard_size"), help="samples per shard (>= 1)")
+    p.add_argument("--episode-steps", type=_positive_int, default=col("episode_steps"),
+                   help="steps per episode at most (1..200)")
+    p.add_argument("--scenario-mix", type=float, nargs=3, default=list(col("scenario_mix")),
+                   metavar=("WORKSPACE", "AROUND", "INSIDE"))
+    p.add_argument("--candidates", type=_positive_int, default=_default(ExplorationConfig, "n_candidates"),
+                   help="random candidate actions per step (paper: 50)")
+    p.add_argument("--threshold", type=float, default=_default(ExplorationConfig, "threshold"),
+                   help="random number above it takes the best candidate (paper: 0.65)")
     p.add_argument("--no-noise", action="store_true", help="collect without sensor noise")
+    _add_task_args(p, col("condition"), col("condition"))
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_collect)
 
+    fus = TrainConfig()
     p = sub.add_parser("train-fusion", help="train the visual-tactile fusion network on a collected dataset")
     p.add_argument("--data", type=Path, required=True, help="dataset directory (robosuite-peg collect --out)")
     p.add_argument("--out", type=Path, required=True, help="run directory: fusion.pt, metrics.json, plots, tb/")
-    p.add_argument("--epochs", type=_positive_int, default=20)
-    p.add_argument("--batch-size", type=_positive_int, default=32)
-    p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--patience", type=_positive_int, default=5, help="early stopping on the test split")
-    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--num-workers", type=int, default=0, help="DataLoader worker processes")
-    p.add_argument("--rgb-weight", type=float, default=1.0, help="weight of the RGB loss in the total")
-    p.add_argument("--depth-weight", type=float, default=1.0, help="weight of the depth loss in the total")
-    p.add_argument("--pose-weight", type=float, default=1.0, help="weight of the pose loss in the total")
+    p.add_argument("--epochs", type=_positive_int, default=fus.epochs)
+    p.add_argument("--batch-size", type=_positive_int, default=fus.batch_size)
+    p.add_argument("--lr", type=float, default=fus.lr)
+    p.add_argument("--patience", type=_positive_int, default=fus.patience, help="early stopping on the test split")
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default=fus.device)
+    p.add_argument("--seed", type=int, default=fus.seed)
+    p.add_argument("--num-workers", type=int, default=fus.num_workers, help="DataLoader worker processes")
+    p.add_argument("--rgb-weight", type=float, default=fus.rgb_weight, help="weight of the RGB loss in the total")
+    p.add_argument("--depth-weight", type=float, default=fus.depth_weight, help="weight of the depth loss in the total")
+    p.add_argument("--pose-weight", type=float, default=fus.pose_weight, help="weight of the pose loss in the total")
+    _add_task_args(p, None, "the dataset's, recorded in fusion.pt; given, the dataset must have it")
     p.add_argument("--resume", action="store_true", help="continue from RUN/last.pt")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_train_fusion)
@@ -216,6 +291,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-freq", type=int, default=sac.checkpoint_freq, help="steps between checkpoints (0: none)")
     p.add_argument("--no-replay-buffer", action="store_true", help="checkpoints without the replay buffer")
     p.add_argument("--torch-threads", type=_positive_int, default=sac.torch_threads)
+    _add_task_args(p, sac.condition, sac.condition)
+    p.add_argument("--allow-condition-mismatch", action="store_true",
+                   help="accept an --encoder trained on a dataset of another condition")
     p.add_argument("--resume", action="store_true", help="continue RUN from its latest checkpoint")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=_train_sac)
@@ -234,6 +312,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=_positive_int, default=1, help="scenarios evaluated in parallel processes")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     p.add_argument("--video-episodes", type=int, default=3, help="episodes of the first scenario in rollouts.gif")
+    _add_task_args(p, None, "the policy's training condition, paper for the baselines; another one is a "
+                            "generalisation probe, written to RUN/eval-CONDITION")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=_evaluate)
 
@@ -244,6 +324,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, required=True, help="run directory (re-run the same command to resume)")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     p.add_argument("--workers", type=_positive_int, default=None, help="parallel processes (default: the preset's)")
+    _add_task_args(p, None, "the preset's, paper")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=_pipeline)
     return parser

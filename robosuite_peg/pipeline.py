@@ -9,9 +9,14 @@
    every scenario of the paper's protocol; ``results.json`` holds them all;
 5. ``report``   -> ``report.md``: tables beside the paper's numbers, the figures, the configs and commands.
 
-``pipeline.json`` records the preset and each finished stage (with its wall time). Re-running the same
-command skips finished stages and resumes an interrupted one from what it saved (dataset shards,
-the fusion network's ``last.pt``, SAC checkpoints with their replay buffers, finished scenarios).
+``pipeline.json`` records the preset, the task condition and each finished stage (with its wall time).
+Re-running the same command skips finished stages and resumes an interrupted one from what it saved
+(dataset shards, the fusion network's ``last.pt``, SAC checkpoints with their replay buffers, finished
+scenarios). A run directory belongs to one preset and one condition: another is refused.
+
+Every stage runs under the preset's task condition (``run_pipeline(..., condition="uncertain")``, CLI
+``--condition``, with explicit ``task_kwargs`` on top): the dataset, the encoder (which must match it),
+the SAC runs and the evaluation of every policy, baselines included.
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ from pathlib import Path
 
 from robosuite_peg.exploration import CollectConfig
 from robosuite_peg.fusion import TrainConfig
-from robosuite_peg.rl.config import SACConfig
+from robosuite_peg.rl.config import SACConfig, validate_task_kwargs
 from robosuite_peg.rl.evaluate import SCENARIOS
 
 PIPELINE_FORMAT = "robosuite_peg.pipeline"
@@ -54,9 +59,32 @@ class Preset:
     sac_steps: dict = field(default_factory=dict)
     """Per-state step budgets overriding ``sac.total_steps`` (e.g. the cheap baselines)."""
 
+    def __post_init__(self):
+        if (self.collect.condition, self.collect.task_kwargs) != (self.sac.condition, self.sac.task_kwargs):
+            raise ValueError(f"preset {self.name!r} collects under condition {self.collect.condition!r} "
+                             f"{self.collect.task_kwargs} but trains SAC under {self.sac.condition!r} {self.sac.task_kwargs}; "
+                             "use Preset.with_condition to set both")
+
+    @property
+    def condition(self) -> str:
+        """The task condition of every stage (the dataset's, the SAC runs', the evaluation's)."""
+        return self.collect.condition
+
+    @property
+    def task_kwargs(self) -> dict:
+        """Explicit task kwargs of every stage, on top of :attr:`condition`."""
+        return dict(self.collect.task_kwargs)
+
+    def with_condition(self, condition: str, task_kwargs: dict | None = None) -> Preset:
+        """This preset with every stage under ``condition`` (and ``task_kwargs``, default none)."""
+        kwargs = validate_task_kwargs({} if task_kwargs is None else task_kwargs, condition)
+        return replace(self, collect=replace(self.collect, condition=condition, task_kwargs=kwargs),
+                       sac=replace(self.sac, condition=condition, task_kwargs=dict(kwargs)))
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["sac"] = self.sac.to_dict()
+        d["condition"] = self.condition
         return d
 
     def sac_config(self, state: str) -> SACConfig:
@@ -100,7 +128,8 @@ def _read_state(run: Path, preset: Preset) -> dict:
     if not path.exists():
         if run.exists() and any(run.iterdir()):
             raise ValueError(f"{run} is not empty and holds no pipeline.json: choose a new --out for the pipeline")
-        return {"format": PIPELINE_FORMAT, "preset": preset.name, "config": preset.to_dict(), "stages": {}}
+        return {"format": PIPELINE_FORMAT, "preset": preset.name, "condition": preset.condition,
+                "task_kwargs": preset.task_kwargs, "config": preset.to_dict(), "stages": {}}
     try:
         state = json.loads(path.read_text())
     except json.JSONDecodeError as exc:
@@ -110,6 +139,14 @@ def _read_state(run: Path, preset: Preset) -> dict:
     if state.get("preset") != preset.name:
         raise ValueError(f"{run} is a run of preset {state.get('preset')!r}, not {preset.name!r}: "
                          f"re-run with --preset {state.get('preset')} to resume it, or choose another --out")
+    # Runs made before conditions existed are of the paper condition, without task kwargs.
+    made = (state.get("condition", "paper"), state.get("task_kwargs", {}))
+    if made[0] != preset.condition:
+        raise ValueError(f"{run} is a run of condition {made[0]!r}, not {preset.condition!r}: re-run with "
+                         f"--condition {made[0]} to resume it, or choose another --out")
+    if made[1] != json.loads(json.dumps(preset.task_kwargs)):
+        raise ValueError(f"{run} is a run with task kwargs {made[1]}, not {preset.task_kwargs}: re-run with "
+                         f"--task-kwargs '{json.dumps(made[1])}' to resume it, or choose another --out")
     if state.get("config") != json.loads(json.dumps(preset.to_dict())):
         raise ValueError(f"{run} was made with other {preset.name!r} settings than this robosuite_peg's "
                          "(the preset changed); choose another --out")
@@ -170,7 +207,7 @@ def stage_evaluate(run: Path, preset: Preset, device: str, workers: int, progres
     for name, policy in policies(run, preset).items():
         results[name] = evaluate(policy, scenarios=preset.scenarios, episodes=preset.eval_episodes, seed=preset.eval_seed,
                                  out_dir=run / "eval" / name, workers=workers, device=device, shape=preset.sac.shape,
-                                 progress=progress, name=name)
+                                 progress=progress, name=name, condition=preset.condition, task_kwargs=preset.task_kwargs)
         merge_results(run / "results.json", {name: results[name]})
     from robosuite_peg.rl.plots import plot_comparison
 
@@ -179,12 +216,16 @@ def stage_evaluate(run: Path, preset: Preset, device: str, workers: int, progres
 
 
 def run_pipeline(run_dir: str | Path, preset: str | Preset = "quick", progress: bool = True, device: str = "auto",
-                 workers: int | None = None, stop_after: str | None = None) -> dict:
+                 workers: int | None = None, stop_after: str | None = None, condition: str | None = None,
+                 task_kwargs: dict | None = None) -> dict:
     """Run (or resume) the pipeline; returns ``pipeline.json``'s content.
 
     Args:
-        run_dir: the run directory (new, or one this preset started).
+        run_dir: the run directory (new, or one this preset and condition started).
         preset: a name in :data:`PRESETS` or a :class:`Preset` (tests use tiny ones).
+        condition: task condition of every stage (``None``: the preset's, ``paper`` for the named presets).
+        task_kwargs: explicit task kwargs on top of the condition (``None``: the preset's when the
+            condition is the preset's, none otherwise).
         device: torch device of the fusion training and SAC (``auto``, ``cpu``, ``cuda``).
         workers: processes (default: the preset's).
         stop_after: stop after this stage (for tests and staged runs).
@@ -192,6 +233,10 @@ def run_pipeline(run_dir: str | Path, preset: str | Preset = "quick", progress: 
     from robosuite_peg.fusion.train import resolve_device
 
     preset = get_preset(preset) if isinstance(preset, str) else preset
+    if condition is not None or task_kwargs is not None:
+        cond = preset.condition if condition is None else condition
+        kwargs = task_kwargs if task_kwargs is not None else (preset.task_kwargs if cond == preset.condition else {})
+        preset = preset.with_condition(cond, kwargs)
     resolve_device(device)
     if stop_after is not None and stop_after not in STAGES:
         raise ValueError(f"stop_after={stop_after!r}; valid stages are {list(STAGES)}")
@@ -242,8 +287,9 @@ def _run_stage(stage: str, run: Path, preset: Preset, state: dict, device: str, 
     elif stage == "fusion":
         cfg = replace(preset.fusion, device=device)
         resume = (run / "fusion" / "last.pt").exists()
-        metrics = train_fusion(run / "data", run / "fusion", cfg, resume=resume, progress=progress)
-        info = {"test": metrics["test"], "best_epoch": metrics["best_epoch"]}
+        metrics = train_fusion(run / "data", run / "fusion", cfg, resume=resume, progress=progress,
+                               condition=preset.condition, task_kwargs=preset.task_kwargs)
+        info = {"test": metrics["test"], "best_epoch": metrics["best_epoch"], "hole_xy_r2": metrics["probe"]["hole_xy_r2"]}
     elif stage == "sac":
         metrics = stage_sac(run, preset, device, workers, progress)
         info = {s: {k: m[k] for k in ("timesteps", "wall_s", "train_success_rate_last20")} for s, m in metrics.items()}

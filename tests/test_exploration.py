@@ -243,3 +243,38 @@ def test_dataset_pickles_after_reading(dataset):
     first = ds[0]
     clone = pickle.loads(pickle.dumps(ds))  # spawn/forkserver DataLoader workers do this
     assert bool((clone[0]["rgb"] == first["rgb"]).all())
+
+
+def test_cli_collect_records_the_condition_and_task_kwargs(tmp_path, capsys):
+    out = tmp_path / "ds"
+    args = ["collect", "--out", str(out), "--samples", "24", "--shard-size", "24", "--episode-steps", "4", "--seed", "3",
+            "--condition", "uncertain", "--task-kwargs", '{"clearance": 0.001, "peg_offset_range": {"xy": 0.002}}', "--quiet"]
+    assert cli_main(args) == 0
+    assert "condition uncertain" in capsys.readouterr().out
+    config = read_manifest(out)["config"]
+    assert config["condition"] == "uncertain"
+    assert config["task_kwargs"] == {"clearance": 0.001, "peg_offset_range": {"xy": 0.002}}
+    holes = load_dataset(out, split="all").labels()["hole_pose"]
+    assert np.unique(holes[:, 0]).size > 1 and np.abs(holes[:, :2] - holes[:, :2].mean(0)).max() <= 0.04  # it moved
+    default = cli_main(["collect", "--out", str(tmp_path / "paper"), "--samples", "4", "--shard-size", "4",
+                        "--episode-steps", "4", "--quiet"])
+    assert default == 0 and read_manifest(tmp_path / "paper")["config"]["condition"] == "paper"  # the config's default
+
+
+@pytest.mark.parametrize("extra, match", [
+    (["--task-kwargs", "{not json"], "is not valid JSON"),
+    (["--task-kwargs", '{"clearence": 0.001}'], "task kwargs ['clearence'] are unknown"),
+    (["--task-kwargs", '{"sensor_noise": null}'], "task kwargs ['sensor_noise'] are unknown or set by the command itself"),
+    (["--condition", "tight", "--task-kwargs", '{"hole_pose_range": {"yaw": 1.0}}'], "hole_pose_range['yaw']=1.0 must lie"),
+])
+def test_cli_collect_bad_task_kwargs(tmp_path, capsys, extra, match):
+    assert cli_main(["collect", "--out", str(tmp_path / "x"), "--samples", "4", "--quiet", *extra]) == 2
+    err = capsys.readouterr().err
+    assert match in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "x").exists()
+
+
+def test_cli_collect_bad_condition(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli_main(["collect", "--out", str(tmp_path / "x"), "--samples", "4", "--condition", "windy"])
+    assert exc.value.code == 2 and "invalid choice: 'windy'" in capsys.readouterr().err

@@ -234,3 +234,132 @@ def test_train_fusion_cli_bad_input(small_dataset, tmp_path, capsys):
     assert "lr=-1" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["train-fusion", "--data", str(small_dataset), "--out", str(tmp_path / "r"), "--device", "tpu"])
+
+
+# ---------------------------------------------------------------------------------------- task conditions
+
+
+def test_hole_probe_on_synthetic_codes():
+    from robosuite_peg.fusion.train import hole_probe
+
+    rng = np.random.default_rng(0)
+    hole = np.c_[rng.uniform(-0.02, 0.02, (200, 2)), np.zeros(200)]
+    codes = np.c_[hole[:, :2] @ rng.normal(size=(2, 8)), rng.normal(size=(200, 4))] + 1e-4 * rng.normal(size=(200, 12))
+    p = hole_probe(codes[:150], hole[:150], codes[150:], hole[150:], alpha=1e-3)
+    assert p["hole_xy_r2"] > 0.99 and p["hole_xy_rmse_mm"] < 1.0 and p["hole_xy_note"] is None
+    assert len(p["hole_xy_r2_xy"]) == 2 and 9 < p["hole_xy_std_mm"][0] < 14  # uniform +-20 mm: std 11.5 mm
+    noise = hole_probe(rng.normal(size=(150, 12)), hole[:150], rng.normal(size=(50, 12)), hole[150:])
+    assert noise["hole_xy_r2"] < 0.2  # codes that know nothing of the hole
+    fixed = np.tile([0.55, 0.0, 0.0], (200, 1))  # the paper condition: the hole never moves
+    p = hole_probe(codes[:150], fixed[:150], codes[150:], fixed[150:])
+    assert p["hole_xy_r2"] is None and p["hole_xy_rmse_mm"] is None and "does not move" in p["hole_xy_note"]
+
+
+def test_paper_run_records_its_condition_and_no_hole_probe(fusion_run):
+    run, metrics = fusion_run
+    assert metrics["condition"] == "paper" and metrics["probe"]["hole_xy_r2"] is None
+    assert "does not move" in json.loads((run / "metrics.json").read_text())["probe"]["hole_xy_note"]
+    assert read_checkpoint(run / "fusion.pt")["condition"] == "paper"
+    assert json.loads((run / "config.json").read_text())["condition"] == "paper"
+
+
+@pytest.fixture(scope="module")
+def uncertain_run(tmp_path_factory):
+    """A tiny fusion run on a dataset collected under ``uncertain`` (the hole moves +-20 mm per episode)."""
+    from robosuite_peg.exploration import CollectConfig, collect
+    from robosuite_peg.fusion import TrainConfig, train_fusion
+
+    root = tmp_path_factory.mktemp("uncertain")
+    collect(root / "ds", CollectConfig(samples=96, seed=2, shard_size=48, episode_steps=6, condition="uncertain",
+                                       task_kwargs={"clearance": 0.001}), workers=1, progress=False)
+    metrics = train_fusion(root / "ds", root / "run", TrainConfig(epochs=1, batch_size=16, max_batches=2, seed=0),
+                           progress=False)
+    return root / "ds", root / "run", metrics
+
+
+def test_uncertain_run_writes_the_hole_probe_and_its_condition(uncertain_run):
+    data, run, metrics = uncertain_run
+    probe = json.loads((run / "metrics.json").read_text())["probe"]
+    assert np.isfinite(probe["hole_xy_r2"]) and probe["hole_xy_rmse_mm"] > 0 and probe["hole_xy_note"] is None
+    assert min(probe["hole_xy_std_mm"]) > 1.0  # the hole moved between the test episodes
+    ckpt = read_checkpoint(run / "fusion.pt")
+    assert (ckpt["condition"], ckpt["task_kwargs"]) == ("uncertain", {"clearance": 0.001})
+    config = json.loads((run / "config.json").read_text())
+    assert (config["condition"], config["task_kwargs"]) == ("uncertain", {"clearance": 0.001})
+    encoder = load_encoder(run / "fusion.pt", device="cpu")
+    assert encoder.condition == "uncertain" and encoder.task_kwargs == {"clearance": 0.001}
+    from robosuite_peg.fusion import TrainConfig, train_fusion
+
+    with pytest.raises(ValueError, match="collected under condition 'uncertain', not 'tight'"):
+        train_fusion(data, run.parent / "other", TrainConfig(epochs=1), condition="tight", progress=False)
+
+
+class _TaskEnv(gymnasium.Env):
+    """A dict-observation env that tells its task condition as the real one does (``unwrapped.robosuite_env``)."""
+
+    observation_space = gymnasium.spaces.Dict({
+        "workspace_image": gymnasium.spaces.Box(0, 255, (128, 128, 3), np.uint8),
+        "workspace_depth": gymnasium.spaces.Box(0, np.inf, (128, 128, 1), np.float32),
+        "peg_pose": gymnasium.spaces.Box(-np.inf, np.inf, (6,), np.float32),
+        "ft": gymnasium.spaces.Box(-np.inf, np.inf, (6,), np.float32)})
+    action_space = gymnasium.spaces.Box(-1, 1, (3,), np.float32)
+
+    def __init__(self, condition):
+        self.robosuite_env = type("Task", (), {"condition": condition})()
+
+
+def test_encoder_of_another_condition_is_refused_unless_overridden(uncertain_run, fusion_run, tmp_path):
+    import robosuite_peg
+    from robosuite_peg.rl import make_state_env
+    from robosuite_peg.wrappers import FusionObservation
+
+    _, run, _ = uncertain_run
+    match = r"trained on a dataset of condition 'uncertain' but is used under condition 'paper'.*allow_condition_mismatch"
+    with pytest.raises(ValueError, match=match):
+        FusionObservation(_TaskEnv("paper"), run / "fusion.pt", device="cpu")
+    wrapped = FusionObservation(_TaskEnv("paper"), run / "fusion.pt", device="cpu", allow_condition_mismatch=True)
+    assert wrapped.observation_space.shape == (134,)
+    assert FusionObservation(_TaskEnv("uncertain"), run / "fusion.pt", device="cpu").encoder.condition == "uncertain"
+    with pytest.raises(ValueError, match=match):  # refused before the env is built
+        robosuite_peg.make_fusion_env(run / "fusion.pt", device="cpu", condition="paper")
+    with pytest.raises(ValueError, match=match):
+        make_state_env("fusion", run / "fusion.pt", device="cpu", condition="paper")
+    with pytest.raises(ValueError, match="'paper' but is used under condition 'tight'"):
+        make_state_env("fusion", fusion_run[0] / "fusion.pt", device="cpu", condition="tight")
+    # A checkpoint written before the condition field existed counts as the paper condition.
+    legacy = {k: v for k, v in torch.load(run / "fusion.pt", weights_only=True).items()
+              if k not in ("condition", "task_kwargs")}
+    torch.save(legacy, tmp_path / "legacy.pt")
+    assert load_encoder(tmp_path / "legacy.pt", device="cpu").condition == "paper"
+    FusionObservation(_TaskEnv("paper"), tmp_path / "legacy.pt", device="cpu")
+    with pytest.raises(ValueError, match="condition 'paper' but is used under condition 'uncertain'"):
+        FusionObservation(_TaskEnv("uncertain"), tmp_path / "legacy.pt", device="cpu")
+
+
+def test_make_fusion_env_defaults_to_the_encoders_condition(uncertain_run):
+    import robosuite_peg
+
+    _, run, _ = uncertain_run
+    env = robosuite_peg.make_fusion_env(run / "fusion.pt", device="cpu", horizon=5)
+    try:
+        task = env.unwrapped.robosuite_env
+        assert task.condition == "uncertain" and task.hole_pose_range["xy"] == pytest.approx(0.02)
+        obs, _ = env.reset(seed=1)
+        assert obs.shape == (134,) and np.all(np.isfinite(obs))
+    finally:
+        env.close()
+
+
+def test_train_sac_refuses_an_encoder_of_another_condition(uncertain_run, tmp_path, capsys):
+    from robosuite_peg.cli import main
+    from robosuite_peg.rl import SACConfig, train_sac
+
+    _, run, _ = uncertain_run
+    with pytest.raises(ValueError, match="condition 'uncertain' but is used under condition 'paper'"):
+        train_sac(tmp_path / "sac", SACConfig(state="fusion", total_steps=10), encoder=run / "fusion.pt")
+    assert not (tmp_path / "sac").exists()  # refused before anything was written
+    args = ["train-sac", "--encoder", str(run / "fusion.pt"), "--out", str(tmp_path / "cli"), "--steps", "10", "--quiet"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert "condition 'uncertain'" in err and "condition 'paper'" in err and "--allow-condition-mismatch" in err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "cli").exists()

@@ -73,3 +73,46 @@ def test_presets_are_consistent():
     assert quick.sac.shape == paper.sac.shape == "square" and quick.sac.state == "fusion"
     for preset in (quick, paper):
         assert json.loads(json.dumps(preset.to_dict()))["name"] == preset.name
+
+
+def test_paper_run_records_its_condition(tiny_run):
+    run = tiny_run[0]
+    state = json.loads((run / "pipeline.json").read_text())
+    assert (state["condition"], state["task_kwargs"], state["config"]["condition"]) == ("paper", {}, "paper")
+    report = (run / "report.md").read_text()
+    assert "condition `paper`" in report and "Hole-position probe: none (the hole does not move" in report
+    assert "--condition" not in report  # the default condition needs no flag
+    results = json.loads((run / "results.json").read_text())
+    assert {r["condition"] for per in results.values() for r in per.values()} == {"paper"}
+
+
+def test_preset_with_condition_sets_every_stage():
+    tight = TINY.with_condition("tight", {"clearance": 0.0005})
+    assert (tight.condition, tight.task_kwargs) == ("tight", {"clearance": 0.0005})
+    assert (tight.sac.condition, tight.sac.task_kwargs, tight.collect.condition) == ("tight", {"clearance": 0.0005}, "tight")
+    assert tight.sac_config("privileged").condition == "tight" and tight.to_dict()["condition"] == "tight"
+    with pytest.raises(ValueError, match="collects under condition 'uncertain'.*trains SAC under 'paper'"):
+        replace(TINY, collect=replace(TINY.collect, condition="uncertain"))
+    with pytest.raises(ValueError, match="condition='windy'"):
+        TINY.with_condition("windy")
+    with pytest.raises(ValueError, match=r"task kwargs \['seed'\] are unknown"):
+        TINY.with_condition("paper", {"seed": 1})
+
+
+def test_pipeline_under_a_condition_records_it_and_refuses_another(tmp_path):
+    run = tmp_path / "run"
+    preset = replace(TINY, collect=replace(TINY.collect, samples=40, shard_size=40, episode_steps=5),
+                     fusion=replace(TINY.fusion, max_batches=1))
+    state = run_pipeline(run, preset, progress=False, device="cpu", stop_after="fusion", condition="uncertain")
+    assert list(state["stages"]) == ["collect", "fusion"] and state["condition"] == "uncertain"
+    assert json.loads((run / "data" / "manifest.json").read_text())["config"]["condition"] == "uncertain"
+    metrics = json.loads((run / "fusion" / "metrics.json").read_text())
+    assert metrics["condition"] == "uncertain" and "hole_xy_r2" in metrics["probe"]
+    assert state["stages"]["fusion"]["summary"]["hole_xy_r2"] == metrics["probe"]["hole_xy_r2"]
+    assert json.loads((run / "pipeline.json").read_text())["config"]["sac"]["condition"] == "uncertain"
+    with pytest.raises(ValueError, match="is a run of condition 'uncertain', not 'paper': re-run with --condition uncertain"):
+        run_pipeline(run, preset, progress=False, device="cpu")
+    with pytest.raises(ValueError, match=r"is a run with task kwargs \{\}, not \{'clearance': 0.001\}"):
+        run_pipeline(run, preset, progress=False, device="cpu", condition="uncertain", task_kwargs={"clearance": 0.001})
+    again = run_pipeline(run, preset, progress=False, device="cpu", stop_after="fusion", condition="uncertain")
+    assert again["stages"]["fusion"] == state["stages"]["fusion"]  # resumed: the finished stages are skipped

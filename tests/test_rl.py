@@ -479,3 +479,132 @@ def test_cli_defaults_come_from_the_config():
     assert (args.force_penalty_weight, args.force_penalty_threshold) == (c.force_penalty_weight, c.force_penalty_threshold_n)
     assert (args.state, args.seed, args.device, args.n_envs, args.shape) == (c.state, c.seed, c.device, c.n_envs, c.shape)
     assert build_parser().parse_args(["evaluate", "--policy", "scripted"]).success_force == "end"
+
+
+# ---------------------------------------------------------------------------------------- task conditions
+
+
+def test_sac_config_round_trips_the_condition():
+    c = SACConfig(state="pose_ft", condition="uncertain", task_kwargs={"clearance": 0.001, "hole_pose_range": {"xy": 0.01}})
+    d = json.loads(json.dumps(c.to_dict()))
+    assert (d["condition"], d["task_kwargs"]) == ("uncertain", {"clearance": 0.001, "hole_pose_range": {"xy": 0.01}})
+    assert SACConfig.from_dict(d) == c and hash(SACConfig.from_dict(d)) == hash(c)
+    assert c.task_env_kwargs() == {"condition": "uncertain", "clearance": 0.001, "hole_pose_range": {"xy": 0.01}}
+    assert SACConfig(sensor_noise=None).task_env_kwargs() == {"condition": "paper", "sensor_noise": None}
+    old = {k: v for k, v in SACConfig().to_dict().items() if k not in ("condition", "task_kwargs", "allow_condition_mismatch")}
+    assert SACConfig.from_dict(old).condition == "paper"  # runs saved before conditions existed are paper runs
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(condition="windy"), r"condition='windy'; valid conditions are \['paper', 'uncertain', 'tight'\]"),
+    (dict(task_kwargs={"clearence": 0.001}), r"task kwargs \['clearence'\] are unknown.*valid task kwargs are \['clearance'"),
+    (dict(task_kwargs={"peg_shape": "circle"}), r"\['peg_shape'\] are unknown or set by the command itself"),
+    (dict(task_kwargs={"clearance": 0.05}), r"clearance=0.05 m must lie in the open interval"),
+    (dict(task_kwargs={"action_space": "xyzw"}), r"action_space='xyzw'; valid action spaces"),
+    (dict(task_kwargs={"hole_pose_range": {"x": 0.01}}), r"hole_pose_range has unknown keys \['x'\]"),
+    (dict(task_kwargs=[("clearance", 0.001)]), r"must be a dict"),
+])
+def test_sac_config_rejects_bad_conditions_and_task_kwargs(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        SACConfig(**kwargs)
+
+
+def test_baselines_evaluate_under_the_tight_condition_with_4d_actions(tmp_path):
+    res = evaluate("scripted", scenarios=("fixed", "random"), episodes=2, seed=5, out_dir=tmp_path / "s", video_episodes=0,
+                   condition="tight")
+    for sc in ("fixed", "random"):
+        assert (res[sc]["condition"], res[sc]["task_kwargs"], res[sc]["train_condition"]) == ("tight", {}, None)
+    assert res["random"]["success"] >= 1  # the privileged inserter turns the peg to the hole's yaw and gets in
+    saved = json.loads((tmp_path / "s" / "results.json").read_text())["scripted"]["random"]
+    assert saved["condition"] == "tight"
+    eps = {sc: json.loads((tmp_path / "s" / sc / "episodes.json").read_text()) for sc in ("fixed", "random")}
+    assert eps["random"]["condition"] == "tight"
+    holes = [r["hole_pose"] for r in eps["random"]["records"]]
+    assert holes[0] != holes[1] and all(abs(h[2]) <= np.radians(5) + 1e-9 for h in holes)  # the hole moves and turns
+    fixed = eps["fixed"]["records"]
+    assert fixed[0]["hole_pose"] == fixed[1]["hole_pose"] and fixed[0]["start_pos"] == fixed[1]["start_pos"]
+    rnd = evaluate("random", scenarios=("random",), episodes=1, seed=5, out_dir=tmp_path / "r", video_episodes=0,
+                   condition="tight", task_kwargs={"clearance": 0.0005})
+    assert rnd["random"]["episodes"] == 1 and rnd["random"]["task_kwargs"] == {"clearance": 0.0005}
+    rec = json.loads((tmp_path / "r" / "random" / "episodes.json").read_text())["records"][0]
+    assert rec["hole_pose"] == holes[0]  # paired: the same episode seeds give the same holes
+    # Another condition is another evaluation: the finished paper-less scenario is re-run, not reused.
+    again = evaluate("scripted", scenarios=("random",), episodes=2, seed=5, out_dir=tmp_path / "s", video_episodes=0)
+    assert again["random"]["condition"] == "paper"
+    with pytest.raises(ValueError, match="condition='windy'"):
+        evaluate("scripted", scenarios=("random",), episodes=1, out_dir=tmp_path, condition="windy")
+
+
+def test_sac_trains_and_evaluates_with_the_4d_action_of_tight(tmp_path):
+    from stable_baselines3 import SAC
+
+    config = SACConfig(state="privileged", seed=0, condition="tight",
+                       **{**TINY, "total_steps": 130, "eval_freq": 0, "checkpoint_freq": 0, "horizon": 40})
+    metrics = train_sac(tmp_path / "run", config)
+    assert metrics["condition"] == "tight" and metrics["timesteps"] == 130
+    assert SAC.load(tmp_path / "run" / "policy.zip").action_space.shape == (4,)
+    record = read_run_config(tmp_path / "run")
+    assert record["config"].condition == "tight" and json.loads((tmp_path / "run" / "config.json").read_text())["config"]["condition"] == "tight"
+    res = evaluate(tmp_path / "run", scenarios=("random",), episodes=1, seed=0, video_episodes=0)
+    assert (res["random"]["condition"], res["random"]["train_condition"]) == ("tight", "tight")
+    assert (tmp_path / "run" / "eval" / "results.json").exists()
+    # A generalisation probe under another condition is allowed, written beside, not over, the own evaluation;
+    # a 4-D policy in the 3-D paper task is a clear error, unless the probe keeps the 4-D action.
+    with pytest.raises(ValueError, match=r"acts in 4-D \(trained under condition 'tight'\), but condition 'paper'"):
+        evaluate(tmp_path / "run", scenarios=("random",), episodes=1, seed=0, video_episodes=0, condition="paper")
+    probe = evaluate(tmp_path / "run", scenarios=("random",), episodes=1, seed=0, video_episodes=0, condition="uncertain",
+                     task_kwargs={"action_space": "xyz_yaw"})
+    assert (probe["random"]["condition"], probe["random"]["train_condition"]) == ("uncertain", "tight")
+    assert json.loads((tmp_path / "run" / "eval-uncertain" / "results.json").read_text())["privileged_sac"]["random"][
+        "condition"] == "uncertain"
+
+
+def test_privileged_state_yaw_is_relative_to_the_hole():
+    from robosuite_peg.rl import make_state_env
+
+    env = make_state_env("privileged", condition="tight", horizon=10)
+    try:
+        obs, _ = env.reset(seed=3)
+        task = env.unwrapped.robosuite_env
+        assert abs(task.hole_pose[2]) > 1e-3  # a turned hole
+        assert obs[5] == pytest.approx(task.hole_pose[2], abs=1e-4)  # the peg starts unturned: error = hole yaw
+        for _ in range(4):  # turn the peg towards the hole
+            obs, *_ = env.step(np.array([0, 0, 0, np.sign(task.hole_pose[2])], np.float32))
+        assert abs(obs[5]) < abs(task.hole_pose[2]) or np.sign(obs[5]) != np.sign(task.hole_pose[2])
+    finally:
+        env.close()
+
+
+def test_cli_condition_and_task_kwargs_errors(tmp_path):
+    r = _cli("evaluate", "--policy", "scripted", "--condition", "windy", "--out", str(tmp_path))
+    assert r.returncode == 2 and "invalid choice: 'windy'" in r.stderr
+    r = _cli("evaluate", "--policy", "scripted", "--task-kwargs", "{clearance: 1}", "--out", str(tmp_path))
+    assert r.returncode == 2 and r.stderr.strip().endswith("is not valid JSON (Expecting property name enclosed in "
+                                                           "double quotes: line 1 column 2 (char 1))")
+    ours = [line for line in r.stderr.splitlines() if not line.startswith("[robosuite")]  # robosuite's import warnings
+    assert len(ours) == 1 and "Traceback" not in r.stderr
+    r = _cli("train-sac", "--state", "pose_ft", "--out", str(tmp_path / "x"), "--task-kwargs", '{"horizon": 5}')
+    assert r.returncode == 2 and "task kwargs ['horizon'] are unknown or set by the command itself" in r.stderr
+    assert not (tmp_path / "x").exists()
+    r = _cli("pipeline", "--preset", "quick", "--out", str(tmp_path / "p"), "--task-kwargs", '{"chamfer_m": 1}')
+    assert r.returncode == 2 and "chamfer_m=1 must lie in [0, 0.005] m" in r.stderr
+
+
+def test_cli_condition_defaults_come_from_the_configs():
+    from robosuite_peg.cli import build_parser
+    from robosuite_peg.exploration import CollectConfig
+
+    parser = build_parser()
+    args = parser.parse_args(["train-sac", "--out", "x", "--condition", "tight", "--task-kwargs", '{"clearance": 0.001}',
+                              "--allow-condition-mismatch"])
+    assert (args.condition, args.task_kwargs, args.allow_condition_mismatch) == ("tight", '{"clearance": 0.001}', True)
+    assert parser.parse_args(["train-sac", "--out", "x"]).condition == SACConfig().condition
+    collect_args = parser.parse_args(["collect", "--out", "x", "--samples", "3"])
+    c = CollectConfig(samples=3)
+    assert (collect_args.condition, collect_args.shard_size, collect_args.episode_steps) == (c.condition, c.shard_size,
+                                                                                             c.episode_steps)
+    assert collect_args.threshold == c.exploration.threshold and collect_args.candidates == c.exploration.n_candidates
+    # evaluate / train-fusion / pipeline: None = the policy's / the dataset's / the preset's condition.
+    assert parser.parse_args(["evaluate", "--policy", "scripted"]).condition is None
+    assert parser.parse_args(["train-fusion", "--data", "d", "--out", "o"]).condition is None
+    assert parser.parse_args(["pipeline", "--preset", "quick", "--out", "o"]).condition is None

@@ -6,7 +6,10 @@ Encoders (one per modality, in a ``ModuleDict`` with the fixed key order ``rgb, 
   connected layer to 2 x 128 = 256 features. The paper's "2 x 128" is the (mean, variance) pair of
   its stochastic variant; this model is the deterministic one, so both halves are plain features.
 * Pose: a 4-layer MLP to 2 x 128.
-* Action: a 2-layer MLP to 32.
+* Action: a 2-layer MLP to 32. Its input is the *executed* 3-D translation of the peg tip between the
+  two frames (paper Section 2.2.3), whatever the task's action space: under a 4-D action space
+  (``action_space="xyz_yaw"``, the ``tight`` condition) the yaw increment is not an input of the
+  fusion network (the next pose it predicts still carries the resulting yaw).
 * Fusion: a 2-layer MLP from the three 256-d features (768) to the 128-d code.
 
 Decoders, conditioned on ``[code (128) || action features (32)]``:

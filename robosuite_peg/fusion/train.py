@@ -2,17 +2,25 @@
 
 ``train_fusion(data_dir, run_dir, config)`` writes into ``run_dir``:
 
-* ``config.json``: the resolved :class:`TrainConfig`, the architecture and the dataset it used;
+* ``config.json``: the resolved :class:`TrainConfig`, the architecture and the dataset it used, with the
+  dataset's task ``condition`` and explicit ``task_kwargs`` (from its manifest);
 * ``last.pt`` every epoch (model, optimiser, history: what ``resume=True`` continues from) and
   ``fusion.pt``, the best epoch on the test split (model weights, architecture, preprocessing
-  stats): the frozen encoder the RL stage loads with :func:`load_encoder`;
+  stats, the dataset's ``condition`` and ``task_kwargs``): the frozen encoder the RL stage loads with
+  :func:`load_encoder`;
 * ``metrics.json``: test-split losses of the best epoch (the paper's Table 1 analogue), the history,
-  and linear probes of the frozen code;
+  and linear probes of the frozen code (tip-to-target offset, contact, and the hole's position: see
+  :func:`linear_probes`);
 * ``loss_curves.png`` (Fig. 5 analogue), ``predictions.png`` (current / true next / predicted next
   RGB and depth), and TensorBoard scalars under ``tb/``.
 
 Checkpoints hold only tensors and plain Python values, so they load with
-``torch.load(path, weights_only=True)``.
+``torch.load(path, weights_only=True)``. A checkpoint written before the ``condition`` field existed
+counts as ``"paper"`` (the only condition there was).
+
+The network's action input is the dataset's ``action``: the executed 3-D translation of the peg tip
+(paper Section 2.2.3). Under the ``tight`` condition's 4-D action space the yaw increment is not an
+input of the fusion network (the pose input carries the resulting yaw).
 """
 
 from __future__ import annotations
@@ -32,6 +40,10 @@ from robosuite_peg.fusion.preprocess import PREPROCESS_VERSION, pose_stats, prep
 
 CHECKPOINT_FORMAT = "robosuite_peg.fusion"
 LOSS_KEYS = ("total", "rgb", "depth", "pose")
+LEGACY_CONDITION = "paper"
+"""Condition of checkpoints (and datasets) written before the ``condition`` field existed."""
+HOLE_STATIC_STD_M = 1e-6
+"""Below this std (m) of the hole's x or y in a split, the hole does not move there: no hole probe."""
 
 
 @dataclass(frozen=True)
@@ -144,11 +156,35 @@ def build_model(ckpt: dict) -> FusionModel:
     return model
 
 
-class FrozenEncoder(torch.nn.Module):
-    """The trained :class:`FusionEncoder` in ``eval()`` with gradients off, plus its preprocessing stats."""
+def checkpoint_condition(ckpt: dict) -> tuple[str, dict]:
+    """``(condition, task_kwargs)`` of the dataset a checkpoint was trained on (older checkpoints: paper, ``{}``)."""
+    return str(ckpt.get("condition", LEGACY_CONDITION)), dict(ckpt.get("task_kwargs") or {})
 
-    def __init__(self, encoder: FusionEncoder, stats: dict, action_scale_m: float):
+
+def check_condition(encoder_condition: str, env_condition: str, allow_mismatch: bool = False,
+                    source: str = "the fusion encoder") -> None:
+    """Refuse an encoder trained under one task condition in an env of another, unless ``allow_mismatch``.
+
+    Raises:
+        ValueError: the conditions differ and ``allow_mismatch`` is off; the message names both and the override.
+    """
+    if encoder_condition != env_condition and not allow_mismatch:
+        raise ValueError(f"{source} was trained on a dataset of condition {encoder_condition!r} but is used under "
+                         f"condition {env_condition!r}; use condition {encoder_condition!r}, train an encoder under "
+                         f"{env_condition!r}, or pass allow_condition_mismatch=True (CLI --allow-condition-mismatch)")
+
+
+class FrozenEncoder(torch.nn.Module):
+    """The trained :class:`FusionEncoder` in ``eval()`` with gradients off, plus its preprocessing stats.
+
+    ``condition`` and ``task_kwargs`` name the task condition of the dataset it was trained on.
+    """
+
+    def __init__(self, encoder: FusionEncoder, stats: dict, action_scale_m: float, condition: str = LEGACY_CONDITION,
+                 task_kwargs: dict | None = None):
         super().__init__()
+        self.condition = condition
+        self.task_kwargs = dict(task_kwargs or {})
         self.encoder = encoder.eval()
         for p in self.encoder.parameters():
             p.requires_grad_(False)
@@ -182,7 +218,9 @@ def load_encoder(checkpoint: str | Path, device: str = "auto") -> FrozenEncoder:
     """The frozen encoder of a ``fusion.pt`` (``eval()``, ``requires_grad=False``) on ``device``."""
     ckpt = read_checkpoint(checkpoint)
     model = build_model(ckpt)
-    return FrozenEncoder(model.encoder, ckpt["stats"], ckpt["action_scale_m"]).to(resolve_device(device))
+    condition, task_kwargs = checkpoint_condition(ckpt)
+    return FrozenEncoder(model.encoder, ckpt["stats"], ckpt["action_scale_m"], condition, task_kwargs).to(
+        resolve_device(device))
 
 
 # ---------------------------------------------------------------------------------------- training
@@ -212,12 +250,12 @@ def evaluate(model: FusionModel, loader, device, stats, scale, weights) -> dict[
 @torch.no_grad()
 def codes_and_labels(encoder: FrozenEncoder, dataset, batch_size: int = 64) -> tuple[np.ndarray, dict]:
     loader = DataLoader(dataset, batch_size=batch_size, shuffle=False)
-    codes, offsets, contacts = [], [], []
+    codes, labels = [], {"target_offset": [], "contact": [], "hole_pose": []}
     for batch in loader:
         codes.append(encoder(batch).cpu().numpy())
-        offsets.append(batch["target_offset"].numpy())
-        contacts.append(batch["contact"].numpy())
-    return np.concatenate(codes), {"target_offset": np.concatenate(offsets), "contact": np.concatenate(contacts)}
+        for k, v in labels.items():
+            v.append(batch[k].numpy())
+    return np.concatenate(codes), {k: np.concatenate(v) for k, v in labels.items()}
 
 
 def ridge_fit(x: np.ndarray, y: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -234,15 +272,43 @@ def ridge_predict(model, x: np.ndarray) -> np.ndarray:
     return ((x - mean) / std) @ w + b
 
 
+def _r2(y: np.ndarray, pred: np.ndarray) -> tuple[float, list[float]]:
+    """Pooled R^2 over the columns and R^2 per column."""
+    ss_res = ((y - pred) ** 2).sum(0)
+    ss_tot = ((y - y.mean(0)) ** 2).sum(0) + 1e-12
+    return float(1 - ss_res.sum() / ss_tot.sum()), (1 - ss_res / ss_tot).tolist()
+
+
+def hole_probe(train_x, train_hole, test_x, test_hole, alpha: float = 1.0) -> dict:
+    """Ridge probe of the hole's world (x, y) (``hole_pose[:, :2]``, m) from the frozen code, on the test split.
+
+    Returns ``hole_xy_r2`` (pooled over x and y), ``hole_xy_r2_xy``, ``hole_xy_rmse_mm`` (of the 2-D error)
+    and ``hole_xy_std_mm`` (the test split's spread per axis). Where the hole does not move (std below
+    :data:`HOLE_STATIC_STD_M` on either axis of either split: the paper condition) R^2 is undefined and
+    every value is ``None``, with ``hole_xy_note`` saying why.
+    """
+    tr, te = np.asarray(train_hole, dtype=float)[:, :2], np.asarray(test_hole, dtype=float)[:, :2]
+    std = {"train": tr.std(0) if len(tr) else np.zeros(2), "test": te.std(0) if len(te) else np.zeros(2)}
+    out = {"hole_xy_std_mm": (1000 * std["test"]).round(4).tolist()}
+    static = [split for split, s in std.items() if np.any(s < HOLE_STATIC_STD_M)]
+    if static:
+        return {**out, "hole_xy_r2": None, "hole_xy_r2_xy": None, "hole_xy_rmse_mm": None,
+                "hole_xy_note": f"the hole does not move in the {' and '.join(static)} split (std of x, y "
+                                f"{(1000 * std[static[0]]).round(4).tolist()} mm): no position to probe"}
+    pred = ridge_predict(ridge_fit(train_x, tr, alpha), test_x)
+    r2, r2_axes = _r2(te, pred)
+    return {**out, "hole_xy_r2": r2, "hole_xy_r2_xy": r2_axes,
+            "hole_xy_rmse_mm": float(1000 * np.sqrt(((te - pred) ** 2).sum(1).mean())), "hole_xy_note": None}
+
+
 def linear_probes(train_x, train_y, test_x, test_y, alpha: float = 1.0) -> dict:
-    """Ridge probes from the frozen code: R^2 of the tip's offset from the hole target, accuracy of contact."""
+    """Ridge probes from the frozen code: R^2 of the tip's offset from the hole target, accuracy of contact,
+    and (when the labels hold ``hole_pose``) the hole position probe of :func:`hole_probe`."""
     off_model = ridge_fit(train_x, train_y["target_offset"], alpha)
     pred = ridge_predict(off_model, test_x)
     y = test_y["target_offset"]
-    ss_res = ((y - pred) ** 2).sum(0)
-    ss_tot = ((y - y.mean(0)) ** 2).sum(0) + 1e-12
-    r2_axes = 1 - ss_res / ss_tot
-    out = {"target_offset_r2": float(1 - ss_res.sum() / ss_tot.sum()), "target_offset_r2_xyz": r2_axes.tolist(),
+    r2, r2_axes = _r2(y, pred)
+    out = {"target_offset_r2": r2, "target_offset_r2_xyz": r2_axes,
            "target_offset_rmse_mm": float(1000 * np.sqrt(((y - pred) ** 2).sum(1).mean()))}
     c_train = train_y["contact"].astype(float) * 2 - 1
     c_test = test_y["contact"].astype(bool)
@@ -254,14 +320,30 @@ def linear_probes(train_x, train_y, test_x, test_y, alpha: float = 1.0) -> dict:
     else:
         out["contact_accuracy"] = out["contact_majority_accuracy"]  # one class only in train: nothing to learn
     out["contact_fraction_test"] = float(c_test.mean()) if c_test.size else float("nan")
+    if "hole_pose" in train_y and "hole_pose" in test_y:
+        out.update(hole_probe(train_x, train_y["hole_pose"], test_x, test_y["hole_pose"], alpha))
     return out
 
 
+def dataset_condition(dataset) -> tuple[str, dict]:
+    """``(condition, task_kwargs)`` a dataset was collected under (its manifest's config; older ones: paper)."""
+    config = dataset.manifest.get("config", {})
+    return str(config.get("condition", LEGACY_CONDITION)), dict(config.get("task_kwargs") or {})
+
+
 def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig | None = None,
-                 arch: ArchConfig | None = None, resume: bool = False, progress: bool = True) -> dict:
+                 arch: ArchConfig | None = None, resume: bool = False, progress: bool = True,
+                 condition: str | None = None, task_kwargs: dict | None = None) -> dict:
     """Train on ``data_dir``'s train split, early-stop on its test split, write ``run_dir`` (module docstring).
 
+    Args:
+        condition, task_kwargs: what the dataset must have been collected under (``None``: whatever it
+            was); the dataset's own values are recorded in ``config.json`` and ``fusion.pt`` either way.
+
     Returns the metrics written to ``metrics.json``.
+
+    Raises:
+        ValueError: among others, the dataset was collected under another ``condition`` / ``task_kwargs``.
     """
     from robosuite_peg.data import load_dataset
 
@@ -276,9 +358,16 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
     if len(train_set) == 0 or len(test_set) == 0:
         raise ValueError(f"dataset {data_dir} has {len(train_set)} train and {len(test_set)} test samples; both must be > 0")
     scale = train_set.action_scale_m
+    data_condition, data_task_kwargs = dataset_condition(train_set)
+    if condition is not None and condition != data_condition:
+        raise ValueError(f"dataset {data_dir} was collected under condition {data_condition!r}, not {condition!r} "
+                         f"(drop --condition, or collect a dataset with --condition {condition})")
+    if task_kwargs is not None and json.loads(json.dumps(task_kwargs)) != data_task_kwargs:
+        raise ValueError(f"dataset {data_dir} was collected with task kwargs {data_task_kwargs}, not {task_kwargs}")
+    tag = {"condition": data_condition, "task_kwargs": data_task_kwargs}
     resolved = {"train": asdict(config), "arch": arch.to_dict(), "data": str(Path(data_dir).resolve()),
                 "train_samples": len(train_set), "test_samples": len(test_set), "device": str(device),
-                "arch_version": ARCH_VERSION, "preprocess_version": PREPROCESS_VERSION}
+                "arch_version": ARCH_VERSION, "preprocess_version": PREPROCESS_VERSION, **tag}
     last = run / "last.pt"
     torch.manual_seed(config.seed)
     model = FusionModel(arch).to(device)
@@ -292,6 +381,9 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
         same = {k: v for k, v in ckpt.get("resolved", {}).get("train", {}).items() if k not in free}
         if same != {k: v for k, v in resolved["train"].items() if k not in free} or ckpt["arch"] != resolved["arch"]:
             raise ValueError(f"{last} was trained with other settings; resume with the same ones or use another --out")
+        if ckpt.get("condition", data_condition) != data_condition:
+            raise ValueError(f"{last} was trained on a dataset of condition {ckpt['condition']!r}, but {data_dir} is of "
+                             f"condition {data_condition!r}; use another --out")
         model = build_model(ckpt).to(device)
         optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
         optimizer.load_state_dict(ckpt["optimizer"])
@@ -305,7 +397,8 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
             best_model = FusionModel(model.arch)
             best_model.load_state_dict(ckpt["best_model"])
             save_checkpoint(run / "fusion.pt", best_model, stats, scale,
-                            {"epoch": best_epoch, "test_losses": next(h["test"] for h in history if h["epoch"] == best_epoch)})
+                            {"epoch": best_epoch, "test_losses": next(h["test"] for h in history if h["epoch"] == best_epoch),
+                             **tag})
     else:
         rng_state = None
         # Pose standardisation from the training split (no images read: labels only).
@@ -372,13 +465,13 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
         if test_losses["total"] < best:
             best, best_epoch, stale = test_losses["total"], epoch, 0
             best_state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
-            save_checkpoint(run / "fusion.pt", model, stats, scale, {"epoch": epoch, "test_losses": test_losses})
+            save_checkpoint(run / "fusion.pt", model, stats, scale, {"epoch": epoch, "test_losses": test_losses, **tag})
         else:
             stale += 1
             best_state = best_state if best_state is not None else _read_best(run)
         save_checkpoint(last, model, stats, scale, {"optimizer": optimizer.state_dict(), "history": history,
                                                      "best": best, "best_epoch": best_epoch, "resolved": resolved,
-                                                     "best_model": best_state, "shuffle_rng": gen.get_state()})
+                                                     "best_model": best_state, "shuffle_rng": gen.get_state(), **tag})
         if progress:
             print(f"epoch {epoch}: train {train_losses['total']:.4f}  test {test_losses['total']:.4f} "
                   f"(rgb {test_losses['rgb']:.4f} depth {test_losses['depth']:.4f} pose {test_losses['pose']:.4f})"
@@ -386,19 +479,20 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
     writer.close()
     if best_epoch < 0:
         raise ValueError("no epoch was trained (epochs already reached?)")
-    return _finish(run, train_set, test_set, history, best_epoch, device)
+    return _finish(run, train_set, test_set, history, best_epoch, device, tag)
 
 
 def _read_best(run: Path) -> dict:
     return read_checkpoint(run / "fusion.pt")["model"]
 
 
-def _finish(run: Path, train_set, test_set, history, best_epoch, device) -> dict:
+def _finish(run: Path, train_set, test_set, history, best_epoch, device, tag: dict) -> dict:
     encoder = load_encoder(run / "fusion.pt", device=str(device.type))
     tr_x, tr_y = codes_and_labels(encoder, train_set)
     te_x, te_y = codes_and_labels(encoder, test_set)
     best = next(h for h in history if h["epoch"] == best_epoch)
     metrics = {
+        **tag,
         "best_epoch": best_epoch,
         "test": best["test"],
         "history": history,

@@ -10,7 +10,15 @@ Scenarios (200-step episodes, the policy acts deterministically):
   policy, ``square`` repeats ``random`` on other episodes; the rest test generalisation to unseen shapes).
 
 Episode ``i`` of a scenario is seeded from ``(seed, scenario, i)`` only, so every policy meets the
-same starts, frictions and noise: comparisons between policies are paired.
+same starts, hole poses, frictions and noise: comparisons between policies are paired.
+
+Task condition: a SAC run is evaluated under its own training condition and task kwargs by default;
+``condition=`` (CLI ``--condition``) evaluates it under another one, a generalisation probe, which is
+allowed (a fused-state policy then uses its encoder outside the encoder's condition on purpose). The
+baselines default to ``paper``. Every summary records ``condition``, ``task_kwargs`` and the policy's
+``train_condition``. Under a moving hole, ``fixed`` repeats the first episode's hole pose as well as
+its start. The action space is the env's: 4-D under ``action_space="xyz_yaw"`` (``tight``); a policy
+whose action space differs from the evaluated condition's is a clear error.
 
 The success test reads the force by ``success_force``: ``"end"`` (default, the paper's: the end-of-step
 sample) or ``"mean"`` (the step's mean, the 10 Hz reading); the chosen rule drives ``success`` and the
@@ -33,7 +41,7 @@ import multiprocessing
 import time
 import zlib
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -115,12 +123,16 @@ def scenario_shape(scenario: str, train_shape: str) -> str:
 
 @dataclass(frozen=True)
 class PolicySpec:
-    """What to evaluate: a SAC run directory, or ``"scripted"`` / ``"random"``."""
+    """What to evaluate: a SAC run directory, or ``"scripted"`` / ``"random"``, and under which task condition."""
 
     policy: str
     device: str = "auto"
     shape: str | None = None
     """Training shape of a baseline policy (default square); a SAC run's own shape otherwise."""
+    condition: str = "paper"
+    """Task condition of the evaluation episodes."""
+    task_kwargs: dict = field(default_factory=dict)
+    """Explicit task kwargs of the evaluation episodes (on top of ``condition``)."""
 
     def open(self) -> Agent:
         if self.policy in BASELINE_POLICIES:
@@ -129,17 +141,27 @@ class PolicySpec:
 
 
 class Agent:
-    """An evaluated policy: ``name``, ``state`` and ``shape`` it was trained on, ``reset()`` and ``act()``."""
+    """An evaluated policy: ``name``, ``state``, ``shape`` and ``condition`` it was trained on, ``reset()`` and ``act()``.
+
+    ``condition`` is ``None`` for the baselines (they are not trained); ``task_kwargs`` its training task kwargs.
+    """
 
     name: str
     state: str
     shape: str
     encoder: str | None = None
+    condition: str | None = None
+    task_kwargs: dict | None = None
+    allow_condition_mismatch: bool = False
 
     def make_env(self, **env_kwargs):
         from robosuite_peg.rl.states import make_state_env
 
-        return make_state_env(self.state, self.encoder, device=getattr(self, "device", "cpu"), **env_kwargs)
+        # Evaluating under another condition than the training one is a deliberate generalisation probe,
+        # so the fused state's encoder may then see a condition it was not trained under.
+        probe = self.condition is not None and env_kwargs.get("condition", "paper") != self.condition
+        return make_state_env(self.state, self.encoder, device=getattr(self, "device", "cpu"),
+                              allow_condition_mismatch=self.allow_condition_mismatch or probe, **env_kwargs)
 
     def reset(self, seed: int) -> None:
         pass
@@ -163,6 +185,8 @@ class SACAgent(Agent):
             raise ValueError(f"{run} has no policy.zip (training did not finish; resume it with robosuite-peg train-sac --resume)")
         self.config = record["config"]
         self.encoder = check_encoder(record, run)
+        self.condition, self.task_kwargs = self.config.condition, dict(self.config.task_kwargs)
+        self.allow_condition_mismatch = self.config.allow_condition_mismatch
         self.device = str(resolve_device(device))
         try:
             self.model = SAC.load(run / "policy.zip", device=self.device)
@@ -189,13 +213,21 @@ class BaselineAgent(Agent):
         self._scripted = ScriptedInserter() if name == "scripted" else None
         self._random = RandomPolicy
         self._policy = None
+        self._action_dim = None
+
+    def make_env(self, **env_kwargs):
+        env = super().make_env(**env_kwargs)
+        self._action_dim = int(env.action_space.shape[0])  # 3, or 4 with the yaw increment
+        return env
 
     def reset(self, seed: int) -> None:
-        self._policy = self._scripted if self._scripted is not None else self._random(seed)
+        if self._action_dim is None:
+            raise RuntimeError("BaselineAgent.make_env must build the env before the first episode")
+        self._policy = self._scripted if self._scripted is not None else self._random(seed, dim=self._action_dim)
         self._policy.reset()
 
     def act(self, obs, task):
-        # pose_ft state: obs[6:9] is the noisy force reading / FORCE_SCALE_N.
+        # pose_ft state: obs[6:9] is the noisy force reading / FORCE_SCALE_N (an observation slice, not an action).
         return self._policy(task, np.asarray(obs[6:9], dtype=float) * self._force_scale)
 
 
@@ -207,23 +239,33 @@ def run_scenario(spec: PolicySpec, scenario: str, episodes: int, seed: int, trac
     """Run ``episodes`` of ``scenario``; returns ``{"records", "traces", "frames", "wall_s"}``."""
     agent = spec.open()
     shape = scenario_shape(scenario, agent.shape)
-    env = agent.make_env(peg_shape=shape, horizon=EVAL_HORIZON, sensor_noise="default", success_force=success_force)
+    # Sensor noise: the condition's (the task default), whatever the policy was trained with.
+    env = agent.make_env(peg_shape=shape, horizon=EVAL_HORIZON, condition=spec.condition, **spec.task_kwargs,
+                         success_force=success_force)
     task = env.unwrapped.robosuite_env
     model = getattr(agent, "model", None)
     if model is not None and model.observation_space.shape != env.observation_space.shape:
         env.close()
         raise ValueError(f"{agent.run / 'policy.zip'} expects observations of shape {model.observation_space.shape}, "
                          f"but state {agent.state!r} gives {env.observation_space.shape}")
+    if model is not None and model.action_space.shape != env.action_space.shape:
+        env.close()
+        raise ValueError(f"{agent.run / 'policy.zip'} acts in {model.action_space.shape[0]}-D (trained under condition "
+                         f"{agent.condition!r}), but condition {spec.condition!r} with task kwargs {spec.task_kwargs} "
+                         f"has {env.action_space.shape[0]}-D actions (action_space {task.action_space_name!r}); set "
+                         "the action space with --task-kwargs '{\"action_space\": ...}'")
     t0 = time.perf_counter()
-    fixed_start = None
+    fixed = None
     if scenario == "fixed":
         env.reset(seed=episode_seed(seed, scenario, 10**6))
-        fixed_start = task.start_pos.copy()
+        fixed = {"start_pos": task.start_pos.copy()}
+        if task.hole_pose_range is not None:  # a moving hole: repeat the hole pose too (the start follows it)
+            fixed["hole_pose"] = task.hole_pose
     records, traces, frames = [], [], []
     try:
         for i in range(episodes):
             s = episode_seed(seed, scenario, i)
-            options = None if fixed_start is None else {"start_pos": fixed_start}
+            options = None if fixed is None else dict(fixed)
             obs, _ = env.reset(seed=s, options=options)
             agent.reset(s)
             total, infos = 0.0, []
@@ -244,6 +286,7 @@ def run_scenario(spec: PolicySpec, scenario: str, episodes: int, seed: int, trac
                     break
             records.append({
                 "episode": i, "seed": s, "shape": shape, "start_pos": task.start_pos.round(5).tolist(),
+                "hole_pose": task.hole_pose.round(6).tolist(),
                 "outcome": info["outcome"], "success": bool(info["is_success"]), "steps": int(info["step"]),
                 "final_depth_mm": round(info["insertion_depth_mm"], 3), "final_distance_mm": round(info["distance_mm"], 3),
                 "cumulative_reward": round(total, 3), **episode_force_metrics(infos), "sim_error": info.get("sim_error"),
@@ -361,22 +404,42 @@ def summarize(records: list[dict]) -> dict:
 # ---------------------------------------------------------------------------------------- driver
 
 
+def resolve_task(agent: Agent, condition: str | None = None, task_kwargs: dict | None = None) -> tuple[str, dict]:
+    """``(condition, task_kwargs)`` to evaluate ``agent`` under.
+
+    ``condition=None``: the policy's training condition (baselines: ``paper``). ``task_kwargs=None``: the
+    policy's training task kwargs when evaluated under its training condition, none otherwise.
+    """
+    from robosuite_peg.rl.config import validate_condition, validate_task_kwargs
+
+    cond = validate_condition(condition if condition is not None else (agent.condition or "paper"))
+    if task_kwargs is None:
+        task_kwargs = dict(agent.task_kwargs or {}) if cond == agent.condition else {}
+    return cond, validate_task_kwargs(task_kwargs, cond)
+
+
 def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0, out_dir: str | Path | None = None,
              workers: int = 1, device: str = "auto", shape: str | None = None, video_episodes: int = 3,
-             progress: bool = False, name: str | None = None, success_force: str = DEFAULT_SUCCESS_FORCE) -> dict:
+             progress: bool = False, name: str | None = None, success_force: str = DEFAULT_SUCCESS_FORCE,
+             condition: str | None = None, task_kwargs: dict | None = None) -> dict:
     """Evaluate ``policy`` (a SAC run dir, ``"scripted"`` or ``"random"``) on ``scenarios``.
 
     Args:
         scenarios: ``fixed``, ``random`` or peg shapes the task accepts (see the module docstring).
         success_force: the force the success test reads, ``"end"`` (the paper's) or ``"mean"``; it
             decides ``success`` and termination and is recorded in every summary (``success_force``).
+        condition, task_kwargs: the task condition of the episodes (see :func:`resolve_task`; default:
+            the policy's own). Another condition than the training one is a generalisation probe.
 
-    Writes into ``out_dir`` (default ``RUN/eval`` for a SAC run): ``<scenario>/episodes.json`` and
+    Writes into ``out_dir`` (default ``RUN/eval`` for a SAC run, ``RUN/eval-<condition>`` under another
+    condition than its training one): ``<scenario>/episodes.json`` and
     ``<scenario>/episodes.png`` (Figs. 7, 9-12 style), ``ft_trace.png`` (Fig. 8, first episode of the
     first scenario), ``rollouts.gif`` (the first ``video_episodes`` episodes of the first scenario),
     ``peak_forces.png`` (per-episode peak force per scenario against the 50 N line), and
     ``results.json`` (``{name: {scenario: summary}}``, merged with what is already there).
-    Returns ``{scenario: summary}``. Finished scenarios (same policy, episodes, seed and success rule) are not re-run.
+    Returns ``{scenario: summary}``; each summary also holds ``condition``, ``task_kwargs`` and
+    ``train_condition`` (the policy's; ``None`` for the baselines). Finished scenarios (same policy,
+    episodes, seed, success rule, condition and task kwargs) are not re-run.
     """
     scenarios = validate_scenarios(scenarios)
     validate_success_force(success_force)
@@ -386,10 +449,13 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
         raise ValueError(f"workers={workers!r} must be >= 1")
     spec = PolicySpec(str(policy), device, shape)
     agent = spec.open()  # validates the policy (and its encoder) before any worker starts
+    cond, kwargs = resolve_task(agent, condition, task_kwargs)
+    spec = replace(spec, condition=cond, task_kwargs=kwargs)
+    task = {"condition": cond, "task_kwargs": kwargs, "train_condition": agent.condition}
     name = name or agent.name
     if out_dir is None:
         if isinstance(agent, SACAgent):
-            out_dir = agent.run / "eval"
+            out_dir = agent.run / ("eval" if cond == agent.condition else f"eval-{cond}")
         else:
             raise ValueError(f"--policy {policy} needs --out (where to write its results)")
     out = Path(out_dir)
@@ -398,7 +464,7 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
 
     records, todo = {}, []
     for sc in scenarios:
-        saved = _finished(out / sc / "episodes.json", name, seed, episodes, success_force)
+        saved = _finished(out / sc / "episodes.json", name, seed, episodes, success_force, task)
         if saved is not None:
             records[sc] = saved
         else:
@@ -408,14 +474,14 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
             for sc in todo}
     if workers == 1 or len(todo) <= 1:
         outputs = ((sc, run_scenario(*args)) for sc, args in jobs.items())
-        _collect_outputs(outputs, out, name, seed, success_force, records, progress)
+        _collect_outputs(outputs, out, name, seed, success_force, records, progress, task)
     else:
         ctx = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
             futures = {sc: pool.submit(run_scenario, *args) for sc, args in jobs.items()}
             _collect_outputs(((sc, f.result()) for sc, f in futures.items()), out, name, seed, success_force, records,
-                             progress)
-    ordered = {sc: {**summarize(records[sc]), "success_force": success_force} for sc in scenarios}
+                             progress, task)
+    ordered = {sc: {**summarize(records[sc]), "success_force": success_force, **task} for sc in scenarios}
     from robosuite_peg.rl.plots import plot_peak_forces
 
     plot_peak_forces({name: {sc: [r["peak_force_n"] for r in records[sc]] for sc in scenarios}}, out / "peak_forces.png",
@@ -424,27 +490,30 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
     return ordered
 
 
-def _finished(path: Path, name: str, seed: int, episodes: int, success_force: str) -> list[dict] | None:
+def _finished(path: Path, name: str, seed: int, episodes: int, success_force: str, task: dict) -> list[dict] | None:
     """The records of a finished scenario run with these settings (``None``: run it)."""
     if not path.exists():
         return None
     saved = json.loads(path.read_text())
     records = saved.get("records", [])
     same = (saved.get("policy") == name and saved.get("seed") == seed and len(records) == episodes
-            and saved.get("success_force", DEFAULT_SUCCESS_FORCE) == success_force)
+            and saved.get("success_force", DEFAULT_SUCCESS_FORCE) == success_force
+            # Records written before conditions existed are of the paper condition, without task kwargs.
+            and saved.get("condition", "paper") == task["condition"] and saved.get("task_kwargs", {}) == task["task_kwargs"])
     if not same or not all(k in r for r in records for k in RECORD_FORCE_FIELDS):
         return None  # other settings, or written before the force metrics existed
     return records
 
 
-def _collect_outputs(outputs, out: Path, name: str, seed: int, success_force: str, records: dict, progress: bool) -> None:
+def _collect_outputs(outputs, out: Path, name: str, seed: int, success_force: str, records: dict, progress: bool,
+                     task: dict) -> None:
     from robosuite_peg.rl.plots import plot_episodes, plot_ft_trace
 
     for sc, res in outputs:
         folder = out / sc
         folder.mkdir(parents=True, exist_ok=True)
         records[sc] = res["records"]
-        payload = {"policy": name, "scenario": sc, "seed": seed, "success_force": success_force,
+        payload = {"policy": name, "scenario": sc, "seed": seed, "success_force": success_force, **task,
                    "wall_s": round(res["wall_s"], 2), "records": res["records"]}
         tmp = folder / "episodes.json.tmp"
         tmp.write_text(json.dumps(payload, indent=1) + "\n")
@@ -461,7 +530,7 @@ def _collect_outputs(outputs, out: Path, name: str, seed: int, success_force: st
         if progress:
             r = summarize(res["records"])
             lo, hi = r["success_rate_ci95"]
-            print(f"  {name} {sc:8s}: success {100 * r['success_rate']:5.1f} % [{100 * lo:.0f}, {100 * hi:.0f}] of {r['episodes']}, "
+            print(f"  {name} {sc:8s} ({task['condition']}): success {100 * r['success_rate']:5.1f} % [{100 * lo:.0f}, {100 * hi:.0f}] of {r['episodes']}, "
                   f"steps {r['steps']}, peak force median {r['peak_force_n']['median']:.0f} N / p95 "
                   f"{r['peak_force_n']['p95']:.0f} N, {res['wall_s']:.0f} s", flush=True)
 

@@ -72,6 +72,25 @@ def _episode_peaks(run: Path, results: dict, scenarios: list[str]) -> dict:
     return peaks
 
 
+def hole_probe_text(probe: dict) -> str | None:
+    """One sentence on the hole-position probe of a fusion run's ``metrics.json`` (``None``: not in it)."""
+    if "hole_xy_r2" not in probe:
+        return None
+    if probe["hole_xy_r2"] is None:
+        return f"Hole-position probe: none ({probe.get('hole_xy_note') or 'the hole does not move'})."
+    return (f"Hole-position probe (the hole's x, y from the frozen code): R^2 {probe['hole_xy_r2']:.3f} "
+            f"(RMSE {probe['hole_xy_rmse_mm']:.1f} mm; the hole's std on the test split "
+            f"{' / '.join(f'{v:.1f}' for v in probe['hole_xy_std_mm'])} mm in x / y).")
+
+
+def _task_flags(preset) -> str:
+    """The CLI flags of the preset's condition and task kwargs (empty for the default paper condition)."""
+    flags = "" if preset.condition == "paper" else f" --condition {preset.condition}"
+    if preset.task_kwargs:
+        flags += f" --task-kwargs '{json.dumps(preset.task_kwargs)}'"
+    return flags
+
+
 def write_report(run: str | Path, preset, state: dict) -> Path:
     """Write ``run/report.md`` from ``results.json``, the stage records and the run's configs."""
     import torch
@@ -79,9 +98,12 @@ def write_report(run: str | Path, preset, state: dict) -> Path:
     run = Path(run)
     results = json.loads((run / "results.json").read_text())
     scenarios = list(preset.scenarios)
-    lines = [f"# robosuite_peg pipeline report: preset `{preset.name}`", ""]
-    lines += [f"{preset.description}. Made by `robosuite-peg pipeline --preset {preset.name} --out {run}`; "
+    flags = _task_flags(preset)
+    lines = [f"# robosuite_peg pipeline report: preset `{preset.name}`, condition `{preset.condition}`", ""]
+    lines += [f"{preset.description}. Made by `robosuite-peg pipeline --preset {preset.name}{flags} --out {run}`; "
               "every number below was measured in this run.", ""]
+    lines += [f"Task condition of every stage (dataset, encoder, SAC, evaluation): `{preset.condition}`"
+              + (f", task kwargs `{json.dumps(preset.task_kwargs)}`" if preset.task_kwargs else "") + ".", ""]
     lines += [f"Machine: {platform.platform()}, {platform.processor() or platform.machine()}, "
               f"Python {platform.python_version()}, torch {torch.__version__}.", ""]
 
@@ -102,7 +124,8 @@ def write_report(run: str | Path, preset, state: dict) -> Path:
               "meets the same starts, frictions and sensor noise. `fixed`: one start repeated; `random`: random starts; "
               "shape columns: the square-trained policy on that shape with random starts.", ""]
     lines += ["| policy | " + " | ".join(scenarios) + " |", "|---|" + "---:|" * len(scenarios)]
-    lines.append("| **paper** (fused-state SAC) | " + " | ".join(
+    paper_label = "**paper** (fused-state SAC)" if preset.condition == "paper" else "**paper** (fused-state SAC, paper condition)"
+    lines.append(f"| {paper_label} | " + " | ".join(
         f"{100 * PAPER_SUCCESS[s]:.0f} %" if s in PAPER_SUCCESS else "-" for s in scenarios) + " |")
     for name, per in results.items():
         lines.append(f"| {POLICY_LABELS.get(name, name)} | " + " | ".join(_pct(per.get(s)) for s in scenarios) + " |")
@@ -180,23 +203,26 @@ def write_report(run: str | Path, preset, state: dict) -> Path:
             lines += [f"Linear probe of the frozen 128-d code (test split): tip-to-target offset R^2 {p['target_offset_r2']:.3f} "
                       f"(RMSE {p['target_offset_rmse_mm']:.1f} mm), contact accuracy {p['contact_accuracy']:.3f} "
                       f"(majority class {p['contact_majority_accuracy']:.3f}).", ""]
+            hole = hole_probe_text(p)
+            if hole:
+                lines += [hole, ""]
         lines += [f"![fusion losses]({_rel(run, run / 'fusion' / 'loss_curves.png')})", ""]
 
     lines += ["## Configuration", "", "```json", json.dumps(preset.to_dict(), indent=2), "```", ""]
     lines += ["## Commands", "", "Each stage can be re-run by hand (the pipeline calls the same code):", "", "```sh",
               f"robosuite-peg collect --out {run}/data --samples {preset.collect.samples} --workers {preset.workers} "
-              f"--seed {preset.collect.seed}",
+              f"--seed {preset.collect.seed}{flags}",
               f"robosuite-peg train-fusion --data {run}/data --out {run}/fusion --epochs {preset.fusion.epochs} "
               f"--batch-size {preset.fusion.batch_size}"]
     for s in ("fusion", *preset.baselines):
         cfg = preset.sac_config(s)
         enc = f" --encoder {run}/fusion/fusion.pt" if s == "fusion" else ""
         lines.append(f"robosuite-peg train-sac --state {s}{enc} --out {run}/sac/{s} --steps {cfg.total_steps} "
-                     f"--shape {cfg.shape} --seed {cfg.seed}")
+                     f"--shape {cfg.shape} --seed {cfg.seed}{flags}")
     for name in results:
         pol = f"{run}/sac/{name[:-4]}" if name.endswith("_sac") else name
         lines.append(f"robosuite-peg evaluate --policy {pol} --scenario {' '.join(scenarios)} "
-                     f"--episodes {preset.eval_episodes} --seed {preset.eval_seed} --out {run}/eval/{name}")
+                     f"--episodes {preset.eval_episodes} --seed {preset.eval_seed} --out {run}/eval/{name}{flags}")
     lines += ["```", ""]
     missing = [s for s in PAPER_SCENARIOS if s not in scenarios]
     if missing:

@@ -2,8 +2,9 @@
 
 ``train_sac(run_dir, config, encoder)`` writes into ``run_dir``:
 
-* ``config.json``: the run's format/version, the resolved :class:`SACConfig`, and the fusion encoder
-  it used (absolute path and SHA-256, checked again when the policy is loaded);
+* ``config.json``: the run's format/version, the resolved :class:`SACConfig` (task ``condition`` and
+  ``task_kwargs`` included), and the fusion encoder it used (absolute path and SHA-256, checked again
+  when the policy is loaded, and ``encoder_condition``, the condition of its dataset);
 * ``policy.zip``: the final SB3 model (``SAC.load``); ``best/best_model.zip``: the best periodic
   evaluation (SB3's ``EvalCallback``), ``eval/evaluations.npz`` its history;
 * ``checkpoints/``: the latest model, replay buffer and step count, what ``resume=True`` continues from;
@@ -105,8 +106,9 @@ def file_sha256(path: str | Path) -> str:
 def build_env(config: SACConfig, encoder: str | None, training: bool, device: str | None = None, **env_kwargs) -> gymnasium.Env:
     """One env of a run: the policy state's env (paper reward), with :class:`TrainingReward` if ``training``."""
     torch.set_num_threads(config.torch_threads)
-    env_kwargs = {"peg_shape": config.shape, "horizon": config.horizon, "sensor_noise": config.sensor_noise, **env_kwargs}
-    env = make_state_env(config.state, encoder, device=device or config.device, **env_kwargs)
+    env_kwargs = {"peg_shape": config.shape, "horizon": config.horizon, **config.task_env_kwargs(), **env_kwargs}
+    env = make_state_env(config.state, encoder, device=device or config.device,
+                         allow_condition_mismatch=config.allow_condition_mismatch, **env_kwargs)
     if training:
         env = TrainingReward(env, config.reward_scale, config.resolved_success_bonus, config.lateral_shaping, config.gamma,
                              config.force_penalty_weight, config.force_penalty_threshold_n)
@@ -283,8 +285,9 @@ def _truncate_episodes(path: Path, timesteps: int) -> None:
 # ---------------------------------------------------------------------------------------- run config
 
 
-def _run_record(config: SACConfig, encoder: str | None) -> dict:
-    record = {"format": RUN_FORMAT, "version": RUN_VERSION, "config": config.to_dict(), "encoder": None, "encoder_sha256": None}
+def _run_record(config: SACConfig, encoder: str | None, encoder_condition: str | None = None) -> dict:
+    record = {"format": RUN_FORMAT, "version": RUN_VERSION, "config": config.to_dict(), "encoder": None, "encoder_sha256": None,
+              "encoder_condition": encoder_condition}
     if encoder is not None:
         record["encoder"] = str(Path(encoder).resolve())
         record["encoder_sha256"] = file_sha256(encoder)
@@ -339,18 +342,22 @@ def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str
     from stable_baselines3 import SAC
     from stable_baselines3.common.callbacks import CallbackList, EvalCallback
 
-    from robosuite_peg.fusion.train import read_checkpoint, resolve_device
+    from robosuite_peg.fusion.train import check_condition, checkpoint_condition, read_checkpoint, resolve_device
 
     config = config or SACConfig()
     run = Path(run_dir)
+    encoder_condition = None
     if config.state == "fusion":
         if encoder is None:
             raise ValueError("state='fusion' needs --encoder RUN/fusion.pt (robosuite-peg train-fusion)")
-        read_checkpoint(encoder)  # a clear error for a missing or incompatible file, before any env is built
+        # A clear error for a missing or incompatible file, or one of another condition, before any env is built.
+        encoder_condition = checkpoint_condition(read_checkpoint(encoder))[0]
+        check_condition(encoder_condition, config.condition, config.allow_condition_mismatch,
+                        f"the fusion encoder {encoder}")
     elif encoder is not None:
         raise ValueError(f"state={config.state!r} does not use an encoder; drop --encoder {encoder}")
     resolve_device(config.device)
-    record = _run_record(config, encoder)
+    record = _run_record(config, encoder, encoder_condition)
     ckpt_dir = run / "checkpoints"
     saved = None
     if (run / "config.json").exists():
@@ -424,6 +431,7 @@ def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str
     metrics = {
         "state": config.state,
         "shape": config.shape,
+        "condition": config.condition,
         "timesteps": int(model.num_timesteps),
         "gradient_updates": updates,
         "wall_s": round(previous.get("wall_s", 0.0) + wall, 2),
@@ -444,5 +452,5 @@ def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str
     if episodes:
         from robosuite_peg.rl.plots import plot_training_curves
 
-        plot_training_curves(episodes, run / "training_curves.png", title=f"SAC on {config.state} state, {config.shape}")
+        plot_training_curves(episodes, run / "training_curves.png", title=f"SAC on {config.state} state, {config.shape}, {config.condition}")
     return metrics

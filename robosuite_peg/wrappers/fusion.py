@@ -10,7 +10,7 @@ import torch
 
 from robosuite_peg.data.dataset import frame_tensors
 from robosuite_peg.fusion.preprocess import scale_ft
-from robosuite_peg.fusion.train import FrozenEncoder, load_encoder
+from robosuite_peg.fusion.train import FrozenEncoder, check_condition, load_encoder
 
 CAMERA = "workspace"
 STATE_DIM = 134
@@ -25,6 +25,10 @@ class FusionObservation(gymnasium.ObservationWrapper):
     ``robosuite_peg.fusion.preprocess``, the same code the dataset reader and the training use. The
     encoder runs under ``torch.inference_mode()`` and never trains.
 
+    The encoder must have been trained under the env's task condition (``env.unwrapped.robosuite_env.condition``):
+    another condition is a ``ValueError`` naming both, unless ``allow_condition_mismatch=True``. An env
+    that does not tell its condition (a test double) is not checked.
+
     Example:
         >>> env = FusionObservation(gymnasium.make("robosuite_peg/PegInHole-v0", obs_mode="dict"), "run/fusion.pt")
         >>> obs, info = env.reset(seed=0)   # doctest: +SKIP
@@ -32,7 +36,8 @@ class FusionObservation(gymnasium.ObservationWrapper):
         (134,)
     """
 
-    def __init__(self, env: gymnasium.Env, checkpoint: str | Path | FrozenEncoder, device: str = "auto"):
+    def __init__(self, env: gymnasium.Env, checkpoint: str | Path | FrozenEncoder, device: str = "auto",
+                 allow_condition_mismatch: bool = False):
         super().__init__(env)
         space = env.observation_space
         needed = (f"{CAMERA}_image", f"{CAMERA}_depth", "peg_pose", "ft")
@@ -40,6 +45,10 @@ class FusionObservation(gymnasium.ObservationWrapper):
             raise ValueError(f"FusionObservation needs a Dict observation space with {list(needed)} "
                              "(make the env with obs_mode='dict')")
         self.encoder = checkpoint if isinstance(checkpoint, FrozenEncoder) else load_encoder(checkpoint, device=device)
+        env_condition = env_task_condition(env)
+        if env_condition is not None:
+            source = f"the fusion encoder {checkpoint}" if not isinstance(checkpoint, FrozenEncoder) else "the fusion encoder"
+            check_condition(self.encoder.condition, env_condition, allow_condition_mismatch, source)
         self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, shape=(STATE_DIM,), dtype=np.float32)
 
     def observation(self, observation: dict) -> np.ndarray:
@@ -51,9 +60,30 @@ class FusionObservation(gymnasium.ObservationWrapper):
         return torch.cat([code, ft]).numpy().astype(np.float32)
 
 
-def make_fusion_env(checkpoint: str | Path, device: str = "auto", **env_kwargs) -> FusionObservation:
-    """The 134-d env SAC trains on: ``robosuite_peg/PegInHole-v0`` in dict mode + :class:`FusionObservation`."""
-    import robosuite_peg  # noqa: F401  (registers the Gymnasium id)
+def env_task_condition(env: gymnasium.Env) -> str | None:
+    """The task condition of a (wrapped) task env, ``None`` if the env does not tell it."""
+    task = getattr(env.unwrapped, "robosuite_env", None)
+    condition = getattr(task, "condition", None)
+    return condition if isinstance(condition, str) else None
 
-    env_kwargs = {**env_kwargs, "obs_mode": "dict"}
-    return FusionObservation(gymnasium.make("robosuite_peg/PegInHole-v0", **env_kwargs), checkpoint, device=device)
+
+def make_fusion_env(checkpoint: str | Path | FrozenEncoder, device: str = "auto", allow_condition_mismatch: bool = False,
+                    **env_kwargs) -> FusionObservation:
+    """The 134-d env SAC trains on: the condition's Gymnasium id in dict mode + :class:`FusionObservation`.
+
+    Args:
+        checkpoint: ``fusion.pt`` (or a loaded :class:`FrozenEncoder`).
+        allow_condition_mismatch: accept an encoder trained under another condition than ``condition``.
+        **env_kwargs: task kwargs; ``condition`` defaults to the encoder's (its dataset's) condition.
+    """
+    import robosuite_peg  # noqa: F401  (registers the Gymnasium ids)
+    from robosuite_peg.environments.gym_env import GYM_IDS
+
+    encoder = checkpoint if isinstance(checkpoint, FrozenEncoder) else load_encoder(checkpoint, device=device)
+    condition = env_kwargs.pop("condition", encoder.condition)
+    if condition not in GYM_IDS:
+        raise ValueError(f"condition={condition!r}; valid conditions are {list(GYM_IDS)}")
+    check_condition(encoder.condition, condition, allow_condition_mismatch,
+                    "the fusion encoder" if encoder is checkpoint else f"the fusion encoder {checkpoint}")
+    env = gymnasium.make(GYM_IDS[condition], **{**env_kwargs, "obs_mode": "dict"})
+    return FusionObservation(env, encoder, allow_condition_mismatch=allow_condition_mismatch)
