@@ -286,7 +286,7 @@ def test_bad_reset_options_and_action_dims(lowdim_env):
     with pytest.raises(ValueError, match="hole_pose"):
         lowdim_env.set_next_hole_pose([0.0, 0.0])
     with pytest.raises(ValueError, match="start_offset"):
-        lowdim_env.set_next_start(offset=[0.0, 0.0, -0.01])
+        lowdim_env.set_next_start(offset=[0.005, 0.0, -0.01])  # below the top, not in the hole
     lowdim_env.reset()
     qpos = np.array(lowdim_env.sim.data.qpos)
     with pytest.raises(ValueError, match=r"expected \(3,\)"):

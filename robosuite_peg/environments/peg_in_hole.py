@@ -787,6 +787,10 @@ class PegInHoleMultiShape(ManipulationEnv):
                 entry - margin - np.array([0, 0, self.hole_depth + 0.005]), entry + margin + np.array([0, 0, 0.25])
             )
             ctrl.wrench_source = lambda: self._wrench
+        if hasattr(ctrl, "set_slow_zone"):
+            # The block top is the highest surface the peg can reach (a cell knows its fixture's height,
+            # not where the hole is): the controller caps the approach speed near it and inside the hole.
+            ctrl.set_slow_zone(self.hole_entry_pos[2])
         self._wrench = self.wrench_estimator.wrench()
         self._episode = {"outcome": 0, "step": 0, "touched": False, "peak": 0.0, "sim_error": None,
                          "wrench_sum": np.zeros(6), "n_sub": 0, "force_sum": 0.0,
