@@ -278,3 +278,13 @@ def test_cli_collect_bad_condition(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         cli_main(["collect", "--out", str(tmp_path / "x"), "--samples", "4", "--condition", "windy"])
     assert exc.value.code == 2 and "invalid choice: 'windy'" in capsys.readouterr().err
+
+
+def test_collect_config_checks_task_kwargs_before_any_worker_starts():
+    from robosuite_peg.exploration import CollectConfig
+
+    with pytest.raises(ValueError, match="clearence"):
+        CollectConfig(samples=10, task_kwargs={"clearence": 0.001})
+    with pytest.raises(ValueError, match="chamfer_m"):
+        CollectConfig(samples=10, condition="uncertain", task_kwargs={"chamfer_m": 0.5})
+    assert CollectConfig(samples=10, condition="uncertain", task_kwargs={"clearance": 0.001}).to_dict()["condition"] == "uncertain"

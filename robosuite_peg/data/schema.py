@@ -17,7 +17,7 @@ dataset                shape               dtype     meaning
 ``frames/ft``          (F, 6)              float32   ``ft`` observation (N, N m)
 ``samples/frame``      (n,)                int64     index of frame ``t`` (frame ``t + 1`` is next)
 ``samples/action``     (n, 3)              float32   executed displacement ``pose[t+1] - pose[t]``, m
-``samples/command``    (n, 3)              float32   commanded action in [-1, 1]
+``samples/command``    (n, action_dim)     float32   commanded action in [-1, 1] (4-D under ``xyz_yaw``)
 ``samples/reward``     (n,)                float32   task reward after the step
 ``samples/episode``    (n,)                int64     global episode id
 ``samples/step``       (n,)                int32     step index in the episode

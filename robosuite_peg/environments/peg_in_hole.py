@@ -55,6 +55,7 @@ start volume the reward is about -260 .. -140 per step; at the target it is +60;
 
 from __future__ import annotations
 
+import json
 import math
 import xml.etree.ElementTree as ET
 from collections import OrderedDict
@@ -178,6 +179,62 @@ def resolve_condition(condition: str, **explicit) -> dict:
     values = dict(CONDITIONS[condition])
     values.update({k: v for k, v in explicit.items() if v is not FROM_CONDITION})
     return values
+
+
+TASK_KWARGS = ("clearance", "chamfer_m", "hole_pose_range", "peg_offset_range", "action_space", "action_scale_rad",
+               "peg_size", "peg_length", "hole_depth", "initial_offset_range", "friction_range", "reward_weight")
+"""Task kwargs a run may set explicitly on top of its condition (``task_kwargs``, CLI ``--task-kwargs``).
+
+The others are each stage's own: ``peg_shape`` (the run's shape, the scenarios), ``sensor_noise`` (the
+stage's noise switch), ``horizon``, ``seed``, ``action_scale_m`` (the fusion network's action units),
+``reward_scale``, ``success_force`` (an evaluation option), the camera and the robot."""
+
+
+def validate_condition(condition: str) -> str:
+    """Return ``condition`` if the task defines it (``paper``, ``uncertain``, ``tight``), else raise ``ValueError``."""
+    if not isinstance(condition, str) or condition not in CONDITIONS:
+        raise ValueError(f"condition={condition!r}; valid conditions are {list(CONDITIONS)}")
+    return condition
+
+
+def validate_task_kwargs(task_kwargs, condition: str = "paper") -> dict:
+    """Check explicit task kwargs (names in :data:`TASK_KWARGS`, JSON values) before any env is built.
+
+    The values the condition seam owns are checked here with the task's own validators (hole pose and
+    in-hand ranges, action space, the peg/hole dimensions of every paper shape); the rest are checked
+    by the task when the env is built.
+
+    Returns:
+        A plain-dict copy of ``task_kwargs``.
+
+    Raises:
+        ValueError: not a dict, an unknown name (the message lists the valid ones), a value that is not
+            JSON (runs save it in ``config.json``), or a value out of its range (the task's message).
+    """
+    if not isinstance(task_kwargs, dict):
+        raise ValueError(f"task_kwargs={task_kwargs!r} must be a dict of task kwargs (JSON object)")
+    unknown = sorted(set(task_kwargs) - set(TASK_KWARGS))
+    if unknown:
+        raise ValueError(f"task kwargs {unknown} are unknown or set by the command itself; valid task kwargs are "
+                         f"{list(TASK_KWARGS)}")
+    try:
+        kwargs = json.loads(json.dumps(task_kwargs))
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"task_kwargs={task_kwargs!r} must hold JSON values ({exc})") from None
+    settings = resolve_condition(validate_condition(condition), **kwargs)
+    placement.validate_hole_pose_range(settings["hole_pose_range"])
+    placement.validate_peg_offset_range(settings["peg_offset_range"])
+    if settings["action_space"] not in ACTION_SPACES:
+        raise ValueError(f"action_space={settings['action_space']!r}; valid action spaces are {list(ACTION_SPACES)}")
+    dims = {k: kwargs.get(k, default) for k, default in (("peg_size", shapes.PEG_SIZE_M), ("peg_length", shapes.PEG_LENGTH_M),
+                                                         ("hole_depth", shapes.HOLE_DEPTH_M))}
+    for k, v in (*dims.items(), ("clearance", settings["clearance"]), ("chamfer_m", settings["chamfer_m"])):
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ValueError(f"{k}={v!r} must be a number (m)")
+    for shape in shapes.SHAPES:
+        shapes.validate_dimensions(shape, dims["peg_size"], settings["clearance"], dims["peg_length"], dims["hole_depth"],
+                                   settings["chamfer_m"])
+    return kwargs
 
 
 def _validate_range(name: str, value, lower: float, upper: float) -> tuple[float, float]:

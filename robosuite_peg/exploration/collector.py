@@ -110,15 +110,10 @@ class CollectConfig:
             raise ValueError(f"inside_xy_fraction={self.inside_xy_fraction!r} must be in (0, 1)")
         if self.sensor_noise not in (None, "default"):
             raise ValueError(f"sensor_noise={self.sensor_noise!r} must be 'default' or None")
-        from robosuite_peg.environments.peg_in_hole import CONDITIONS
+        from robosuite_peg.environments.peg_in_hole import validate_task_kwargs
 
-        if self.condition not in CONDITIONS:
-            raise ValueError(f"condition={self.condition!r}; valid conditions are {list(CONDITIONS)}")
-        reserved = {"peg_shape", "sensor_noise", "condition", "camera_names", "camera_heights", "camera_widths",
-                    "horizon", "seed", "action_scale_m"}
-        bad = sorted(set(self.task_kwargs) & reserved)
-        if not isinstance(self.task_kwargs, dict) or bad:
-            raise ValueError(f"task_kwargs={self.task_kwargs!r} must be a dict without the collector's own keys {bad}")
+        # Names, JSON values and ranges checked before any worker builds an env.
+        validate_task_kwargs(self.task_kwargs, self.condition)
 
     @property
     def shard_sizes(self) -> list[int]:
