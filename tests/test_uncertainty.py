@@ -252,6 +252,8 @@ def test_scripted_inserter_turns_to_a_yawed_hole():
         info, peak = run_episode(env, policy)
         assert info["is_success"], info
         assert abs(env.peg_yaw - yaw) < math.radians(0.5)
+        # peg_pose's yaw is about world +z too (the action's and the hole pose's axis).
+        assert abs(float(env.peg_pose()[5]) - yaw) < math.radians(0.5)
     env.close()
 
 

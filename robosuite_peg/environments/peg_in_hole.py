@@ -635,7 +635,8 @@ class PegInHoleMultiShape(ManipulationEnv):
 
     def peg_pose(self) -> np.ndarray:
         """(6,) float32: tip position in the robot base frame (m) and roll/pitch/yaw (rad) of the peg
-        relative to the nominal insertion orientation (aligned peg = 0, no +-pi wrap).
+        relative to the nominal insertion orientation, about the world (base) x, y, z axes (aligned
+        peg = 0, no +-pi wrap; a ``+dyaw`` action turns it to positive yaw).
 
         It reads the *nominal* tool tip (where the tip is if the peg sits as designed in the gripper):
         in-hand error (``peg_offset_range``) moves the true tip (:attr:`peg_tip_pos`), not this.
@@ -644,7 +645,9 @@ class PegInHoleMultiShape(ManipulationEnv):
         base_rot = d.body_xmat[self._base_body].reshape(3, 3)
         pos = base_rot.T @ (d.site_xpos[self._nominal_tip_site] - d.body_xpos[self._base_body])
         rot = d.site_xmat[self._nominal_tip_site].reshape(3, 3)
-        rpy = rpy_from_matrix(NOMINAL_ROTATION.T @ rot)
+        # The rotation from the nominal orientation, expressed in the world (= base) frame: yaw is a turn
+        # about world +z, the axis of the ``xyz_yaw`` action and of ``hole_pose``'s yaw.
+        rpy = rpy_from_matrix(rot @ NOMINAL_ROTATION.T)
         return np.concatenate([pos, rpy]).astype(np.float32)
 
     # ------------------------------------------------------------------ reset
