@@ -567,7 +567,7 @@ def test_privileged_state_yaw_is_relative_to_the_hole():
         obs, _ = env.reset(seed=3)
         task = env.unwrapped.robosuite_env
         assert abs(task.hole_pose[2]) > 1e-3  # a turned hole
-        assert obs[5] == pytest.approx(task.hole_pose[2], abs=1e-4)  # the peg starts unturned: error = hole yaw
+        assert obs[5] == pytest.approx(-task.hole_pose[2], abs=1e-4)  # unturned peg: yaw relative to the hole = -hole yaw
         for _ in range(4):  # turn the peg towards the hole
             obs, *_ = env.step(np.array([0, 0, 0, np.sign(task.hole_pose[2])], np.float32))
         assert abs(obs[5]) < abs(task.hole_pose[2]) or np.sign(obs[5]) != np.sign(task.hole_pose[2])

@@ -60,9 +60,8 @@ class PrivilegedObservation(gymnasium.ObservationWrapper):
         task = self.env.unwrapped.robosuite_env
         rel = (task.peg_tip_pos - task.hole_target_pos) / POS_SCALE_M
         rpy = task.peg_pose()[3:6].astype(np.float64)
-        # peg_pose's yaw is about the nominal tool frame, whose z points down: a hole turned by +yaw
-        # about world z reads -yaw there, so the peg's yaw error to the hole is rpy[2] + hole yaw.
-        rpy[2] += task.hole_pose[2]
+        # peg_pose's yaw and the hole's are both about world +z: the peg's yaw relative to the hole.
+        rpy[2] -= task.hole_pose[2]
         return np.concatenate([rel, rpy, _scaled_ft(task.ft_true)]).astype(np.float32)
 
 
