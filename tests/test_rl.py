@@ -568,9 +568,11 @@ def test_privileged_state_yaw_is_relative_to_the_hole():
         task = env.unwrapped.robosuite_env
         assert abs(task.hole_pose[2]) > 1e-3  # a turned hole
         assert obs[5] == pytest.approx(-task.hole_pose[2], abs=1e-4)  # unturned peg: yaw relative to the hole = -hole yaw
-        for _ in range(4):  # turn the peg towards the hole
-            obs, *_ = env.step(np.array([0, 0, 0, np.sign(task.hole_pose[2])], np.float32))
-        assert abs(obs[5]) < abs(task.hole_pose[2]) or np.sign(obs[5]) != np.sign(task.hole_pose[2])
+        for _ in range(6):  # servo the relative yaw to zero with the 4th action component
+            turn = np.clip(-obs[5] / task.action_scale_rad, -1, 1)
+            obs, *_ = env.step(np.array([0, 0, 0, turn], np.float32))
+        assert abs(obs[5]) < 0.1 * abs(task.hole_pose[2])
+        assert task.peg_yaw == pytest.approx(task.hole_pose[2], abs=0.1 * abs(task.hole_pose[2]))
     finally:
         env.close()
 
