@@ -110,7 +110,7 @@ def _train_sac(args: argparse.Namespace) -> int:
 
     config = SACConfig(
         state=args.state, shape=args.shape, total_steps=args.steps, seed=args.seed, device=args.device,
-        n_envs=args.n_envs, learning_rate=args.lr, batch_size=args.batch_size, gamma=args.gamma,
+        n_envs=args.n_envs, overlap=args.overlap, learning_rate=args.lr, batch_size=args.batch_size, gamma=args.gamma,
         learning_starts=args.learning_starts, reward_scale=args.reward_scale, lateral_shaping=args.lateral_shaping,
         success_bonus=args.success_bonus, force_penalty_weight=args.force_penalty_weight,
         force_penalty_threshold_n=args.force_penalty_threshold, eval_freq=args.eval_freq,
@@ -273,6 +273,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=sac.seed)
     p.add_argument("--device", choices=DEVICES, default=sac.device)
     p.add_argument("--n-envs", type=_positive_int, default=sac.n_envs, help="parallel envs (SubprocVecEnv when > 1)")
+    p.add_argument("--overlap", action=argparse.BooleanOptionalAction, default=sac.overlap,
+                   help="run each gradient step while the env steps in a subprocess (same learning, faster)")
     p.add_argument("--lr", type=float, default=sac.learning_rate, help="learning rate")
     p.add_argument("--batch-size", type=_positive_int, default=sac.batch_size)
     p.add_argument("--gamma", type=float, default=sac.gamma)

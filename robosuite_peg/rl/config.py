@@ -11,6 +11,8 @@ from robosuite_peg.models.shapes import validate_shape
 from robosuite_peg.rl.states import validate_state
 
 DEVICES = ("auto", "cpu", "cuda")
+MAX_N_ENVS = 32
+"""Most parallel training envs (one process each)."""
 
 
 @dataclass(frozen=True)
@@ -87,7 +89,15 @@ class SACConfig:
     device: str = "auto"
     """Torch device of SAC and of the fusion encoder: ``auto``, ``cpu`` or ``cuda``."""
     n_envs: int = 1
-    """Parallel training envs (``> 1``: SB3's ``SubprocVecEnv``, one process per env)."""
+    """Parallel training envs (``> 1``: SB3's ``SubprocVecEnv``, one process per env; at most
+    :data:`MAX_N_ENVS`). A learning-dynamics option, not a speed one: each vec step collects ``n_envs``
+    transitions and runs ``gradient_steps`` updates, so the update-to-data ratio is ``gradient_steps / n_envs``
+    (raise ``gradient_steps`` with it to keep the default's 1 update per transition)."""
+    overlap: bool = False
+    """Speed only, same learning: run each gradient step while the env steps in a subprocess
+    (:mod:`robosuite_peg.rl.overlap`; the update whose batch needs the transition being collected waits
+    for it), so the replay buffer, the updates and the policy equal the serial loop's step for step.
+    The env (render and fusion encoder included) then runs in its own process beside the learner."""
     eval_freq: int = 5_000
     """Steps between SB3 ``EvalCallback`` evaluations (0: none)."""
     eval_episodes: int = 5
@@ -114,6 +124,10 @@ class SACConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0:
                 raise ValueError(f"{name}={value!r} must be an integer >= 0")
+        if self.n_envs > MAX_N_ENVS:
+            raise ValueError(f"n_envs={self.n_envs} must lie in [1, {MAX_N_ENVS}] (one process per env)")
+        if not isinstance(self.overlap, bool):
+            raise ValueError(f"overlap={self.overlap!r} must be True or False")
         if self.horizon > 1000:
             raise ValueError(f"horizon={self.horizon} must lie in [1, 1000] steps")
         if self.buffer_size is not None and (not isinstance(self.buffer_size, int) or self.buffer_size < self.batch_size):

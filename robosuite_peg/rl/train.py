@@ -38,7 +38,7 @@ RUN_VERSION = 1
 EPISODE_COLUMNS = ("episode", "timesteps", "env", "paper_reward", "steps", "final_depth_mm", "final_distance_mm",
                    "peak_force_n", "force_penalty", "outcome", "success")
 RESUMABLE_FIELDS = ("total_steps", "device", "eval_freq", "eval_episodes", "checkpoint_freq", "save_replay_buffer",
-                    "torch_threads")
+                    "torch_threads", "overlap")
 """Settings a resumed run may change (the rest must match the run being resumed)."""
 EVAL_SEED_OFFSET = 1_000_003
 """Seed offset of the periodic-evaluation env (its episodes never repeat the training episodes')."""
@@ -121,16 +121,24 @@ def _monitored_env(config: SACConfig, encoder: str | None, training: bool) -> gy
     return Monitor(build_env(config, encoder, training))
 
 
-def make_vec_env(config: SACConfig, encoder: str | None, training: bool = True, n_envs: int | None = None):
-    """``DummyVecEnv`` (one env) or ``SubprocVecEnv`` (``n_envs > 1``, one process each) of the run's env."""
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+def make_vec_env(config: SACConfig, encoder: str | None, training: bool = True, n_envs: int | None = None,
+                 subprocess: bool | None = None):
+    """``DummyVecEnv`` (one env, in this process) or a ``SubprocVecEnv`` (one process per env) of the run's env.
+
+    ``subprocess``: ``None`` picks processes when ``n_envs > 1`` or ``config.overlap`` (what the overlapped
+    update runs beside)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from robosuite_peg.rl.overlap import SeededSubprocVecEnv
 
     n = config.n_envs if n_envs is None else n_envs
     factory = functools.partial(_monitored_env, config, encoder, training)
-    if n == 1:
-        return DummyVecEnv([factory])
+    if subprocess is None:
+        subprocess = n > 1 or config.overlap
+    if not subprocess:
+        return DummyVecEnv([factory] * n)
     # forkserver: children do not inherit this process's GL contexts or torch thread pools.
-    return SubprocVecEnv([factory] * n, start_method="forkserver")
+    return SeededSubprocVecEnv([factory] * n, start_method="forkserver")
 
 
 # ---------------------------------------------------------------------------------------- callbacks
@@ -343,6 +351,7 @@ def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str
     from stable_baselines3.common.callbacks import CallbackList, EvalCallback
 
     from robosuite_peg.fusion.train import check_condition, checkpoint_condition, read_checkpoint, resolve_device
+    from robosuite_peg.rl.overlap import OverlapSAC
 
     config = config or SACConfig()
     run = Path(run_dir)
@@ -378,21 +387,22 @@ def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str
     torch.set_num_threads(config.torch_threads)
     enc = None if encoder is None else str(Path(encoder).resolve())
     env = make_vec_env(config, enc, training=True)
-    eval_env = make_vec_env(replace(config, n_envs=1), enc, training=False, n_envs=1) if config.eval_freq else None
+    eval_env = make_vec_env(replace(config, n_envs=1), enc, training=False, n_envs=1, subprocess=False) if config.eval_freq else None
+    algo = OverlapSAC if config.overlap else SAC
     state_path = ckpt_dir / "state.json"
     done_steps = 0
     try:
         if resume and state_path.exists():
             state = json.loads(state_path.read_text())
             done_steps = int(state["timesteps"])
-            model = SAC.load(ckpt_dir / "model.zip", env=env, device=config.device,
+            model = algo.load(ckpt_dir / "model.zip", env=env, device=config.device,
                              tensorboard_log=str(run / "tb"), custom_objects={"learning_starts": config.learning_starts})
             if state.get("replay_buffer") and (ckpt_dir / "replay_buffer.pkl").exists():
                 model.load_replay_buffer(ckpt_dir / "replay_buffer.pkl")
             _truncate_episodes(run / "train_episodes.csv", done_steps)
         else:
             (run / "train_episodes.csv").unlink(missing_ok=True)  # a fresh start: no rows of an unsaved attempt
-            model = SAC(
+            model = algo(
                 "MlpPolicy", env, learning_rate=config.learning_rate, buffer_size=config.resolved_buffer_size,
                 learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau, gamma=config.gamma,
                 train_freq=config.train_freq, gradient_steps=config.gradient_steps, ent_coef="auto", target_entropy="auto",
@@ -422,6 +432,7 @@ def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str
         model.save(tmp)
         tmp.replace(run / "policy.zip")
         updates = int(model._n_updates)
+        overlap_stats = dict(getattr(model, "overlap_stats", {}))
     finally:
         env.close()
         if eval_env is not None:
@@ -441,7 +452,10 @@ def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str
         "first_success_episode": next((int(e["episode"]) for e in episodes if e["success"]), None),
         "device": str(model.device),
         "resumed_from_step": done_steps if resume else None,
+        "overlap": config.overlap,
     }
+    if overlap_stats:
+        metrics["overlap_updates"] = overlap_stats  # updates run during the env step ("ahead") / that waited for it
     if eval_env is not None and (run / "eval" / "evaluations.npz").exists():
         ev = np.load(run / "eval" / "evaluations.npz")
         metrics["periodic_eval"] = {"timesteps": ev["timesteps"].tolist(),

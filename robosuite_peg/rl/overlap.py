@@ -1,0 +1,165 @@
+"""Overlapped collection for SB3 SAC: the gradient step runs while the env steps in its subprocess, exactly.
+
+SB3's off-policy loop is strictly serial: act with θ_t, step the env, store transition t, update
+θ_t → θ_t+1 (sampling a batch from transitions 0..t), act with θ_t+1, ... The update needs transition
+t only if its batch draws index t, which (batch 256, buffer N) happens with probability
+``1 - (1 - 1/N)^256`` (23 % at N = 1000, 2.5 % at N = 10 000). :class:`OverlapSAC` draws the update's
+batch indices *before* the env step, from a copy of the global NumPy RNG state, with the upper bound the
+buffer will have after the step (exactly as SB3 would draw them after it). When the newest slot is not
+among them, the update runs while the env steps in a ``SubprocVecEnv`` worker (the env process renders
+and encodes; the learner samples and updates); otherwise it waits for the step as SB3 does. Either way
+the update sees the same batch, the same RNG streams and the same parameters, so the replay buffer,
+the updates and the policy are those of the serial loop, step for step.
+
+Steps where a callback reads the model (a checkpoint, a periodic evaluation) or may stop training are
+not overlapped: the callback must see θ_t, as in the serial loop. What differs: the update's
+``train/*`` logger values recorded before an episode-end log dump (TensorBoard may show the newest
+update's losses one dump earlier); nothing SAC learns from.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from stable_baselines3 import SAC
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
+from stable_baselines3.common.type_aliases import RolloutReturn, TrainFrequencyUnit
+from stable_baselines3.common.utils import should_collect_more_steps
+from stable_baselines3.common.vec_env import SubprocVecEnv
+
+
+class SeededSubprocVecEnv(SubprocVecEnv):
+    """``SubprocVecEnv`` whose seeded reset also re-seeds this process's global ``np.random``.
+
+    The task's Gymnasium env re-seeds the global ``np.random`` on a seeded reset
+    (``PegInHoleGymEnv.reset``); in a ``DummyVecEnv`` that is the learner's process, and SB3's replay
+    sampling draws from that generator afterwards. Doing the same here keeps the learner's draws, hence
+    the updates, equal to the in-process path's (``DummyVecEnv`` resets env 0 .. n-1 in order, so the
+    last seeded env's seed wins).
+    """
+
+    def reset(self):
+        seeds = [s for s in self._seeds if s is not None]
+        obs = super().reset()
+        if seeds:
+            np.random.seed(int(seeds[-1]))
+        return obs
+
+
+def _reads_model(callback: BaseCallback, steps_after: int) -> bool:
+    """Whether ``callback``'s next ``on_step`` (at ``num_timesteps == steps_after``) may read the model
+    or stop training (conservatively ``True`` for callbacks this module does not know)."""
+    from robosuite_peg.rl.train import EpisodeLog, LatestCheckpoint  # train imports this module
+
+    if isinstance(callback, CallbackList):
+        return any(_reads_model(c, steps_after) for c in callback.callbacks)
+    if isinstance(callback, EpisodeLog):
+        return False
+    if isinstance(callback, LatestCheckpoint):
+        return callback._next is None or steps_after >= callback._next
+    if isinstance(callback, EvalCallback):
+        return callback.eval_freq > 0 and (callback.n_calls + 1) % callback.eval_freq == 0
+    return True
+
+
+class OverlapSAC(SAC):
+    """SB3 ``SAC`` whose update overlaps the last env step of each rollout (see the module docstring).
+
+    Needs a ``SubprocVecEnv`` to overlap anything (with a ``DummyVecEnv`` ``step_async`` does no work
+    and the loop is SB3's). ``overlap_stats`` counts the updates run ahead and those that waited.
+    """
+
+    _trained_ahead = False
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        self.overlap_stats = {"ahead": 0, "waited": 0}
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "overlap_stats", "_trained_ahead"]
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        if self._trained_ahead:  # the update of this rollout already ran during its last env step
+            self._trained_ahead = False
+            return
+        super().train(gradient_steps=gradient_steps, batch_size=batch_size)
+
+    def _ahead_upper_bound(self, env, callback: BaseCallback, replay_buffer: ReplayBuffer) -> int | None:
+        """The batch upper bound for an update run ahead of this env step, ``None`` if it may not run ahead."""
+        steps_after = self.num_timesteps + env.num_envs
+        if not isinstance(env, SubprocVecEnv) or type(replay_buffer) is not ReplayBuffer:
+            return None
+        if replay_buffer.optimize_memory_usage or self.gradient_steps < 1 or steps_after <= self.learning_starts:
+            return None
+        if _reads_model(callback, steps_after):
+            return None
+        upper = replay_buffer.buffer_size if replay_buffer.full else replay_buffer.pos + 1
+        # The draws SB3's train() will make (ReplayBuffer.sample, then _get_samples' env indices), on a copy.
+        state = np.random.get_state()
+        try:
+            hit = False
+            for _ in range(self.gradient_steps):
+                hit |= bool(np.any(np.random.randint(0, upper, size=self.batch_size) == replay_buffer.pos))
+                np.random.randint(0, high=replay_buffer.n_envs, size=(self.batch_size,))
+        finally:
+            np.random.set_state(state)
+        if hit:
+            self.overlap_stats["waited"] += 1
+            return None
+        return upper
+
+    def _train_ahead(self, env, replay_buffer: ReplayBuffer, upper: int) -> None:
+        def sample(batch_size: int, env=None):  # BaseBuffer.sample with the post-step upper bound
+            return replay_buffer._get_samples(np.random.randint(0, upper, size=batch_size), env=env)
+
+        self._update_current_progress_remaining(self.num_timesteps + env.num_envs, self._total_timesteps)
+        replay_buffer.sample = sample
+        try:
+            super().train(gradient_steps=self.gradient_steps, batch_size=self.batch_size)
+        finally:
+            del replay_buffer.sample
+        self._trained_ahead = True
+        self.overlap_stats["ahead"] += 1
+
+    def collect_rollouts(self, env, callback: BaseCallback, train_freq, replay_buffer: ReplayBuffer, action_noise=None,
+                         learning_starts: int = 0, log_interval: int | None = None) -> RolloutReturn:
+        """SB3's ``OffPolicyAlgorithm.collect_rollouts`` (2.x), the last step's update run ahead when it may."""
+        self.policy.set_training_mode(False)
+        num_collected_steps, num_collected_episodes = 0, 0
+        if env.num_envs > 1:
+            assert train_freq.unit == TrainFrequencyUnit.STEP, "You must use only one env when doing episodic training."
+        if self.use_sde:
+            self.actor.reset_noise(env.num_envs)
+        callback.on_rollout_start()
+        continue_training = True
+        while should_collect_more_steps(train_freq, num_collected_steps, num_collected_episodes):
+            if self.use_sde and self.sde_sample_freq > 0 and num_collected_steps % self.sde_sample_freq == 0:
+                self.actor.reset_noise(env.num_envs)
+            actions, buffer_actions = self._sample_action(learning_starts, action_noise, env.num_envs)
+            last = train_freq.unit == TrainFrequencyUnit.STEP and num_collected_steps + 1 == train_freq.frequency
+            upper = self._ahead_upper_bound(env, callback, replay_buffer) if last else None
+            if upper is None:
+                new_obs, rewards, dones, infos = env.step(actions)
+            else:
+                env.step_async(actions)
+                self._train_ahead(env, replay_buffer, upper)
+                new_obs, rewards, dones, infos = env.step_wait()
+            self.num_timesteps += env.num_envs
+            num_collected_steps += 1
+            callback.update_locals(locals())
+            if not callback.on_step():
+                return RolloutReturn(num_collected_steps * env.num_envs, num_collected_episodes, continue_training=False)
+            self._update_info_buffer(infos, dones)
+            self._store_transition(replay_buffer, buffer_actions, new_obs, rewards, dones, infos)
+            self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
+            self._on_step()
+            for idx, done in enumerate(dones):
+                if done:
+                    num_collected_episodes += 1
+                    self._episode_num += 1
+                    if action_noise is not None:
+                        action_noise.reset(**(dict(indices=[idx]) if env.num_envs > 1 else {}))
+                    if log_interval is not None and self._episode_num % log_interval == 0:
+                        self.dump_logs()
+        callback.on_rollout_end()
+        return RolloutReturn(num_collected_steps * env.num_envs, num_collected_episodes, continue_training)
