@@ -1,10 +1,22 @@
-"""SAC training speed per policy state on this machine, from one run.
+"""Fused-state SAC training speed: where a step's time goes, old (serial) path vs new (overlapped) path, one run.
 
-Run: ``python benchmarks/sac_speed.py [--steps 1500]``. For each state (``privileged``, ``pose_ft``,
-``fusion`` with an untrained encoder of the real architecture) it trains SB3 SAC for ``--steps`` steps
-after 200 random ones, one torch thread, and prints steps/s, the share of time in ``env.step``, and the
-ratio of the fused state's training speed to the privileged state's: what the camera and encoder cost
-a training run. The states take turns in chunks of ``--steps / 3`` so that the machine's drift cancels.
+Run: ``python benchmarks/sac_speed.py [--steps 600] [--state fusion]``. Both paths train SB3 SAC with
+the project's settings (batch 256, 1 gradient step per env step, one torch thread per process) on the
+same env (``fusion``: an untrained encoder of the real architecture, camera on) after 200 random steps
+(not timed) and with the replay buffer filled to ``--buffer`` transitions (copies of those random ones:
+the update costs the same, and how often an update needs the newest transition, ``1 - (1 - 1/N)^256``,
+is that of a run ``N`` steps in; the quick preset's SAC run averages N ~ 20 000), taking turns in chunks of ``--steps / 3`` so that the machine's drift cancels:
+
+* **old**: ``SAC`` on a ``DummyVecEnv``: env, render, encoder, replay sampling and update in series;
+* **new**: :class:`robosuite_peg.rl.overlap.OverlapSAC` on a one-env ``SubprocVecEnv``: the env
+  (physics, render, encoder) runs in its own process while the learner samples and updates; the same
+  transitions and updates (``tests/test_rl.py``).
+
+Per component it prints milliseconds per env step: the env's work (measured inside the env's process:
+physics and controller, render, encoder), the learner's (replay sampling, gradient step, logging, the
+rest: acting, storing, IPC) and, for the new path, how long the learner waited for the env. The last
+lines are the training-speed ratio new / old as measured, and as the components predict it on two idle
+cores (the env side beside the learner side), which a shared machine cannot show.
 """
 
 from __future__ import annotations
@@ -17,55 +29,157 @@ import tempfile
 import time
 from pathlib import Path
 
+import gymnasium
+import numpy as np
 import torch
 from stable_baselines3 import SAC
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv
 
 from robosuite_peg.fusion import FusionModel
 from robosuite_peg.fusion.model import ArchConfig
 from robosuite_peg.fusion.preprocess import pose_stats
 from robosuite_peg.fusion.train import save_checkpoint
 from robosuite_peg.rl import SACConfig
-from robosuite_peg.rl.train import make_vec_env
+from robosuite_peg.rl.overlap import OverlapSAC, SeededSubprocVecEnv
+from robosuite_peg.rl.train import build_env
 
 from _timing import Stopwatch
 
-STATES = ("privileged", "pose_ft", "fusion")
+WARMUP = 200
+PATHS = ("old", "new")
+
+
+class TimedEnv(gymnasium.Wrapper):
+    """Times ``step`` and, inside it, the camera render and the fusion encoder (read back with ``get_attr``)."""
+
+    def __init__(self, env: gymnasium.Env):
+        super().__init__(env)
+        self.watches = {k: Stopwatch() for k in ("step", "render", "encoder")}
+        task = env.unwrapped.robosuite_env
+        if hasattr(task, "_render_camera"):
+            task._render_camera = self.watches["render"].wrap(task._render_camera)
+        layer = env
+        while isinstance(layer, gymnasium.Wrapper):
+            if type(layer).__name__ == "FusionObservation":
+                layer.observation = self.watches["encoder"].wrap(layer.observation)
+            layer = layer.env
+        self.step = self.watches["step"].wrap(self.step)
+
+    def timings(self) -> dict:
+        return {k: w.total for k, w in self.watches.items()}
+
+    def reset_timings(self) -> None:
+        for w in self.watches.values():
+            w.reset()
+
+
+def timed_env(config: SACConfig, encoder: str | None) -> gymnasium.Env:
+    return TimedEnv(Monitor(build_env(config, encoder, training=True)))
+
+
+def learner_watches(model) -> dict:
+    sw = {k: Stopwatch() for k in ("sample", "train", "logging", "wait")}
+    buf = model.replay_buffer
+    buf._get_samples = sw["sample"].wrap(buf._get_samples)
+    model.dump_logs = sw["logging"].wrap(model.dump_logs)
+    model._update_info_buffer = sw["logging"].wrap(model._update_info_buffer)
+    model.env.step_wait = sw["wait"].wrap(model.env.step_wait)
+    return sw
+
+
+_TRAIN_WATCHES: dict[int, Stopwatch] = {}
+_sac_train = SAC.train
+
+
+def _timed_train(self, *args, **kwargs):
+    """``SAC.train`` timed per model (``OverlapSAC`` calls it through ``super()``, so patch the class)."""
+    return _TRAIN_WATCHES[id(self)].wrap(_sac_train)(self, *args, **kwargs)
+
+
+def prefill(buf, n: int) -> None:
+    """Fill ``buf`` up to ``n`` transitions with copies of those it holds (timings only)."""
+    have = buf.pos
+    if n <= have:
+        return
+    src = np.arange(have, n) % have
+    for name in ("observations", "next_observations", "actions", "rewards", "dones", "timeouts"):
+        arr = getattr(buf, name)
+        arr[have:n] = arr[src]
+    buf.pos = n
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=1500)
+    parser.add_argument("--steps", type=int, default=600, help="timed env steps per path")
+    parser.add_argument("--buffer", type=int, default=10_000, help="replay buffer fill when timing starts")
+    parser.add_argument("--state", default="fusion", choices=("fusion", "privileged", "pose_ft"))
     args = parser.parse_args()
     torch.set_num_threads(1)
     torch.manual_seed(0)
+    SAC.train = _timed_train
     chunk = max(args.steps // 3, 1)
     with tempfile.TemporaryDirectory() as tmp:
-        ckpt = Path(tmp) / "fusion.pt"
-        save_checkpoint(ckpt, FusionModel(ArchConfig()), pose_stats(torch.randn(16, 6)), 0.01)
-        models, watches, wall = {}, {}, dict.fromkeys(STATES, 0.0)
-        for state in STATES:
-            cfg = SACConfig(state=state, total_steps=10**6, learning_starts=200, seed=0)
-            env = make_vec_env(cfg, str(ckpt) if state == "fusion" else None)
-            sw = Stopwatch()
-            env.step_wait = sw.wrap(env.step_wait)
-            models[state] = SAC("MlpPolicy", env, learning_starts=200, batch_size=256, gamma=0.98, seed=0, device="cpu")
-            models[state].learn(200, reset_num_timesteps=True)  # random warm-up, not timed
-            watches[state] = sw
-            sw.reset()
-        done = dict.fromkeys(STATES, 0)
+        ckpt = None
+        if args.state == "fusion":
+            ckpt = str(Path(tmp) / "fusion.pt")
+            save_checkpoint(ckpt, FusionModel(ArchConfig()), pose_stats(torch.randn(16, 6)), 0.01)
+        cfg = SACConfig(state=args.state, total_steps=10**6, learning_starts=WARMUP, seed=0, device="cpu")
+        models, watches, wall, done = {}, {}, dict.fromkeys(PATHS, 0.0), dict.fromkeys(PATHS, 0)
+        for path in PATHS:
+            factory = lambda: timed_env(cfg, ckpt)  # noqa: E731
+            env = DummyVecEnv([factory]) if path == "old" else SeededSubprocVecEnv([factory], start_method="forkserver")
+            algo = SAC if path == "old" else OverlapSAC
+            model = algo("MlpPolicy", env, learning_rate=cfg.learning_rate, buffer_size=max(args.buffer, WARMUP) + 4 * args.steps, learning_starts=WARMUP,
+                         batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma, train_freq=1, gradient_steps=1,
+                         policy_kwargs={"net_arch": list(cfg.net_arch)}, seed=0, device="cpu", verbose=0)
+            _TRAIN_WATCHES[id(model)] = Stopwatch()
+            model.learn(WARMUP + 1, reset_num_timesteps=True)  # random warm-up (+1 update), not timed
+            prefill(model.replay_buffer, args.buffer)
+            models[path], watches[path] = model, learner_watches(model)
+            _TRAIN_WATCHES[id(model)].reset()
+            env.env_method("reset_timings")
         while min(done.values()) < args.steps:
-            for state in STATES:
+            for path in PATHS:
                 t = time.perf_counter()
-                models[state].learn(chunk, reset_num_timesteps=False)
-                wall[state] += time.perf_counter() - t
-                done[state] += chunk
-        print(f"SAC speed, one torch thread, {done['fusion']} timed steps per state (after 200 random steps)")
-        rate = {}
-        for state in STATES:
-            rate[state] = done[state] / wall[state]
-            share = watches[state].total / wall[state]
-            print(f"  {state:10s}: {rate[state]:6.1f} steps/s (1 gradient step each), env.step {100 * share:4.1f} % of the time")
-        print(f"  fused / privileged training speed: {rate['fusion'] / rate['privileged']:.2f}")
+                models[path].learn(chunk, reset_num_timesteps=False)
+                wall[path] += time.perf_counter() - t
+                done[path] += chunk
+        rows = {}
+        for path in PATHS:
+            n, sw, m = done[path], watches[path], models[path]
+            env_t = m.env.env_method("timings")[0]
+            train = _TRAIN_WATCHES[id(m)].total - sw["sample"].total
+            learner = {"replay sampling": sw["sample"].total, "gradient step": train, "logging": sw["logging"].total}
+            wait = sw["wait"].total
+            rows[path] = {
+                "env (physics, controller)": env_t["step"] - env_t["render"] - env_t["encoder"],
+                "render": env_t["render"], "encoder (batch 1)": env_t["encoder"], **learner,
+                "learner waits for env": wait if path == "new" else None,
+                "rest (act, store, IPC)": wall[path] - sum(learner.values()) - (wait if path == "new" else env_t["step"]),
+                "wall": wall[path],
+            }
+            rows[path] = {k: (None if v is None else 1000.0 * v / n) for k, v in rows[path].items()}
+        print(f"SAC training speed, state {args.state}, one torch thread per process, {done['old']} timed steps per path "
+              f"(after {WARMUP} random, buffer {args.buffer}), ms per env step")
+        print(f"  {'component':28s} {'old (serial)':>13s} {'new (overlap)':>14s} {'new/old':>8s}")
+        for key in rows["old"]:
+            o, n = rows["old"][key], rows["new"][key]
+            ratio = f"{n / o:8.2f}" if (o and n is not None) else " " * 8
+            fmt = lambda v: "–".rjust(13) if v is None else f"{v:13.2f}"  # noqa: E731
+            print(f"  {key:28s} {fmt(o)} {fmt(n)} {ratio}")
+        stats = models["new"].overlap_stats
+        rate = {p: done[p] / wall[p] for p in PATHS}
+        print(f"  env steps/s: old {rate['old']:.1f}, new {rate['new']:.1f}; new / old {rate['new'] / rate['old']:.2f} "
+              f"(updates run during the env step: {stats['ahead']}, waited for it: {stats['waited']})")
+        # What the overlap buys where the two processes get a core each (this machine is shared, so the
+        # measured "new" pays for the other load): the serial path's components, env side beside learner side.
+        o = rows["old"]
+        env_side = o["env (physics, controller)"] + o["render"] + o["encoder (batch 1)"]
+        learner_side = o["replay sampling"] + o["gradient step"] + o["logging"]
+        model_ms = max(env_side, learner_side) + rows["new"]["rest (act, store, IPC)"]
+        print(f"  model, 2 idle cores: max(env side {env_side:.1f}, learner side {learner_side:.1f}) + rest "
+              f"{rows['new']['rest (act, store, IPC)']:.1f} = {model_ms:.1f} ms/step, new / old {o['wall'] / model_ms:.2f}")
         for m in models.values():
             m.env.close()
 

@@ -610,3 +610,78 @@ def test_cli_condition_defaults_come_from_the_configs():
     assert parser.parse_args(["evaluate", "--policy", "scripted"]).condition is None
     assert parser.parse_args(["train-fusion", "--data", "d", "--out", "o"]).condition is None
     assert parser.parse_args(["pipeline", "--preset", "quick", "--out", "o"]).condition is None
+
+
+# ---------------------------------------------------------------------------------------- overlapped collection (speed)
+
+
+def _replay(run):
+    import pickle
+
+    with open(run / "checkpoints" / "replay_buffer.pkl", "rb") as f:
+        return pickle.load(f)
+
+
+def _assert_same_learning(run_a, run_b, n):
+    """Same replay buffer (``n`` transitions written, its capacity ``TINY["total_steps"]``: a longer run wraps
+    around), same final networks, same episode log."""
+    import torch
+    from stable_baselines3 import SAC
+
+    a, b = _replay(run_a), _replay(run_b)
+    assert (a.pos, a.full) == (b.pos, b.full) == (n % a.buffer_size, True)
+    for name in ("observations", "actions", "rewards", "next_observations", "dones", "timeouts"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert np.abs(a.observations).sum(axis=-1).all()  # every slot holds a transition
+    pa, pb = SAC.load(run_a / "policy.zip").policy.state_dict(), SAC.load(run_b / "policy.zip").policy.state_dict()
+    assert pa.keys() == pb.keys() and all(torch.equal(pa[k], pb[k]) for k in pa)
+    assert (run_a / "train_episodes.csv").read_text() == (run_b / "train_episodes.csv").read_text()
+
+
+def test_overlapped_collection_replays_the_serial_path_exactly(privileged_run, tmp_path):
+    """The env in a subprocess with each update run during the env step: the serial run's transitions and updates."""
+    serial, serial_metrics = privileged_run
+    run = tmp_path / "overlap"
+    metrics = train_sac(run, SACConfig(state="privileged", seed=0, overlap=True, **TINY))
+    assert metrics["gradient_updates"] == serial_metrics["gradient_updates"] == 140
+    # Most updates ran during the env step; some drew the newest transition and waited (tiny buffer); the
+    # eval and checkpoint steps (callbacks that read the model) were not overlapped.
+    ahead, waited = metrics["overlap_updates"]["ahead"], metrics["overlap_updates"]["waited"]
+    assert ahead > 50 and waited > 0 and ahead + waited < 140
+    _assert_same_learning(serial, run, 240)
+    assert read_run_config(run)["config"].overlap is True and "overlap_updates" not in serial_metrics
+
+
+def test_overlapped_resume_continues_exactly(privileged_run, tmp_path):
+    """A serial run resumed with overlap on learns exactly what it learns resumed serially (overlap is resumable)."""
+    src, _ = privileged_run
+    runs = {}
+    for overlap in (False, True):
+        runs[overlap] = tmp_path / f"overlap_{overlap}"
+        shutil.copytree(src, runs[overlap])
+        metrics = train_sac(runs[overlap], SACConfig(state="privileged", seed=0, overlap=overlap, **{**TINY, "total_steps": 360}),
+                            resume=True)
+        assert metrics["timesteps"] == 360 and metrics["gradient_updates"] == 260 and metrics["resumed_from_step"] == 240
+    _assert_same_learning(runs[False], runs[True], 360)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"n_envs": 0}, r"n_envs=0 must be an integer >= 1"),
+    ({"n_envs": 2.0}, r"n_envs=2.0 must be an integer >= 1"),
+    ({"n_envs": True}, r"n_envs=True must be an integer >= 1"),
+    ({"n_envs": 33}, r"n_envs=33 must lie in \[1, 32\]"),
+    ({"overlap": "yes"}, r"overlap='yes' must be True or False"),
+])
+def test_sac_config_rejects_bad_n_envs_and_overlap(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        SACConfig(state="privileged", **kwargs)
+
+
+def test_cli_bad_n_envs_and_overlap_give_clear_errors(tmp_path):
+    r = _cli("train-sac", "--state", "pose_ft", "--out", str(tmp_path / "a"), "--n-envs", "0")
+    assert r.returncode == 2 and "--n-envs" in r.stderr and "0" in r.stderr
+    r = _cli("train-sac", "--state", "pose_ft", "--out", str(tmp_path / "b"), "--n-envs", "64")
+    assert r.returncode == 2 and "n_envs=64 must lie in [1, 32]" in r.stderr
+    r = _cli("train-sac", "--state", "pose_ft", "--out", str(tmp_path / "c"), "--overlap=maybe")
+    assert r.returncode == 2 and "--overlap" in r.stderr
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()

@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback, EvalCallback
 from stable_baselines3.common.type_aliases import RolloutReturn, TrainFrequencyUnit
 from stable_baselines3.common.utils import should_collect_more_steps
 from stable_baselines3.common.vec_env import SubprocVecEnv
@@ -53,8 +53,8 @@ def _reads_model(callback: BaseCallback, steps_after: int) -> bool:
 
     if isinstance(callback, CallbackList):
         return any(_reads_model(c, steps_after) for c in callback.callbacks)
-    if isinstance(callback, EpisodeLog):
-        return False
+    if isinstance(callback, EpisodeLog) or (isinstance(callback, ConvertCallback) and callback.callback is None):
+        return False  # learn(callback=None) wraps "no callback" in a ConvertCallback
     if isinstance(callback, LatestCheckpoint):
         return callback._next is None or steps_after >= callback._next
     if isinstance(callback, EvalCallback):
