@@ -685,3 +685,19 @@ def test_cli_bad_n_envs_and_overlap_give_clear_errors(tmp_path):
     r = _cli("train-sac", "--state", "pose_ft", "--out", str(tmp_path / "c"), "--overlap=maybe")
     assert r.returncode == 2 and "--overlap" in r.stderr
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_overlapped_collection_keeps_the_per_env_sequences_of_parallel_envs(tmp_path):
+    """Two envs in subprocesses, serial vs overlapped updates: the same per-env transitions and networks."""
+    runs = {}
+    for overlap in (False, True):
+        runs[overlap] = tmp_path / f"overlap_{overlap}"
+        config = SACConfig(state="pose_ft", n_envs=2, seed=3, overlap=overlap,
+                           **{**TINY, "total_steps": 160, "learning_starts": 60, "eval_freq": 0, "checkpoint_freq": 160})
+        metrics = train_sac(runs[overlap], config)
+        assert metrics["timesteps"] == 160 and metrics["gradient_updates"] == 50  # 80 vec steps, 30 of them random
+    assert metrics["overlap_updates"]["ahead"] > 0
+    a, b = _replay(runs[False]), _replay(runs[True])
+    assert a.observations.shape[1] == 2  # (step, env, ...): one sequence per env
+    for name in ("observations", "actions", "rewards", "dones"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
