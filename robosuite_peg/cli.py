@@ -110,7 +110,8 @@ def _train_sac(args: argparse.Namespace) -> int:
 
     config = SACConfig(
         state=args.state, shape=args.shape, total_steps=args.steps, seed=args.seed, device=args.device,
-        n_envs=args.n_envs, overlap=args.overlap, learning_rate=args.lr, batch_size=args.batch_size, gamma=args.gamma,
+        n_envs=args.n_envs, overlap=args.overlap, train_freq=args.train_freq, gradient_steps=args.gradient_steps,
+        learning_rate=args.lr, batch_size=args.batch_size, gamma=args.gamma,
         learning_starts=args.learning_starts, reward_scale=args.reward_scale, lateral_shaping=args.lateral_shaping,
         success_bonus=args.success_bonus, force_penalty_weight=args.force_penalty_weight,
         force_penalty_threshold_n=args.force_penalty_threshold, eval_freq=args.eval_freq,
@@ -275,6 +276,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-envs", type=_positive_int, default=sac.n_envs, help="parallel envs (SubprocVecEnv when > 1)")
     p.add_argument("--overlap", action=argparse.BooleanOptionalAction, default=sac.overlap,
                    help="run each gradient step while the env steps in a subprocess (same learning, faster)")
+    p.add_argument("--train-freq", type=_positive_int, default=sac.train_freq,
+                   help="env steps (per env) between updates; with --gradient-steps it sets the update-to-data ratio")
+    p.add_argument("--gradient-steps", type=_positive_int, default=sac.gradient_steps,
+                   help="gradient steps per update (update-to-data ratio = gradient_steps / (train_freq * n_envs))")
     p.add_argument("--lr", type=float, default=sac.learning_rate, help="learning rate")
     p.add_argument("--batch-size", type=_positive_int, default=sac.batch_size)
     p.add_argument("--gamma", type=float, default=sac.gamma)

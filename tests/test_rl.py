@@ -478,6 +478,7 @@ def test_cli_defaults_come_from_the_config():
     c = SACConfig()
     assert (args.force_penalty_weight, args.force_penalty_threshold) == (c.force_penalty_weight, c.force_penalty_threshold_n)
     assert (args.state, args.seed, args.device, args.n_envs, args.shape) == (c.state, c.seed, c.device, c.n_envs, c.shape)
+    assert (args.overlap, args.train_freq, args.gradient_steps) == (c.overlap, c.train_freq, c.gradient_steps)
     assert build_parser().parse_args(["evaluate", "--policy", "scripted"]).success_force == "end"
 
 

@@ -51,9 +51,11 @@ class SACConfig:
     gamma: float = 0.98
     """Discount (an effective horizon of ~50 steps against the 200-step episode limit)."""
     train_freq: int = 1
-    """Environment steps (per env) between updates."""
+    """Environment steps (per env) between updates. A learning-dynamics option: the update-to-data ratio
+    is ``gradient_steps / (train_freq * n_envs)`` (default 1, the paper's one update per env step)."""
     gradient_steps: int = 1
-    """Gradient steps per update."""
+    """Gradient steps per update (see ``train_freq``). The gradient step is the largest share of a fused-state
+    training step on a CPU (``benchmarks/sac_speed.py``): a ratio below 1 trades learning per env step for speed."""
     net_arch: tuple[int, ...] = (256, 256)
     """Hidden layers of the actor and each critic."""
     reward_scale: float = 0.01
