@@ -820,6 +820,7 @@ class PegInHoleMultiShape(ManipulationEnv):
         self._apply_shape(shape)
         self._apply_friction()
         # The placement seam, in its fixed draw order: hole pose, in-hand error, start.
+        # Drawn even when overridden, so an override does not shift the episode's later draws.
         drawn = self.placement.hole_pose(self.rng)
         if self._hole_pose_override is not None:
             drawn, self._hole_pose_override = self._hole_pose_override, None
@@ -959,11 +960,17 @@ class PegInHoleMultiShape(ManipulationEnv):
         return None
 
     # ------------------------------------------------------------------ reward and success
+    def depth_and_distance_mm(self, tip_pos: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Insertion depth below the entry and distance to the target (mm) of tip position(s) ``(..., 3)``
+        (world, m): the reward's ``h`` and ``d``, and ``info``'s depth and distance (vectorised, so the
+        collector scores its 50 candidates in one call)."""
+        tip_pos = np.asarray(tip_pos, dtype=float)
+        depth = (self.hole_entry_pos[2] - tip_pos[..., 2]) * 1000.0
+        return depth, np.linalg.norm(tip_pos - self.hole_target_pos, axis=-1) * 1000.0
+
     def reward_at(self, tip_pos: np.ndarray) -> float:
         """The paper's reward for a tip at ``tip_pos`` (world frame, m), without stepping anything."""
-        tip_pos = np.asarray(tip_pos, dtype=float)
-        d = np.linalg.norm(tip_pos - self.hole_target_pos, axis=-1) * 1000.0
-        h = (self.hole_entry_pos[2] - tip_pos[..., 2]) * 1000.0
+        h, d = self.depth_and_distance_mm(tip_pos)
         r = -self.reward_weight * d + np.where(h < 0, h, 2.0 * h)
         if self.reward_scale is not None:
             r = r * self.reward_scale
@@ -989,11 +996,12 @@ class PegInHoleMultiShape(ManipulationEnv):
         local = np.array([c * rel[0] + s * rel[1], -s * rel[0] + c * rel[1]])
         n = self._episode.get("n_sub", 0)
         mean = self._episode["wrench_sum"][:3] / n if n else self._wrench[:3]
+        depth, distance = self.depth_and_distance_mm(tip)
         return InsertionGeometry(
-            depth_mm=float(-rel[2] * 1000.0),
+            depth_mm=float(depth),
             inside=shapes.point_in_hole(self._peg_shape, self.peg_size, self.clearance, local),
             lateral_error_mm=float(math.hypot(rel[0], rel[1]) * 1000.0),
-            distance_mm=float(np.linalg.norm(tip - self.hole_target_pos) * 1000.0),
+            distance_mm=float(distance),
             force_end_n=float(np.linalg.norm(self._wrench[:3])),
             force_mean_n=float(np.linalg.norm(mean)),
         )
