@@ -4,9 +4,10 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo scripted-demo test lint bench clean
+.PHONY: setup demo scripted-demo test test-fast lint bench clean
 
-$(STAMP): setup.py
+# Re-run when the metadata (pyproject.toml: ranges, extras) or the lock (constraints.txt: exact versions) changes.
+$(STAMP): pyproject.toml setup.py constraints.txt
 	@if [ "$$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then \
 	  if ! ldconfig -p | grep -q 'libEGL_mesa.so.0' || ! ldconfig -p | grep -q 'libOSMesa.so'; then \
 	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libegl1 libegl-mesa0 libgl1-mesa-dri libosmesa6 >/dev/null; \
@@ -16,7 +17,14 @@ $(STAMP): setup.py
 	$(BIN)/pip install -q --upgrade pip
 	# torch first and pinned: 2.13.0 is the local CPU build (another version pulls a multi-GB CUDA build).
 	$(BIN)/pip install -q torch==2.13.0
-	$(BIN)/pip install -q -e ".[dev]"
+	# The library's ranges, resolved to the exact versions of the lock; [ray] for --engine ray (ray==2.60.0).
+	$(BIN)/pip install -q -c constraints.txt -e ".[dev,ray]"
+	# Venvs made before the lock also hold opencv-python-headless, a second distribution writing cv2:
+	# remove it, then restore robosuite's opencv-python over the files the two shared.
+	@if $(BIN)/pip show -q opencv-python-headless >/dev/null 2>&1; then \
+	  $(BIN)/pip uninstall -q -y opencv-python-headless && \
+	  $(BIN)/pip install -q -c constraints.txt --force-reinstall --no-deps opencv-python; \
+	fi
 	touch $(STAMP)
 
 setup: $(STAMP)
@@ -28,8 +36,13 @@ demo: setup
 scripted-demo: setup
 	$(BIN)/python examples/scripted_demo.py --episodes 3 --out outputs/demo
 
+# Everything (what CI runs: .ci/run).
 test: setup
 	$(BIN)/python -m pytest -q tests
+
+# The quick loop (< 2 min on 2 cores): no slow tests, no Ray cluster.
+test-fast: setup
+	$(BIN)/python -m pytest -q -m "not slow and not ray" tests
 
 lint: setup
 	$(BIN)/ruff check robosuite_peg tests examples benchmarks

@@ -157,14 +157,56 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _pipeline(args: argparse.Namespace) -> int:
-    from robosuite_peg.pipeline import get_preset, run_pipeline
+def _resolve_preset(args: argparse.Namespace):
+    """The preset of ``--preset`` (or the ``--config`` file's ``preset:``) with the file's keys, then
+    ``--set``, applied (:mod:`robosuite_peg.overrides`); the top-level keys ``condition`` and
+    ``task_kwargs`` set every stage's task (as ``--condition``/``--task-kwargs`` do, which win)."""
+    from robosuite_peg import overrides
+    from robosuite_peg.pipeline import get_preset
 
-    preset = get_preset(args.preset)
-    condition = preset.condition if args.condition is None else args.condition
-    summary = run_pipeline(args.out, preset, progress=not args.quiet, device=args.device, workers=args.workers,
-                           condition=args.condition, task_kwargs=_task_kwargs(args))
-    print(f"pipeline {args.out} ({args.preset}, condition {condition}): done in {summary['wall_s']:.0f} s; report {Path(args.out) / 'report.md'}")
+    layers = []
+    name = args.preset
+    if args.config is not None:
+        data = overrides.load_config_file(args.config)
+        file_preset = data.pop("preset", None)
+        if name is None:
+            name = file_preset
+        layers.append((f"--config {args.config}", overrides.flatten(data)))
+    layers.append(("--set", overrides.parse_set(args.set)))
+    if name is None:
+        raise ValueError("give --preset, or a --config file that names one (preset: quick)")
+    preset = get_preset(name)
+    condition, task_kwargs = None, None
+    for where, keys in layers:
+        if "condition" in keys:
+            condition = keys.pop("condition")
+        task = {k.partition(".")[2]: keys.pop(k) for k in [k for k in keys if k.startswith("task_kwargs.")]}
+        if "task_kwargs" in keys:
+            task = {**(keys.pop("task_kwargs") or {}), **task}
+        if task:
+            task_kwargs = {**(task_kwargs or {}), **task}
+        preset = overrides.apply_overrides(preset, keys, where=where)
+    if args.condition is not None:
+        condition = args.condition
+    cli_task = _task_kwargs(args)
+    if cli_task is not None:
+        task_kwargs = cli_task
+    if condition is not None or task_kwargs is not None:
+        cond = preset.condition if condition is None else condition
+        kwargs = task_kwargs if task_kwargs is not None else (preset.task_kwargs if cond == preset.condition else {})
+        preset = preset.with_condition(cond, kwargs)
+    return preset
+
+
+def _pipeline(args: argparse.Namespace) -> int:
+    from robosuite_peg.pipeline import run_pipeline
+
+    preset = _resolve_preset(args)
+    if args.print_config:
+        print(json.dumps(preset.to_dict(), indent=2))
+        return 0
+    summary = run_pipeline(args.out, preset, progress=not args.quiet, device=args.device, workers=args.workers)
+    print(f"pipeline {args.out} ({preset.name}, condition {preset.condition}): done in {summary['wall_s']:.0f} s; report {Path(args.out) / 'report.md'}")
     return 0
 
 
@@ -208,12 +250,37 @@ def _add_task_args(p: argparse.ArgumentParser, default: str | None, what: str) -
                         f"valid names: {', '.join(TASK_KWARGS)}")
 
 
+def _add_config_args(p: argparse.ArgumentParser) -> None:
+    """``--config FILE``, ``--set KEY=VALUE`` and ``--print-config`` of the long jobs (pipeline, study)."""
+    p.add_argument("--config", type=Path, default=None, metavar="FILE",
+                   help="settings on top of the preset: JSON, or YAML (.yaml/.yml); nested or dotted keys as --set's, "
+                        "and optionally 'preset: NAME'")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="one setting on top of the preset and --config, a dotted key and a JSON/YAML value, e.g. "
+                        "--set collect.samples=600 --set sac.learning_rate=1e-4 (repeatable; unknown keys list the valid ones)")
+    p.add_argument("--print-config", action="store_true", help="print the resolved settings as JSON and exit")
+
+
+def _add_common_args(p: argparse.ArgumentParser, top: bool) -> None:
+    """``--log-level`` and ``--verbose``, before or after the subcommand (a subcommand's value wins)."""
+    from robosuite_peg.logging_utils import LOG_LEVELS
+
+    default = "INFO" if top else argparse.SUPPRESS
+    p.add_argument("--log-level", type=str.upper, choices=LOG_LEVELS, default=default,
+                   help="threshold of the log lines on stderr (default INFO)")
+    p.add_argument("--verbose", action="store_true", default=False if top else argparse.SUPPRESS,
+                   help="DEBUG log lines and robosuite's import-time notices (macro file, robosuite_models, mink)")
+
+
 def build_parser() -> argparse.ArgumentParser:
+    from robosuite_peg import __version__
     from robosuite_peg.exploration import CollectConfig, ExplorationConfig
     from robosuite_peg.fusion import TrainConfig
     from robosuite_peg.models.shapes import SHAPES
 
     parser = argparse.ArgumentParser(prog="robosuite-peg", description="robosuite_peg: peg-in-hole benchmark tools")
+    parser.add_argument("--version", action="version", version=f"robosuite-peg {__version__}")
+    _add_common_args(parser, top=True)
     sub = parser.add_subparsers(dest="command", required=True)
 
     def col(name):  # the CLI's defaults are the configs' (one place to change them)
@@ -327,19 +394,28 @@ def build_parser() -> argparse.ArgumentParser:
     from robosuite_peg.pipeline import PRESETS
 
     p = sub.add_parser("pipeline", help="collect -> fusion -> SAC (+ baselines) -> evaluate -> report, resumable")
-    p.add_argument("--preset", choices=sorted(PRESETS), required=True, help="quick: ~1 h on 2 CPU cores; paper: full scale")
-    p.add_argument("--out", type=Path, required=True, help="run directory (re-run the same command to resume)")
+    p.add_argument("--preset", choices=sorted(PRESETS), default=None,
+                   help="quick: ~1 h on 2 CPU cores; paper: full scale (or the --config file's 'preset')")
+    _add_config_args(p)
+    p.add_argument("--out", type=Path, default=None, help="run directory (re-run the same command to resume; not needed with --print-config)")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     p.add_argument("--workers", type=_positive_int, default=None, help="parallel processes (default: the preset's)")
     _add_task_args(p, None, "the preset's, paper")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=_pipeline)
+    for subparser in sub.choices.values():
+        _add_common_args(subparser, top=False)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    from robosuite_peg.logging_utils import configure
+
     parser = build_parser()
     args = parser.parse_args(argv)
+    configure(args.log_level, verbose=args.verbose)
+    if args.command == "pipeline" and args.out is None and not args.print_config:
+        parser.error("pipeline: the following arguments are required: --out")
     try:
         return args.func(args)
     except ValueError as exc:  # bad input: one clear line, no traceback (DatasetError is a ValueError)

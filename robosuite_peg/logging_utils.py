@@ -1,0 +1,119 @@
+"""Logging: one logger per module under ``robosuite_peg``; robosuite's import-time notices held back.
+
+The project logs through :mod:`logging` (``log = logging.getLogger(__name__)`` in each module). A
+library user configures it as any library's (``logging.basicConfig(level=logging.INFO)``); the
+``robosuite-peg`` command does it with :func:`configure` (``--log-level``, ``--verbose``).
+
+``import robosuite`` logs five WARNING lines to the console in every process: no private macro file,
+no ``robosuite_models`` package, no mink whole-body IK. None of them concerns this task (UR5e, our own
+controller, robosuite's default macros), so ``import robosuite_peg`` holds exactly those records back
+while it imports robosuite, and only those: every other robosuite message, and these if robosuite was
+imported before us, reach the console as usual. To undo it:
+
+* set ``ROBOSUITE_PEG_ROBOSUITE_NOTICES=1`` before the import (nothing is held), or
+* call :func:`replay_robosuite_notices` after it (prints the held ones through robosuite's logger),
+  which is what ``robosuite-peg --verbose`` does.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+
+ROBOSUITE_LOGGER = "robosuite_logs"
+"""Name of robosuite's logger (``robosuite.utils.log_utils.ROBOSUITE_DEFAULT_LOGGER``)."""
+SHOW_NOTICES_ENV = "ROBOSUITE_PEG_ROBOSUITE_NOTICES"
+"""Set to ``1`` to let robosuite's import-time notices through."""
+IMPORT_NOTICES = (
+    "No private macro file found",                # robosuite/macros.py
+    "It is recommended to use a private macro file",
+    "To setup, run: python",
+    "Could not import robosuite_models",          # robosuite/__init__.py
+    "Could not load the mink-based whole-body IK",
+)
+"""Prefixes of the robosuite messages :func:`hold_robosuite_notices` holds back (and no others)."""
+LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
+
+_held: list[logging.LogRecord] = []
+
+
+class _NoticeFilter(logging.Filter):
+    """Drops (and keeps a copy of) the records of :data:`IMPORT_NOTICES`."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if record.getMessage().startswith(IMPORT_NOTICES):
+            _held.append(record)
+            return False
+        return True
+
+
+class hold_robosuite_notices:
+    """Context manager around ``import robosuite``: holds back its import-time notices.
+
+    The filter sits on robosuite's logger only while the block runs (a logger filter, not a level:
+    robosuite sets its logger's level itself when it creates it). Does nothing when robosuite is
+    already imported or :data:`SHOW_NOTICES_ENV` is ``1``.
+    """
+
+    def __enter__(self) -> hold_robosuite_notices:
+        self._filter = None
+        if os.environ.get(SHOW_NOTICES_ENV) != "1" and "robosuite" not in sys.modules:
+            self._filter = _NoticeFilter()
+            logging.getLogger(ROBOSUITE_LOGGER).addFilter(self._filter)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._filter is not None:
+            logging.getLogger(ROBOSUITE_LOGGER).removeFilter(self._filter)
+
+
+def held_robosuite_notices() -> list[str]:
+    """The messages held back so far (in this process)."""
+    return [r.getMessage() for r in _held]
+
+
+def replay_robosuite_notices() -> int:
+    """Emit the held notices through robosuite's logger (its own console format); returns how many."""
+    logger = logging.getLogger(ROBOSUITE_LOGGER)
+    records = list(_held)
+    _held.clear()
+    for record in records:
+        logger.handle(record)
+    return len(records)
+
+
+class _TqdmHandler(logging.StreamHandler):
+    """A stderr handler that writes through ``tqdm.write`` so log lines do not break progress bars."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            from tqdm import tqdm
+
+            tqdm.write(self.format(record), file=self.stream)
+        except Exception:  # noqa: BLE001  (logging must never raise; the handler's own fallback)
+            self.handleError(record)
+
+
+def configure(level: str | int = "INFO", verbose: bool = False) -> logging.Logger:
+    """Set up the ``robosuite_peg`` loggers for the command line (idempotent).
+
+    Args:
+        level: threshold of the project's log lines (``DEBUG``, ``INFO``, ``WARNING``, ``ERROR``).
+        verbose: also ``DEBUG`` lines and robosuite's held import-time notices.
+    """
+    logger = logging.getLogger("robosuite_peg")
+    if isinstance(level, str):
+        if level.upper() not in LOG_LEVELS:
+            raise ValueError(f"log level {level!r}; valid levels are {', '.join(LOG_LEVELS)}")
+        level = getattr(logging, level.upper())
+    if verbose:
+        level = logging.DEBUG
+        replay_robosuite_notices()
+    for h in [h for h in logger.handlers if isinstance(h, _TqdmHandler)]:
+        logger.removeHandler(h)
+    handler = _TqdmHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("%(asctime)s %(levelname)s %(name)s: %(message)s", "%H:%M:%S"))
+    logger.addHandler(handler)
+    logger.setLevel(level)
+    return logger
