@@ -385,7 +385,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="force the success test reads: the end-of-step sample (the paper's) or the step's mean")
     p.add_argument("--workers", type=_positive_int, default=1, help="scenarios evaluated in parallel processes")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
-    p.add_argument("--video-episodes", type=int, default=3, help="episodes of the first scenario in rollouts.gif")
+    p.add_argument("--video-episodes", type=int, default=3, help="episodes of the first scenario in rollouts.mp4 and rollouts.gif")
     _add_task_args(p, None, "the policy's training condition, paper for the baselines; another one is a "
                             "generalisation probe, written to RUN/eval-CONDITION")
     p.add_argument("--quiet", action="store_true", help="no progress lines")

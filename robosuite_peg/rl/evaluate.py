@@ -434,7 +434,7 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
     Writes into ``out_dir`` (default ``RUN/eval`` for a SAC run, ``RUN/eval-<condition>`` under another
     condition than its training one): ``<scenario>/episodes.json`` and
     ``<scenario>/episodes.png`` (Figs. 7, 9-12 style), ``ft_trace.png`` (Fig. 8, first episode of the
-    first scenario), ``rollouts.gif`` (the first ``video_episodes`` episodes of the first scenario),
+    first scenario), ``rollouts.mp4`` and ``rollouts.gif`` (the first ``video_episodes`` episodes of the first scenario),
     ``peak_forces.png`` (per-episode peak force per scenario against the 50 N line), and
     ``results.json`` (``{name: {scenario: summary}}``, merged with what is already there).
     Returns ``{scenario: summary}``; each summary also holds ``condition``, ``task_kwargs`` and
@@ -524,9 +524,11 @@ def _collect_outputs(outputs, out: Path, name: str, seed: int, success_force: st
             plot_ft_trace(tr, out / "ft_trace.png", f"{name}, {sc}, episode {tr['episode']} ({tr['outcome']}): F/T sensor")
             (out / "ft_trace.json").write_text(json.dumps(tr) + "\n")
         if res["frames"]:
-            import imageio.v2 as imageio
+            from robosuite_peg.video import write_video
 
-            imageio.mimsave(out / "rollouts.gif", [np.asarray(f) for f in res["frames"]], duration=0.1, loop=0)
+            # MP4 for players, GIF for report.md to show inline; both at the policy's 10 Hz.
+            write_video(out / "rollouts.mp4", res["frames"], fps=10)
+            write_video(out / "rollouts.gif", res["frames"], fps=10)
         if progress:
             r = summarize(res["records"])
             lo, hi = r["success_rate_ci95"]

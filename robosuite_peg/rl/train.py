@@ -20,7 +20,9 @@ import csv
 import functools
 import hashlib
 import json
+import logging
 import os
+import sys
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -32,6 +34,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from robosuite_peg.rl.config import SACConfig
 from robosuite_peg.rl.states import make_state_env
+
+logger = logging.getLogger(__name__)
 
 RUN_FORMAT = "robosuite_peg.sac"
 RUN_VERSION = 1
@@ -192,8 +196,8 @@ class EpisodeLog(BaseCallback):
             self._returns[i] = self._peaks[i] = self._penalties[i] = 0.0
             if self.progress and self._episodes % 10 == 0:
                 rate = (self.num_timesteps - self._steps0) / max(time.perf_counter() - self._t0, 1e-9)
-                print(f"  sac[{self.label}] {self.num_timesteps}/{self.total_steps} steps, {self._episodes} episodes, "
-                      f"success (last 20) {100 * np.mean(self.recent):.0f} %, {rate:.0f} steps/s", flush=True)
+                logger.debug("sac[%s] %d/%d steps, %d episodes, success (last 20) %.0f %%, %.0f steps/s", self.label,
+                          self.num_timesteps, self.total_steps, self._episodes, 100 * np.mean(self.recent), rate)
         return True
 
     def _on_training_end(self) -> None:
@@ -202,6 +206,45 @@ class EpisodeLog(BaseCallback):
     def flush(self) -> None:
         self._file.flush()
         os.fsync(self._file.fileno())
+
+
+class TqdmProgress(BaseCallback):
+    """A tqdm bar of the environment steps (rate and ETA), with the episodes and the recent success rate.
+
+    A tqdm callback rather than SB3's ``progress_bar=True``, which needs ``rich`` as well. On resume the
+    bar starts at the steps already done. Off a terminal (a log file) it redraws every 30 s, not 1 s.
+    """
+
+    def __init__(self, total_steps: int, label: str, episode_log: EpisodeLog, file=None):
+        super().__init__()
+        self.total_steps, self.label, self.episode_log, self.file = total_steps, label, episode_log, file
+        self.bar = None
+
+    def _on_training_start(self) -> None:
+        from tqdm import tqdm
+
+        stream = sys.stderr if self.file is None else self.file
+        tty = hasattr(stream, "isatty") and stream.isatty()
+        self.bar = tqdm(total=self.total_steps, initial=self.num_timesteps, desc=f"sac[{self.label}]", unit="step",
+                        file=stream, dynamic_ncols=True, mininterval=1.0 if tty else 30.0, smoothing=0.05)
+        self._last = self.num_timesteps
+        self._episodes = None
+
+    def _on_step(self) -> bool:
+        n = self.num_timesteps
+        if n > self._last:
+            self.bar.update(n - self._last)
+            self._last = n
+        episodes = self.episode_log._episodes
+        if episodes != self._episodes and self.episode_log.recent:
+            self._episodes = episodes
+            self.bar.set_postfix_str(f"{episodes} episodes, success (last 20) "
+                                     f"{100 * np.mean(self.episode_log.recent):.0f} %", refresh=False)
+        return True
+
+    def _on_training_end(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
 
 
 class LatestCheckpoint(BaseCallback):
@@ -416,6 +459,8 @@ def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str
         if remaining > 0:
             log = EpisodeLog(run / "train_episodes.csv", config.total_steps, progress, config.state)
             callbacks = [log]
+            if progress:
+                callbacks.append(TqdmProgress(config.total_steps, config.state, log))
             if config.checkpoint_freq:
                 callbacks.append(LatestCheckpoint(ckpt_dir, config.checkpoint_freq, config.save_replay_buffer, log))
             if eval_env is not None:
