@@ -24,16 +24,14 @@ records ``hole_pose``).
 
 from __future__ import annotations
 
+import logging
 import math
-import multiprocessing as mp
 import os
-import queue as queue_module
 import time
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -41,6 +39,11 @@ from robosuite_peg.data.schema import EPISODE_STRIDE, FORMAT, IMAGE_SIZE, SCENAR
 from robosuite_peg.data.shards import DatasetError, read_manifest, validate_shard, write_manifest, write_shard
 from robosuite_peg.exploration.strategy import ExplorationConfig, RewardExplorer
 from robosuite_peg.models.shapes import SHAPES
+
+if TYPE_CHECKING:
+    from robosuite_peg.engine import Engine
+
+log = logging.getLogger(__name__)
 
 CAMERA = "workspace"
 
@@ -230,30 +233,45 @@ def collect_shard(env, config: CollectConfig, index: int, n_samples: int,
 
 # ---------------------------------------------------------------------------------------- workers
 
-_WORKER: dict = {}
+def _shard_task(config_dict: dict, index: int, n: int, root: str, store: str) -> dict:
+    """Make shard ``index`` in a worker (any engine); returns ``{"stats"}``, plus ``"data"`` (its bytes) under ``store="driver"``.
 
+    ``store="shared"``: the worker writes the shard into ``root`` itself (atomically), which the driver
+    must see at the same path. A unit run again after its worker died finds its shard there, complete,
+    when the first attempt got as far as writing it, and returns it instead of writing it twice.
+    ``store="driver"``: the worker writes the shard to a local temporary folder and returns its bytes;
+    the driver writes them into ``root`` (for workers without the driver's filesystem).
+    """
+    import json
+    import tempfile
 
-def _worker_init(config_dict: dict, queue) -> None:
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
+    from robosuite_peg.engine import cached, report_progress
+
     config = _config_from_dict(config_dict)
-    _WORKER.update(config=config, env=make_collection_env(config), queue=queue)
+    if store == "shared":
+        path = Path(root) / shard_name(index)
+        if _shard_is_valid(path, config, index, n):
+            return {"stats": {**_stats_from_shard(path), "index": index}}
+    env = cached(("collect", json.dumps(config_dict, sort_keys=True)), lambda: make_collection_env(config))
+    if store == "shared":
+        return {"stats": _make_shard(env, config, index, n, Path(root), report_progress)}
+    with tempfile.TemporaryDirectory(prefix="robosuite_peg_shard_") as tmp:
+        stats = _make_shard(env, config, index, n, Path(tmp), report_progress)
+        return {"stats": stats, "data": (Path(tmp) / shard_name(index)).read_bytes()}
 
 
-def _worker_run(task: tuple[int, int, str]) -> dict:
-    index, n, root = task
-    config, env, queue = _WORKER["config"], _WORKER["env"], _WORKER["queue"]
-    pending = [0]
-
-    def progress(k: int) -> None:
-        pending[0] += k
-        if pending[0] >= 10:
-            queue.put(pending[0])
-            pending[0] = 0
-
-    stats = _make_shard(env, config, index, n, Path(root), progress)
-    if pending[0]:
-        queue.put(pending[0])
-    return stats
+def _shard_is_valid(path: Path, config: CollectConfig, index: int, n: int) -> bool:
+    """Whether ``path`` is a complete shard ``index`` of ``n`` samples made for ``config``'s seed (raises on a foreign one)."""
+    if not path.exists():
+        return False
+    try:
+        validate_shard(path, n)
+    except DatasetError:
+        return False
+    seed, stored = _shard_attrs(path, "seed", "shard_index")
+    if int(seed) != config.seed or int(stored) != index:
+        raise DatasetError(f"shard {path} was made for seed {seed}, shard {stored}, not seed {config.seed}, shard {index}")
+    return True
 
 
 def _make_shard(env, config: CollectConfig, index: int, n: int, root: Path, progress) -> dict:
@@ -286,27 +304,44 @@ def _comparable(config: dict) -> dict:
     return c
 
 
-def collect(out: str | Path, config: CollectConfig, workers: int = 1, progress: bool = True) -> dict:
+SHARD_STORES = ("shared", "driver")
+"""Where shards are written: by the workers into the dataset folder (``shared``), or returned to the driver (``driver``)."""
+
+
+def collect(out: str | Path, config: CollectConfig, workers: int | None = None, progress: bool = True,
+            engine: str | Engine = "local", ray_address: str | None = None, shard_store: str | None = None) -> dict:
     """Collect (or finish collecting) the dataset ``config`` describes into ``out``; returns the summary.
 
     Args:
         out: dataset directory (created; must not be a file). Re-running with the same config resumes.
         config: what to collect.
-        workers: processes, each with its own environment (>= 1). Does not change the result.
+        workers: shards in flight at most, each worker with its own environment (>= 1; default 1 for the
+            local engine, the cluster's CPUs for Ray). Does not change the result.
         progress: show a progress bar (samples/s, ETA).
+        engine: ``"local"`` (this machine's processes), ``"ray"``, or an :class:`~robosuite_peg.engine.Engine`.
+            Does not change the result: the shards and the manifest are byte-identical.
+        ray_address: the Ray cluster (``HOST:PORT``; default ``$RAY_ADDRESS``, else an embedded Ray).
+        shard_store: ``"shared"``: the workers write the shards into ``out`` (it must be the same path on
+            every node: one machine, or shared storage); ``"driver"``: the workers send each shard's bytes
+            back and this process writes them (no shared filesystem needed). Default: ``shared`` on one
+            machine (the local engine, an embedded Ray), ``driver`` on a Ray cluster.
 
     Raises:
         ValueError: bad arguments, ``out`` is a file, or ``out`` holds a dataset with another config.
         DatasetError: ``out`` holds a dataset of another schema version.
+        RuntimeError: a worker died on every retry of a shard (the finished shards are kept: re-run to resume).
     """
-    if isinstance(workers, bool) or int(workers) != workers or workers < 1:
+    from robosuite_peg.engine import Task, WorkerDied, open_engine
+
+    if workers is not None and (isinstance(workers, bool) or int(workers) != workers or workers < 1):
         raise ValueError(f"workers={workers!r} must be an integer >= 1")
+    if shard_store is not None and shard_store not in SHARD_STORES:
+        raise ValueError(f"shard_store={shard_store!r}; valid stores are {list(SHARD_STORES)}")
     root = Path(out)
     if root.exists() and not root.is_dir():
         raise ValueError(f"--out {root} is a file; give a directory for the dataset")
     root.mkdir(parents=True, exist_ok=True)
-    for stray in root.glob(".shard_*.tmp"):
-        stray.unlink()  # left by a killed run; the shard itself is redone below
+    _remove_strays(root)  # left by a killed run; the shard itself is redone below
     wanted = config.to_dict()
     if (root / "manifest.json").exists():
         manifest = read_manifest(root)
@@ -326,11 +361,8 @@ def collect(out: str | Path, config: CollectConfig, workers: int = 1, progress: 
         path = root / name
         if path.exists():
             try:
-                validate_shard(path, n)
-                seed, index = _shard_attrs(path, "seed", "shard_index")
-                if int(seed) != config.seed or int(index) != i:
-                    raise DatasetError(f"shard {path} was made for seed {seed}, shard {index}, not seed "
-                                       f"{config.seed}, shard {i}")
+                if not _shard_is_valid(path, config, i, n):
+                    validate_shard(path, n)  # raises, with the reason
                 if name not in manifest["shards"]:  # written, but the run died before the manifest update
                     manifest["shards"][name] = _stats_from_shard(path)
                 continue
@@ -344,66 +376,57 @@ def collect(out: str | Path, config: CollectConfig, workers: int = 1, progress: 
     done_samples = sum(manifest["shards"][shard_name(i)]["n_samples"] for i in range(len(sizes))
                        if shard_name(i) in manifest["shards"])
 
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=config.samples, initial=done_samples, unit="sample", desc="collect", smoothing=0.1)
     t0 = time.perf_counter()
-
-    def finished(stats: dict) -> None:
-        name = shard_name(stats.pop("index"))
-        manifest["shards"][name] = stats
-        write_manifest(root, manifest)
-
-    try:
-        if todo and workers == 1:
-            env = make_collection_env(config)
-            try:
-                for i, n in todo:
-                    finished(_make_shard(env, config, i, n, root, bar.update if bar else None))
-            finally:
-                env.close()
-        elif todo:
-            ctx = mp.get_context("spawn")  # fresh interpreters: no forked MuJoCo / GL state
-            queue = ctx.Queue()
-
-            def drain() -> None:
-                while True:
-                    try:
-                        k = queue.get_nowait()
-                    except queue_module.Empty:
-                        return
-                    if bar:
-                        bar.update(k)
-
-            # ProcessPoolExecutor, not Pool: a worker that dies (or whose env cannot be built) raises
-            # BrokenProcessPool here instead of being replaced silently while its shard is lost.
-            with ProcessPoolExecutor(min(workers, len(todo)), mp_context=ctx, initializer=_worker_init,
-                                     initargs=(config.to_dict(), queue)) as pool:
-                futures = {pool.submit(_worker_run, (i, n, str(root))) for i, n in todo}
-                while futures:
-                    done, futures = wait(futures, timeout=0.2, return_when=FIRST_COMPLETED)
-                    for future in done:
-                        try:
-                            finished(future.result())
-                        except BrokenProcessPool as exc:
-                            raise RuntimeError(
-                                "a collector worker died (its environment could not be built, or it crashed); "
-                                f"the finished shards are kept, re-run the same command to resume ({exc})"
-                            ) from exc
-                    drain()
-            drain()
-    finally:
-        if bar:
-            bar.close()
+    made = {}
+    with open_engine(engine, workers, ray_address) as eng:
+        store = shard_store or ("shared" if eng.shared_filesystem else "driver")
+        log.info("collect %s: %d shards to make on the %s, shards written by the %s", root, len(todo), eng.describe(),
+                 "workers" if store == "shared" else "driver")
+        # Absolute: a Ray worker's working directory is not the driver's.
+        tasks = [Task(_shard_task, (config.to_dict(), i, n, str(root.resolve()), store), key=i, units=n) for i, n in todo]
+        try:
+            for _, result in eng.run(tasks, desc="collect", unit="sample", progress=progress, initial=done_samples,
+                                        total=config.samples):
+                stats = result["stats"]
+                index = stats.pop("index")
+                name = shard_name(index)
+                if "data" in result:
+                    _write_bytes_atomically(root / name, result["data"])
+                elif not (root / name).is_file():
+                    raise RuntimeError(f"shard {name} was made but is not in {root}: the workers do not share this "
+                                       "folder with the driver; use shard_store='driver' (--shard-store driver)")
+                # The manifest holds only what the config determines (byte-identical on any engine); the wall-clock
+                # span of making the shard goes to the summary (benchmarks/collect_speed.py reads it).
+                if "made" in stats:
+                    made[name] = stats.pop("made")
+                manifest["shards"][name] = stats
+                write_manifest(root, manifest)  # the driver alone writes the manifest
+        except WorkerDied as exc:
+            raise RuntimeError(f"a collector worker died ({exc}); the finished shards are kept, "
+                               "re-run the same command to resume") from exc
+    _remove_strays(root)  # a retried unit's first attempt may have died mid-write
     manifest["complete"] = True
     write_manifest(root, manifest)
     summary = summarize(manifest)
     summary["wall_s"] = time.perf_counter() - t0
     summary["collected_now"] = config.samples - done_samples
     summary["redone_shards"] = redone
+    summary["made"] = made
     return summary
+
+
+def _remove_strays(root: Path) -> None:
+    for stray in root.glob(".shard_*.tmp"):
+        stray.unlink(missing_ok=True)
+
+
+def _write_bytes_atomically(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
 
 
 def _shard_attrs(path: Path, *keys: str) -> tuple:
