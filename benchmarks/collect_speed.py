@@ -48,16 +48,17 @@ def env_rate(config: CollectConfig, steps: int) -> float:
     return rate
 
 
-def collector_rate(root: Path, config: CollectConfig, workers: int) -> tuple[float, float]:
+def collector_rate(root: Path, config: CollectConfig, workers: int, made: dict | None = None) -> tuple[float, float]:
     """(steady-state samples/s = sum over workers of each one's samples / busy span, samples/s over
-    the whole span from the first shard's start to the last one's end)."""
-    collect(root, config, workers=workers, progress=False)
-    shards = read_manifest(root)["shards"].values()
+    the whole span from the first shard's start to the last one's end); ``made``: the summary's
+    ``made`` of a collection into ``root`` already run (otherwise it is run here)."""
+    if made is None:
+        made = collect(root, config, workers=workers, progress=False)["made"]
+    shards = read_manifest(root)["shards"]
     per_worker: dict[int, list] = {}
-    for s in shards:
-        start, end, pid = s["made"]
+    for name, (start, end, pid) in made.items():
         w = per_worker.setdefault(pid, [0, start, end])
-        w[0] += s["n_samples"]
+        w[0] += shards[name]["n_samples"]
         w[1], w[2] = min(w[1], start), max(w[2], end)
     steady = sum(n / (e - b) for n, b, e in per_worker.values())
     span = max(e for _, _, e in per_worker.values()) - min(b for _, b, _ in per_worker.values())
@@ -106,9 +107,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         r_env = env_rate(config, args.samples // 2)
         with EnvTimer() as timer:
-            r1 = collector_rate(Path(tmp) / "w1", config, 1)
-        shards = read_manifest(Path(tmp) / "w1")["shards"].values()
-        busy = sum(s["made"][1] - s["made"][0] for s in shards)
+            made = collect(Path(tmp) / "w1", config, workers=1, progress=False)["made"]
+        r1 = collector_rate(Path(tmp) / "w1", config, 1, made)
+        busy = sum(end - start for start, end, _ in made.values())
         own = 1 - timer.total / busy
         r2 = collector_rate(Path(tmp) / "w2", config, 2)
         rd0 = reader_rate(Path(tmp) / "w1", 0)

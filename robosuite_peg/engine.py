@@ -161,8 +161,14 @@ def single_threaded_blas() -> Iterator[None]:
             setter(n)
 
 
-def _execute(fn: Callable, args: tuple, tag: int) -> Any:
-    """Run one unit in a worker, routing :func:`report_progress` to this process's queue to the driver, if any."""
+def _execute(fn: Callable, args: tuple, tag: int, cwd: str | None = None) -> Any:
+    """Run one unit in a worker, routing :func:`report_progress` to this process's queue to the driver, if any.
+
+    ``cwd``: the driver's working directory, entered when this machine has it (a Ray worker starts
+    elsewhere), so relative paths mean what they mean to the driver on a shared filesystem.
+    """
+    if cwd is not None and os.path.isdir(cwd):
+        os.chdir(cwd)
     sink = _SINK[0]
     if sink is None:
         _REPORTER[0] = None
@@ -422,6 +428,7 @@ class RayEngine(Engine):
         from ray.exceptions import RayTaskError
 
         remote = ray.remote(_execute)
+        cwd = os.getcwd()
         attempts = dict.fromkeys(range(len(tasks)), 0)
         waiting = list(range(len(tasks)))
         running: dict = {}
@@ -430,7 +437,7 @@ class RayEngine(Engine):
             t = tasks[i]
             attempts[i] += 1
             ref = remote.options(num_cpus=t.resources.cpus, num_gpus=t.resources.gpus, max_retries=0,
-                                 retry_exceptions=False).remote(t.fn, t.args, i)
+                                 retry_exceptions=False).remote(t.fn, t.args, i, cwd)
             running[ref] = i
 
         try:

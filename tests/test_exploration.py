@@ -228,11 +228,15 @@ def test_kill_and_resume_gives_exactly_n_unique_samples(tmp_path):
 
 
 def test_dead_worker_raises_instead_of_hanging(tmp_path, monkeypatch):
-    monkeypatch.setenv("MUJOCO_GL", "bogus")  # inherited by the spawned workers: their env cannot be built
-    t = time.time()
-    with pytest.raises(RuntimeError, match="collector worker died"):
-        collect(tmp_path / "d", CollectConfig(samples=20, shard_size=10, episode_steps=5), workers=2, progress=False)
-    assert time.time() - t < 60
+    from robosuite_peg.engine import MAX_RETRIES, LocalEngine
+
+    monkeypatch.setenv("MUJOCO_GL", "bogus")  # inherited by the spawned workers: they die before running a shard
+    engine = LocalEngine(workers=2)
+    with pytest.raises(RuntimeError, match=f"collector worker died .*{MAX_RETRIES + 1} attempts"):
+        collect(tmp_path / "d", CollectConfig(samples=20, shard_size=10, episode_steps=5), engine=engine, progress=False)
+    # Deterministic, not a wall-clock bound: the pool was rebuilt exactly MAX_RETRIES times, then the run gave up.
+    assert engine.pool_starts == MAX_RETRIES + 1
+    assert not list((tmp_path / "d").glob("shard_*")) and not read_manifest(tmp_path / "d")["complete"]
 
 
 def test_dataset_pickles_after_reading(dataset):
