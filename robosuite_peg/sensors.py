@@ -194,7 +194,9 @@ class WrenchEstimator:
         if not self._rigid:
             return
         scratch = mujoco.MjData(m)  # kinematics on a copy: the live data's derived state stays consistent
-        scratch.qpos[:] = d.qpos
+        # At the model's reference configuration, not the live one: the lumped numbers are then a function of
+        # the model alone (bit for bit), so an env rebuilt from the episode's XML estimates the same wrench.
+        scratch.qpos[:] = m.qpos0
         mujoco.mj_kinematics(m, scratch)
         root_rot = scratch.xmat[self.body_id].reshape(3, 3)
         root_pos = scratch.xpos[self.body_id]

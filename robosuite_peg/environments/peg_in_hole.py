@@ -51,6 +51,21 @@ distance to the target point 30 mm below the entry (mm), ``h`` the insertion dep
 entry, 30 at the target) and ``v = reward_weight`` (default 1, any value > 0). From the default
 start volume the reward is about -260 .. -140 per step; at the target it is +60; the best possible
 (tip at the bottom of the peg's travel) is about +76 for the defaults. ``reward_scale`` multiplies it.
+``reward_shaping=False`` (robosuite's sparse convention) gives 1 on a success step, 0 otherwise (times
+``reward_scale`` if set); the default ``True`` is the paper's dense reward above.
+
+Observations: ``peg_pose`` and ``ft`` (modality ``task``, the paper's state), the camera's
+``{camera}_image`` / ``{camera}_depth``, robosuite's ``robot0_*`` proprioception, and with
+``use_object_obs=True`` (robosuite's default) the privileged ``object`` modality as in robosuite's
+tasks: ``hole_pos`` (hole entry, base frame, m), ``hole_yaw`` (rad) and ``peg_to_target`` (true tip
+minus the target, base frame, m).
+
+Record and replay: the episode's randomisation lives in the model (active shape, hole pose, friction,
+in-hand error), and :meth:`PegInHoleMultiShape.episode_xml` (also served as ``env.sim.model.get_xml()``)
+writes it at full precision, so ``(model XML, sim state, actions)`` is a complete record:
+``reset_from_xml_string(xml)`` reads the episode back from the model, and the first step after the
+sim state was set from outside re-initialises the controller to hold that pose, exactly as a reset
+does (robosuite's action-playback loop replays bit-exactly).
 """
 
 from __future__ import annotations
@@ -65,6 +80,7 @@ import mujoco
 import numpy as np
 from robosuite.environments.manipulation.manipulation_env import ManipulationEnv
 from robosuite.models.tasks import ManipulationTask
+from robosuite.utils.binding_utils import MjSim
 from robosuite.utils.control_utils import orientation_error
 from robosuite.utils.observables import Observable, sensor
 
@@ -247,6 +263,19 @@ def _validate_range(name: str, value, lower: float, upper: float) -> tuple[float
     return lo, hi
 
 
+def exact_unit_quat(q) -> np.ndarray:
+    """``q`` normalised so that MuJoCo's compiler (which divides a body ``quat`` by its norm) keeps it bit
+    for bit: written to XML at full precision, the model compiled from it holds the same numbers."""
+    q = np.array(q, dtype=float)
+    for _ in range(16):
+        a, b, c, d = (float(x) for x in q)
+        norm = math.sqrt(a * a + b * b + c * c + d * d)
+        if norm == 1.0:
+            break
+        q = np.array([a / norm, b / norm, c / norm, d / norm])
+    return q
+
+
 def rpy_from_matrix(rot: np.ndarray) -> np.ndarray:
     """Roll, pitch, yaw (rad) with ``rot = Rz(yaw) Ry(pitch) Rx(roll)`` (scipy's extrinsic ``"xyz"``).
 
@@ -275,6 +304,9 @@ class PegInHoleMultiShape(ManipulationEnv):
         controller_configs: default: the packaged admittance controller
             (:func:`robosuite_peg.controllers.load_admittance_config`).
         hard_reset: default ``False``: all shapes live in one model, so a reset needs no rebuild.
+        use_object_obs: add the privileged ``object`` observables (``hole_pos``, ``hole_yaw``,
+            ``peg_to_target``; default ``True`` as in robosuite's tasks; the paper's state never reads them).
+        reward_shaping: ``True`` (default): the paper's dense reward; ``False``: sparse, 1 on success.
         Other arguments: as robosuite's ``ManipulationEnv``; cameras default to ``"workspace"``,
         128x128, depth on; ``control_freq`` 10; ``horizon`` 200.
     """
@@ -304,6 +336,8 @@ class PegInHoleMultiShape(ManipulationEnv):
         reward_scale=None,
         action_scale_m=ACTION_SCALE_M,
         success_force="end",
+        use_object_obs=True,
+        reward_shaping=True,
         use_camera_obs=True,
         has_renderer=False,
         has_offscreen_renderer=True,
@@ -409,6 +443,15 @@ class PegInHoleMultiShape(ManipulationEnv):
         if success_force not in SUCCESS_FORCE_RULES:
             raise ValueError(f"success_force={success_force!r}; valid rules are {list(SUCCESS_FORCE_RULES)}")
         self.success_force = success_force
+        self.use_object_obs = bool(use_object_obs)
+        self.reward_shaping = bool(reward_shaping)
+        self._sim_xml = None
+        self._xml_tree = None
+        self._last_state = None
+        if seed is None:
+            # As robosuite's later releases do (its issue #835): an unseeded env follows the global
+            # ``np.random`` seed, so ``np.random.seed(k)`` makes construction and episodes reproducible.
+            seed = int(np.random.randint(2**31 - 1))
         super().__init__(
             robots=robots,
             env_configuration=env_configuration,
@@ -529,6 +572,48 @@ class PegInHoleMultiShape(ManipulationEnv):
         glob.set("offwidth", side)
         glob.set("offheight", side)
 
+    def _initialize_sim(self, xml_string=None):
+        # robosuite's own, keeping the exact text the sim is compiled from: :meth:`episode_xml` writes the
+        # episode's model edits into it at full precision (MuJoCo's writer, ``mj_saveLastXML``, prints 6
+        # significant digits and reads the process's last-loaded model, wrong with two envs in a process).
+        xml = xml_string if xml_string else self.model.get_xml()
+        for processor in self._xml_processors:
+            xml = processor(xml)
+        self._sim_xml, self._xml_tree = xml, None
+        self.sim = MjSim.from_xml_string(xml)
+        self.sim.forward()
+        self.initialize_time(self.control_freq)
+        # robosuite's data collection and playback read ``env.sim.model.get_xml()``: serve the exact record there.
+        self.sim.model.get_xml = self.episode_xml
+
+    def episode_xml(self) -> str:
+        """The model of the current episode as MJCF: the compiled-from text with this episode's active
+        shape, hole pose, friction and in-hand pose written at full precision, so that
+        ``reset_from_xml_string(env.episode_xml())`` rebuilds the same model bit for bit."""
+        if self._xml_tree is None:
+            root = ET.fromstring(self._sim_xml)
+            self._xml_tree = (root, {e.get("name"): e for e in root.iter("body") if e.get("name")},
+                              {e.get("name"): e for e in root.iter("geom") if e.get("name")})
+        root, bodies, geoms = self._xml_tree
+        m = self.sim.model._model
+        fmt = lambda v: " ".join(repr(float(x)) for x in v)  # noqa: E731  (repr: shortest exact round trip)
+        for b in [*self._block_bodies.values(), self._peg_body]:
+            e = bodies[mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b)]
+            for attr in ("euler", "axisangle", "xyaxes", "zaxis"):
+                e.attrib.pop(attr, None)
+            e.set("pos", fmt(m.body_pos[b]))
+            e.set("quat", fmt(m.body_quat[b]))
+        for g in {*self._peg_geoms.values(), *(g for gs in self._block_geoms.values() for g in gs)}:
+            e = geoms.get(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g))
+            if e is None:
+                continue
+            e.set("friction", fmt(m.geom_friction[g]))
+            # The active shape goes by the geom groups (robosuite's playback renders them too); the contact
+            # flags stay as compiled (the compiler builds its collision trees from them, which orders the
+            # contacts) and are switched at reset, as in the recording.
+            e.set("group", str(int(m.geom_group[g])))
+        return ET.tostring(root, encoding="unicode")
+
     def _setup_references(self):
         super()._setup_references()
         m = self.sim.model
@@ -560,19 +645,41 @@ class PegInHoleMultiShape(ManipulationEnv):
     def _setup_observables(self):
         observables = super()._setup_observables()
 
-        @sensor(modality="object")
+        @sensor(modality="task")
         def peg_pose(obs_cache):
             return self.peg_pose()
 
-        @sensor(modality="object")
+        @sensor(modality="task")
         def ft(obs_cache):
             # Mean over the control period's substeps (a 10 Hz read-out of the 500 Hz sensor through
             # a box filter): single-substep contact impulses would otherwise alias into the sample.
             return self.noise.apply_ft(self.ft_true, self.rng).astype(np.float32)
 
-        for name, fn in (("peg_pose", peg_pose), ("ft", ft)):
+        sensors = [("peg_pose", peg_pose), ("ft", ft)]
+        if self.use_object_obs:
+            # Privileged ground truth, as robosuite's tasks give their objects' poses under ``use_object_obs``.
+            @sensor(modality="object")
+            def hole_pos(obs_cache):
+                return self._to_base(self.hole_entry_pos).astype(np.float32)
+
+            @sensor(modality="object")
+            def hole_yaw(obs_cache):
+                return np.array([self._hole_pose[2]], dtype=np.float32)
+
+            @sensor(modality="object")
+            def peg_to_target(obs_cache):
+                rot = self.sim.data.body_xmat[self._base_body].reshape(3, 3)
+                return (rot.T @ (self.peg_tip_pos - self.hole_target_pos)).astype(np.float32)
+
+            sensors += [("hole_pos", hole_pos), ("hole_yaw", hole_yaw), ("peg_to_target", peg_to_target)]
+        for name, fn in sensors:
             observables[name] = Observable(name=name, sensor=fn, sampling_rate=self.control_freq)
         return observables
+
+    def _to_base(self, pos_world: np.ndarray) -> np.ndarray:
+        d = self.sim.data
+        rot = d.body_xmat[self._base_body].reshape(3, 3)
+        return rot.T @ (np.asarray(pos_world) - d.body_xpos[self._base_body])
 
     def _create_camera_sensors(self, cam_name, cam_w, cam_h, cam_d, cam_segs, modality="image"):
         if cam_segs is not None:
@@ -651,12 +758,14 @@ class PegInHoleMultiShape(ManipulationEnv):
         return np.concatenate([pos, rpy]).astype(np.float32)
 
     # ------------------------------------------------------------------ reset
-    def _apply_shape(self, shape: str) -> None:
-        """Activate one peg and its hole; park and hide the others (no model rebuild)."""
+    def _apply_shape(self, shape: str, move: bool = True) -> None:
+        """Activate one peg and its hole; park and hide the others (no model rebuild). With ``move=False``
+        (a model read back from XML) the blocks stay where the model has them."""
         m = self.sim.model
         for s in self.model_shapes:
             active = s == shape
-            m.body_pos[self._block_bodies[s]] = self.arena.block_pos(s, active)
+            if move:
+                m.body_pos[self._block_bodies[s]] = self.arena.block_pos(s, active)
             g = self._peg_geoms[s]
             m.geom_contype[g] = m.geom_conaffinity[g] = 1 if active else 0
             m.geom_group[g] = 2 if active else HIDDEN_GROUP
@@ -664,7 +773,8 @@ class PegInHoleMultiShape(ManipulationEnv):
             # the camera's render time: hide them too.
             m.geom_group[self._block_geoms[s]] = 2 if active else HIDDEN_GROUP
         self._peg_shape = shape
-        self._apply_hole_pose(self._hole_pose)
+        if move:
+            self._apply_hole_pose(self._hole_pose)
         # Per-geom masks of the active peg (+ housing) and block (+ table): the per-substep contact
         # test is two array lookups.
         self._tool_geom_mask = np.zeros(m.ngeom, dtype=bool)
@@ -745,7 +855,7 @@ class PegInHoleMultiShape(ManipulationEnv):
         body = self._block_bodies[self._peg_shape]
         m.body_pos[body] = self.hole_entry_pos
         half = 0.5 * self._hole_pose[2]
-        m.body_quat[body] = [math.cos(half), 0.0, 0.0, math.sin(half)]
+        m.body_quat[body] = exact_unit_quat([math.cos(half), 0.0, 0.0, math.sin(half)])
 
     def _apply_in_hand(self, error: placement.InHandError) -> None:
         """Offset and tilt the peg in the sensor frame (model pose of the peg body), unreported by ``peg_pose``."""
@@ -758,7 +868,30 @@ class PegInHoleMultiShape(ManipulationEnv):
         qy = np.array([math.cos(hy), 0.0, math.sin(hy), 0.0])
         quat = np.zeros(4)
         mujoco.mju_mulQuat(quat, qy, qx)
-        m.body_quat[self._peg_body] = quat
+        m.body_quat[self._peg_body] = exact_unit_quat(quat)
+
+    def _read_episode_from_model(self) -> None:
+        """The episode's shape, hole pose, friction and in-hand error as the model holds them (a model
+        rebuilt from :meth:`episode_xml` by ``reset_from_xml_string``): the inverse of the ``_apply_*`` writes."""
+        m = self.sim.model
+        active = [s for s in self.model_shapes if m.geom_group[self._peg_geoms[s]] != HIDDEN_GROUP]
+        if len(active) != 1:
+            raise ValueError(f"the model has {len(active)} active pegs ({active}); an episode model has exactly one")
+        shape = active[0]
+        body = self._block_bodies[shape]
+        q = m.body_quat[body]
+        self._hole_pose = np.array([m.body_pos[body][0], m.body_pos[body][1], 2.0 * math.atan2(q[3], q[0])])
+        self._apply_shape(shape, move=False)
+        self._episode_friction = float(m.geom_friction[self._peg_geoms[shape], 0])
+        rot = np.zeros(9)
+        mujoco.mju_quat2Mat(rot, m.body_quat[self._peg_body])
+        rot = rot.reshape(3, 3)
+        xy = m.body_pos[self._peg_body][:2] - self._peg_body_pos0[:2]
+        self._in_hand = placement.InHandError(
+            xy=(float(xy[0]), float(xy[1])),
+            tilt=(float(math.atan2(-rot[1, 2], rot[1, 1])), float(math.atan2(-rot[2, 0], rot[0, 0]))),
+        )
+        self.wrench_estimator.refresh()
 
     @property
     def ft_true(self) -> np.ndarray:
@@ -799,6 +932,14 @@ class PegInHoleMultiShape(ManipulationEnv):
             scratch.qpos[self._arm_qpos] += dq
         d.qpos[self._arm_qpos] = scratch.qpos[self._arm_qpos]
         d.qvel[:] = 0.0
+        self._hold_current_pose()
+        return err
+
+    def _hold_current_pose(self) -> None:
+        """Start the controller and the F/T state from the sim's current state, holding that pose: what a
+        reset does after placing the tip, and what the first step after an outside ``set_state`` does (so a
+        replay of recorded actions from a recorded state runs as the recording did)."""
+        m, d = self.sim.model._model, self.sim.data._data
         d.qacc_warmstart[:] = 0.0
         mujoco.mj_forward(m, d)
         # Holding torques: the arm starts static, so the first F/T reading is not free fall.
@@ -812,23 +953,18 @@ class PegInHoleMultiShape(ManipulationEnv):
         if self._episode:
             self._episode["wrench_sum"] = np.zeros(6)
             self._episode["n_sub"] = 0
-        return err
+
+    def _state_snapshot(self) -> np.ndarray:
+        d = self.sim.data._data
+        return np.concatenate([[d.time], d.qpos, d.qvel])
 
     def _reset_internal(self):
         super()._reset_internal()
-        shape = self.shape_choices[int(self.rng.integers(len(self.shape_choices)))]
-        self._apply_shape(shape)
-        self._apply_friction()
-        # The placement seam, in its fixed draw order: hole pose, in-hand error, start.
-        # Drawn even when overridden, so an override does not shift the episode's later draws.
-        drawn = self.placement.hole_pose(self.rng)
-        if self._hole_pose_override is not None:
-            drawn, self._hole_pose_override = self._hole_pose_override, None
-        self._apply_hole_pose(drawn)
-        if self.peg_offset_range is not None:
-            self._apply_in_hand(self.placement.in_hand(self.rng))
-            # The tool's mass distribution moved: re-lump the F/T estimator's rigid body.
-            self.wrench_estimator.refresh()
+        if self.deterministic_reset:
+            # ``reset_from_xml_string``: the episode is the one written in the model (see ``episode_xml``).
+            self._read_episode_from_model()
+        else:
+            self._draw_episode()
         if self._start_override is not None:
             (kind, value), self._start_override = self._start_override, None
             self.start_pos = value.copy() if kind == "world" else self.hole_entry_pos + value
@@ -857,6 +993,33 @@ class PegInHoleMultiShape(ManipulationEnv):
                          "wrench_sum": np.zeros(6), "n_sub": 0, "force_sum": 0.0,
                          "above": np.zeros(len(FORCE_THRESHOLDS_N), dtype=int)}
         self._warnings = self._warning_count()
+        self._last_state = self._state_snapshot()
+
+    def _draw_episode(self) -> None:
+        """Draw and apply this episode's shape, friction, hole pose and in-hand error (model writes)."""
+        shape = self.shape_choices[int(self.rng.integers(len(self.shape_choices)))]
+        self._apply_shape(shape)
+        self._apply_friction()
+        # The placement seam, in its fixed draw order: hole pose, in-hand error, start.
+        # Drawn even when overridden, so an override does not shift the episode's later draws.
+        drawn = self.placement.hole_pose(self.rng)
+        if self._hole_pose_override is not None:
+            drawn, self._hole_pose_override = self._hole_pose_override, None
+        self._apply_hole_pose(drawn)
+        if self.peg_offset_range is not None:
+            self._apply_in_hand(self.placement.in_hand(self.rng))
+            # The tool's mass distribution moved: re-lump the F/T estimator's rigid body.
+            self.wrench_estimator.refresh()
+            self._update_model_constants()
+
+    def _update_model_constants(self) -> None:
+        """Recompute the compiler's qpos0-derived constants (``dof_invweight0``, ``actuator_acc0``, ...: the
+        contact solver reads them) after a model pose edit, as compiling the episode's XML would."""
+        m = self.sim.model._model
+        scratch = getattr(self, "_const_data", None)
+        if scratch is None or scratch[0] is not m:
+            scratch = self._const_data = (m, mujoco.MjData(m))
+        mujoco.mj_setConst(m, scratch[1])
 
     # ------------------------------------------------------------------ step
     def _update_observables(self, force=False):
@@ -899,6 +1062,11 @@ class PegInHoleMultiShape(ManipulationEnv):
         if not np.all(np.isfinite(action)):
             raise ValueError(f"action={action.tolist()} contains NaN or inf; the simulation was not stepped")
         action = np.clip(action, -1.0, 1.0)
+        if self._last_state is not None and not np.array_equal(self._state_snapshot(), self._last_state):
+            # The sim state was set from outside (``env.sim.set_state_from_flattened``, robosuite's playback):
+            # hold the new pose as a reset would, so the controller's set-point does not pull the arm back.
+            self._hold_current_pose()
+            self._warnings = self._warning_count()
         self._episode["peak"] = 0.0
         self._episode["touched"] = False
         self._episode["wrench_sum"] = np.zeros(6)
@@ -906,6 +1074,7 @@ class PegInHoleMultiShape(ManipulationEnv):
         self._episode["force_sum"] = 0.0
         self._episode["above"] = np.zeros(len(FORCE_THRESHOLDS_N), dtype=int)
         obs, reward, done, info = super().step(action)
+        self._last_state = self._state_snapshot()
         return obs, reward, done, info
 
     def _post_action(self, action):
@@ -977,9 +1146,13 @@ class PegInHoleMultiShape(ManipulationEnv):
         return r if np.ndim(r) else float(r)
 
     def reward(self, action=None) -> float:
-        """Reward of the current state (see the module docstring)."""
+        """Reward of the current state (see the module docstring): the paper's dense reward, or with
+        ``reward_shaping=False`` 1 on success and 0 otherwise (either times ``reward_scale`` if set)."""
         if self._episode.get("sim_error"):
             return 0.0
+        if not self.reward_shaping:
+            r = 1.0 if self._check_success() else 0.0
+            return r * self.reward_scale if self.reward_scale is not None else r
         return self.reward_at(self.peg_tip_pos)
 
     def insertion_geometry(self, tip_pos: np.ndarray | None = None) -> InsertionGeometry:

@@ -68,6 +68,10 @@ class PegInHoleArena(Arena):
                 name=block_body_name(shape),
                 pos=array_to_string(self._parked_pos(shape)),
             )
+            # An explicit inertial frame at the body origin: without it MuJoCo derives a static body's
+            # inertial frame from where the body sits at compile time, so a block moved at reset and the
+            # same block compiled there (``env.episode_xml()``) would order contacts differently.
+            ET.SubElement(body, "inertial", pos="0 0 0", mass="1", diaginertia="0.001 0.001 0.001")
             boxes = shapes.hole_wall_boxes(shape, peg_size, clearance, hole_depth, BLOCK_HALF_WIDTH_M, chamfer=chamfer)
             for i, box in enumerate(boxes):
                 ET.SubElement(
