@@ -13,6 +13,11 @@ imported before us, reach the console as usual. To undo it:
 * set ``ROBOSUITE_PEG_ROBOSUITE_NOTICES=1`` before the import (nothing is held), or
 * call :func:`replay_robosuite_notices` after it (prints the held ones through robosuite's logger),
   which is what ``robosuite-peg --verbose`` does.
+
+The command line also raises robosuite's console threshold from INFO to WARNING (its per-env
+"Loading controller configuration" lines), in its own process and, through
+:data:`ROBOSUITE_LEVEL_ENV`, in the worker processes it starts; ``--verbose`` lowers it to DEBUG.
+A library user's robosuite logger is left as robosuite sets it.
 """
 
 from __future__ import annotations
@@ -33,6 +38,8 @@ IMPORT_NOTICES = (
     "Could not load the mink-based whole-body IK",
 )
 """Prefixes of the robosuite messages :func:`hold_robosuite_notices` holds back (and no others)."""
+ROBOSUITE_LEVEL_ENV = "ROBOSUITE_PEG_ROBOSUITE_LEVEL"
+"""A level name; when set (the command line sets it), robosuite's logger gets it at ``import robosuite_peg``."""
 LOG_LEVELS = ("DEBUG", "INFO", "WARNING", "ERROR")
 
 _held: list[logging.LogRecord] = []
@@ -66,6 +73,14 @@ class hold_robosuite_notices:
     def __exit__(self, *exc) -> None:
         if self._filter is not None:
             logging.getLogger(ROBOSUITE_LOGGER).removeFilter(self._filter)
+        _apply_robosuite_level()
+
+
+def _apply_robosuite_level() -> None:
+    """robosuite's logger level from :data:`ROBOSUITE_LEVEL_ENV`, if set (by the command line)."""
+    name = os.environ.get(ROBOSUITE_LEVEL_ENV, "").upper()
+    if name in LOG_LEVELS:
+        logging.getLogger(ROBOSUITE_LOGGER).setLevel(name)
 
 
 def held_robosuite_notices() -> list[str]:
@@ -107,6 +122,9 @@ def configure(level: str | int = "INFO", verbose: bool = False) -> logging.Logge
         if level.upper() not in LOG_LEVELS:
             raise ValueError(f"log level {level!r}; valid levels are {', '.join(LOG_LEVELS)}")
         level = getattr(logging, level.upper())
+    # robosuite: WARNING and above on the console (DEBUG with --verbose), here and in our worker processes.
+    os.environ[ROBOSUITE_LEVEL_ENV] = "DEBUG" if verbose else "WARNING"
+    _apply_robosuite_level()
     if verbose:
         level = logging.DEBUG
         replay_robosuite_notices()
