@@ -67,7 +67,8 @@ def _collect(args: argparse.Namespace) -> int:
         exploration=ExplorationConfig(n_candidates=args.candidates, threshold=args.threshold),
         condition=args.condition, task_kwargs=validate_task_kwargs(_task_kwargs(args) or {}, args.condition),
     )
-    summary = collect(args.out, config, workers=args.workers, progress=not args.quiet)
+    summary = collect(args.out, config, workers=args.workers, progress=not args.quiet, engine=args.engine,
+                      ray_address=args.ray_address, shard_store=args.shard_store)
     (Path(args.out) / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     rate = summary["collected_now"] / summary["wall_s"] if summary["wall_s"] > 0 and summary["collected_now"] else 0.0
     print(f"dataset {args.out} (condition {config.condition}): {summary['samples']} samples, {summary['episodes']} episodes, "
@@ -138,7 +139,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     results = evaluate(args.policy, scenarios=args.scenario, episodes=args.episodes, seed=args.seed, out_dir=args.out,
                        workers=args.workers, device=args.device, shape=args.shape, video_episodes=args.video_episodes,
                        progress=not args.quiet, success_force=args.success_force, condition=args.condition,
-                       task_kwargs=_task_kwargs(args))
+                       task_kwargs=_task_kwargs(args), engine=args.engine, ray_address=args.ray_address)
     first = next(iter(results.values()))
     trained = first["train_condition"]
     print(f"condition {first['condition']}" + (f", task kwargs {first['task_kwargs']}" if first["task_kwargs"] else "")
@@ -205,7 +206,8 @@ def _pipeline(args: argparse.Namespace) -> int:
     if args.print_config:
         print(json.dumps(preset.to_dict(), indent=2))
         return 0
-    summary = run_pipeline(args.out, preset, progress=not args.quiet, device=args.device, workers=args.workers)
+    summary = run_pipeline(args.out, preset, progress=not args.quiet, device=args.device, workers=args.workers,
+                           engine=args.engine, ray_address=args.ray_address)
     print(f"pipeline {args.out} ({preset.name}, condition {preset.condition}): done in {summary['wall_s']:.0f} s; report {Path(args.out) / 'report.md'}")
     return 0
 
@@ -250,6 +252,25 @@ def _add_task_args(p: argparse.ArgumentParser, default: str | None, what: str) -
                         f"valid names: {', '.join(TASK_KWARGS)}")
 
 
+def _add_engine_args(p: argparse.ArgumentParser, shard_store: bool = False) -> None:
+    """``--engine local|ray`` and ``--ray-address`` of the long commands (and the collector's ``--shard-store``)."""
+    from robosuite_peg.engine import DEFAULT_ENGINE, ENGINES
+
+    p.add_argument("--engine", choices=ENGINES, default=DEFAULT_ENGINE,
+                   help="where the units of work run: local (this machine's processes) or ray (a Ray cluster, or an "
+                        "embedded local Ray without --ray-address); the results do not depend on it")
+    p.add_argument("--ray-address", default=None, metavar="HOST:PORT",
+                   help="the Ray cluster to use with --engine ray (HOST:PORT as `ray start --head` prints it, "
+                        "ray://HOST:PORT, or auto; default: $RAY_ADDRESS, else an embedded local Ray)")
+    if shard_store:
+        from robosuite_peg.exploration.collector import SHARD_STORES
+
+        p.add_argument("--shard-store", choices=SHARD_STORES, default=None,
+                       help="who writes the shards: the workers, into --out (shared: one machine or shared storage) or "
+                            "this process, from bytes the workers send back (driver: no shared filesystem needed); "
+                            "default: shared on one machine, driver on a Ray cluster")
+
+
 def _add_config_args(p: argparse.ArgumentParser) -> None:
     """``--config FILE``, ``--set KEY=VALUE`` and ``--print-config`` of the long jobs (pipeline, study)."""
     p.add_argument("--config", type=Path, default=None, metavar="FILE",
@@ -289,7 +310,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("collect", help="collect the multimodal dataset (reward-based random exploration)")
     p.add_argument("--out", type=Path, required=True, help="dataset directory (re-run the same command to resume)")
     p.add_argument("--samples", type=_positive_int, required=True, help="total samples (>= 1)")
-    p.add_argument("--workers", type=_positive_int, default=1, help="processes (>= 1); the result does not depend on it")
+    p.add_argument("--workers", type=_positive_int, default=None,
+                   help="shards made at once (>= 1; default 1 on the local engine, the cluster's CPUs on Ray); "
+                        "the result does not depend on it")
     p.add_argument("--seed", type=int, default=col("seed"))
     p.add_argument("--shapes", nargs="+", choices=SHAPES, default=list(col("shapes")))
     p.add_argument("--shard-size", type=_positive_int, default=col("shard_size"), help="samples per shard (>= 1)")
@@ -303,6 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="random number above it takes the best candidate (paper: 0.65)")
     p.add_argument("--no-noise", action="store_true", help="collect without sensor noise")
     _add_task_args(p, col("condition"), col("condition"))
+    _add_engine_args(p, shard_store=True)
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_collect)
 
@@ -383,11 +407,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--shape", type=_shape, default=None, help="training shape of a baseline policy (default square)")
     p.add_argument("--success-force", choices=SUCCESS_FORCE_RULES, default=DEFAULT_SUCCESS_FORCE,
                    help="force the success test reads: the end-of-step sample (the paper's) or the step's mean")
-    p.add_argument("--workers", type=_positive_int, default=1, help="scenarios evaluated in parallel processes")
+    p.add_argument("--workers", type=_positive_int, default=None,
+                   help="episode chunks run at once (>= 1; default 1 on the local engine, the cluster's CPUs on Ray)")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     p.add_argument("--video-episodes", type=int, default=3, help="episodes of the first scenario in rollouts.mp4 and rollouts.gif")
     _add_task_args(p, None, "the policy's training condition, paper for the baselines; another one is a "
                             "generalisation probe, written to RUN/eval-CONDITION")
+    _add_engine_args(p)
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=_evaluate)
 
@@ -399,8 +425,10 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config_args(p)
     p.add_argument("--out", type=Path, default=None, help="run directory (re-run the same command to resume; not needed with --print-config)")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
-    p.add_argument("--workers", type=_positive_int, default=None, help="parallel processes (default: the preset's)")
+    p.add_argument("--workers", type=_positive_int, default=None,
+                   help="units run at once: shards, episode chunks, trials (default: the preset's; on Ray the cluster's CPUs)")
     _add_task_args(p, None, "the preset's, paper")
+    _add_engine_args(p)
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=_pipeline)
     for subparser in sub.choices.values():

@@ -239,6 +239,10 @@ class Engine:
     def _run(self, tasks: list[Task], bar: _Bar) -> Iterator[tuple[Task, Any]]:
         raise NotImplementedError
 
+    def cluster_resources(self) -> dict[str, float]:
+        """Resources the units can be spread over: ``{"CPU": n, "GPU": n, ...}``."""
+        return {"CPU": float(self.workers or os.cpu_count() or 1), "GPU": 0.0}
+
     def close(self) -> None:
         """Release the workers (the local pool; Ray, if this engine started it)."""
 
@@ -467,6 +471,9 @@ class RayEngine(Engine):
         finally:
             for ref in running:
                 ray.cancel(ref, force=True)
+
+    def cluster_resources(self) -> dict[str, float]:
+        return dict(_import_ray().cluster_resources())
 
     def close(self) -> None:
         if self._started:

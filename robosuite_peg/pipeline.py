@@ -22,12 +22,12 @@ the SAC runs and the evaluation of every policy, baselines included.
 from __future__ import annotations
 
 import json
-import multiprocessing
+import logging
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+from robosuite_peg.engine import Engine, Resources, Task, open_engine
 from robosuite_peg.exploration import CollectConfig
 from robosuite_peg.fusion import TrainConfig
 from robosuite_peg.rl.config import SACConfig, validate_task_kwargs
@@ -37,6 +37,10 @@ PIPELINE_FORMAT = "robosuite_peg.pipeline"
 STAGES = ("collect", "fusion", "sac", "evaluate", "report")
 BASELINE_STATES = ("privileged", "pose_ft")
 """SAC baselines trained beside the fused state, by the same code."""
+SAC_GPU_SHARE = 0.5
+"""GPU share a SAC trial asks for on a Ray cluster with GPUs (its networks are small; two share a GPU)."""
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -163,9 +167,27 @@ def _write_state(run: Path, state: dict) -> None:
 
 
 def _train_one(run_dir: str, config: SACConfig, encoder: str | None, progress: bool) -> dict:
+    """One SAC trial (a unit of the engine): resumes from the run's checkpoint when there is one."""
     from robosuite_peg.rl.train import train_sac
 
     return train_sac(run_dir, config, encoder=encoder, resume=True, progress=progress)
+
+
+def _train_fusion_trial(data: str, out: str, config, resume: bool, progress: bool, condition: str,
+                        task_kwargs: dict) -> dict:
+    """The fusion training (a unit of the engine)."""
+    from robosuite_peg.fusion import train_fusion
+
+    return train_fusion(data, out, config, resume=resume, progress=progress, condition=condition, task_kwargs=task_kwargs)
+
+
+def trial_resources(engine: Engine, device: str, cpus: int = 1, gpu_share: float = 1.0) -> Resources:
+    """What a training trial asks the engine for: ``cpus`` (at most the cluster's) and a GPU share when
+    ``device`` is ``cuda``, or ``auto`` on a cluster that has GPUs (Ray hides the GPUs from a task that
+    asked for none, so ``auto`` then trains on the CPU)."""
+    total = engine.cluster_resources()
+    gpus = gpu_share if device == "cuda" or (device == "auto" and total.get("GPU", 0) > 0) else 0.0
+    return Resources(cpus=float(max(1, min(cpus, int(total.get("CPU", 1)) or 1))), gpus=gpus)
 
 
 def _sac_done(run: Path, config: SACConfig) -> bool:
@@ -173,22 +195,18 @@ def _sac_done(run: Path, config: SACConfig) -> bool:
     return (run / "policy.zip").exists() and metrics.exists() and json.loads(metrics.read_text()).get("timesteps", 0) >= config.total_steps
 
 
-def stage_sac(run: Path, preset: Preset, device: str, workers: int, progress: bool) -> dict:
-    encoder = str(run / "fusion" / "fusion.pt")
-    jobs = []
+def stage_sac(run: Path, preset: Preset, device: str, engine: Engine, progress: bool) -> dict:
+    """The SAC runs (fused state and baselines) as trials of ``engine``, in parallel where it has workers."""
+    encoder = str(run.resolve() / "fusion" / "fusion.pt")
+    tasks = []
     for state in ("fusion", *preset.baselines):
         cfg = replace(preset.sac_config(state), device=device)
         out = run / "sac" / state
         if not _sac_done(out, cfg):
-            jobs.append((str(out), cfg, encoder if state == "fusion" else None, progress))
-    if workers == 1 or len(jobs) <= 1:
-        for job in jobs:
-            _train_one(*job)
-    else:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(workers, len(jobs)), mp_context=ctx) as pool:
-            for f in [pool.submit(_train_one, *job) for job in jobs]:
-                f.result()
+            tasks.append(Task(_train_one, (str(out.resolve()), cfg, encoder if state == "fusion" else None, progress),
+                              key=f"sac/{state}", resources=trial_resources(engine, device, cfg.n_envs, SAC_GPU_SHARE)))
+    for _ in engine.run(tasks, desc="sac trials", unit="trial", progress=False):
+        pass
     return {state: json.loads((run / "sac" / state / "metrics.json").read_text()) for state in ("fusion", *preset.baselines)}
 
 
@@ -200,13 +218,13 @@ def policies(run: Path, preset: Preset) -> dict[str, str]:
     return out
 
 
-def stage_evaluate(run: Path, preset: Preset, device: str, workers: int, progress: bool) -> dict:
+def stage_evaluate(run: Path, preset: Preset, device: str, engine: Engine, progress: bool) -> dict:
     from robosuite_peg.rl.evaluate import evaluate, merge_results
 
     results = {}
     for name, policy in policies(run, preset).items():
         results[name] = evaluate(policy, scenarios=preset.scenarios, episodes=preset.eval_episodes, seed=preset.eval_seed,
-                                 out_dir=run / "eval" / name, workers=workers, device=device, shape=preset.sac.shape,
+                                 out_dir=run / "eval" / name, device=device, shape=preset.sac.shape, engine=engine,
                                  progress=progress, name=name, condition=preset.condition, task_kwargs=preset.task_kwargs)
         merge_results(run / "results.json", {name: results[name]})
     from robosuite_peg.rl.plots import plot_comparison
@@ -217,7 +235,7 @@ def stage_evaluate(run: Path, preset: Preset, device: str, workers: int, progres
 
 def run_pipeline(run_dir: str | Path, preset: str | Preset = "quick", progress: bool = True, device: str = "auto",
                  workers: int | None = None, stop_after: str | None = None, condition: str | None = None,
-                 task_kwargs: dict | None = None) -> dict:
+                 task_kwargs: dict | None = None, engine: str | Engine = "local", ray_address: str | None = None) -> dict:
     """Run (or resume) the pipeline; returns ``pipeline.json``'s content.
 
     Args:
@@ -227,8 +245,13 @@ def run_pipeline(run_dir: str | Path, preset: str | Preset = "quick", progress: 
         task_kwargs: explicit task kwargs on top of the condition (``None``: the preset's when the
             condition is the preset's, none otherwise).
         device: torch device of the fusion training and SAC (``auto``, ``cpu``, ``cuda``).
-        workers: processes (default: the preset's).
+        workers: units in flight at most: shards, episode chunks, trials (default: the preset's on the local
+            engine, the cluster's CPUs on Ray).
         stop_after: stop after this stage (for tests and staged runs).
+        engine, ray_address: where the stages' units run (:func:`robosuite_peg.engine.make_engine`): ``local``
+            processes or Ray (``ray_address`` or ``$RAY_ADDRESS``; neither: an embedded Ray). The dataset and
+            the evaluation records do not depend on it. On a Ray cluster the run directory must be on storage
+            every node sees at the same path (the trials and the evaluation read and write it).
     """
     from robosuite_peg.fusion.train import resolve_device
 
@@ -240,13 +263,21 @@ def run_pipeline(run_dir: str | Path, preset: str | Preset = "quick", progress: 
     resolve_device(device)
     if stop_after is not None and stop_after not in STAGES:
         raise ValueError(f"stop_after={stop_after!r}; valid stages are {list(STAGES)}")
-    workers = preset.workers if workers is None else int(workers)
-    if workers < 1:
+    if workers is None and not (engine == "ray" or getattr(engine, "name", None) == "ray"):
+        workers = preset.workers
+    if workers is not None and (isinstance(workers, bool) or int(workers) != workers or workers < 1):
         raise ValueError(f"workers={workers} must be >= 1")
     run = Path(run_dir)
     state = _read_state(run, preset)
-    run.mkdir(parents=True, exist_ok=True)
-    _write_state(run, state)
+    with open_engine(engine, workers, ray_address) as eng:
+        log.info("pipeline %s on the %s", run, eng.describe())
+        run.mkdir(parents=True, exist_ok=True)
+        _write_state(run, state)
+        return _run_stages(run, preset, state, device, eng, progress, stop_after)
+
+
+def _run_stages(run: Path, preset: Preset, state: dict, device: str, engine: Engine, progress: bool,
+                stop_after: str | None) -> dict:
     t_start = time.perf_counter()
     for stage in STAGES:
         if state["stages"].get(stage, {}).get("done"):
@@ -257,7 +288,7 @@ def run_pipeline(run_dir: str | Path, preset: str | Preset = "quick", progress: 
                 print(f"[pipeline] {stage} ...", flush=True)
             t0 = time.perf_counter()
             try:
-                info = _run_stage(stage, run, preset, state, device, workers, progress)
+                info = _run_stage(stage, run, preset, state, device, engine, progress)
             except BaseException:
                 # Keep the time spent so far: the stage resumes from what it saved, and its wall time adds up.
                 entry = state["stages"].setdefault(stage, {"done": False, "wall_s": 0.0})
@@ -276,25 +307,27 @@ def run_pipeline(run_dir: str | Path, preset: str | Preset = "quick", progress: 
     return state
 
 
-def _run_stage(stage: str, run: Path, preset: Preset, state: dict, device: str, workers: int, progress: bool) -> dict:
+def _run_stage(stage: str, run: Path, preset: Preset, state: dict, device: str, engine: Engine, progress: bool) -> dict:
     from robosuite_peg.exploration import collect
-    from robosuite_peg.fusion import train_fusion
 
     info = {}
     if stage == "collect":
-        summary = collect(run / "data", preset.collect, workers=workers, progress=progress)
+        summary = collect(run / "data", preset.collect, engine=engine, progress=progress)
         info = {"samples": summary["samples"], "episodes": summary["episodes"]}
     elif stage == "fusion":
         cfg = replace(preset.fusion, device=device)
         resume = (run / "fusion" / "last.pt").exists()
-        metrics = train_fusion(run / "data", run / "fusion", cfg, resume=resume, progress=progress,
-                               condition=preset.condition, task_kwargs=preset.task_kwargs)
+        # One trial: in this process on the local engine, on a (GPU) worker under Ray.
+        trial = Task(_train_fusion_trial, (str((run / "data").resolve()), str((run / "fusion").resolve()), cfg, resume,
+                                           progress, preset.condition, preset.task_kwargs),
+                     key="fusion", resources=trial_resources(engine, device, max(1, cfg.num_workers)))
+        ((_, metrics),) = list(engine.run([trial], desc="fusion trial", unit="trial", progress=False))
         info = {"test": metrics["test"], "best_epoch": metrics["best_epoch"], "hole_xy_r2": metrics["probe"]["hole_xy_r2"]}
     elif stage == "sac":
-        metrics = stage_sac(run, preset, device, workers, progress)
+        metrics = stage_sac(run, preset, device, engine, progress)
         info = {s: {k: m[k] for k in ("timesteps", "wall_s", "train_success_rate_last20")} for s, m in metrics.items()}
     elif stage == "evaluate":
-        results = stage_evaluate(run, preset, device, workers, progress)
+        results = stage_evaluate(run, preset, device, engine, progress)
         info = {name: {sc: r["success_rate"] for sc, r in per.items()} for name, per in results.items()}
     elif stage == "report":
         from robosuite_peg.rl.report import write_report

@@ -36,18 +36,23 @@ impulse, mean contact force, and the success rate under each force rule.
 from __future__ import annotations
 
 import json
+import logging
 import math
-import multiprocessing
 import time
 import zlib
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from robosuite_peg.environments.peg_in_hole import OUTCOMES, SUCCESS_FORCE_RULES
 from robosuite_peg.models.shapes import validate_shape
+
+if TYPE_CHECKING:
+    from robosuite_peg.engine import Engine
+
+log = logging.getLogger(__name__)
 
 SCENARIOS = ("fixed", "random", "circle", "triangle", "hexagon", "square")
 """The default evaluation scenarios (any shape the task accepts is a scenario too, see :func:`validate_scenario`)."""
@@ -235,8 +240,16 @@ class BaselineAgent(Agent):
 
 
 def run_scenario(spec: PolicySpec, scenario: str, episodes: int, seed: int, trace_episodes: int = 0,
-                 video_episodes: int = 0, video_size: int = 192, success_force: str = DEFAULT_SUCCESS_FORCE) -> dict:
-    """Run ``episodes`` of ``scenario``; returns ``{"records", "traces", "frames", "wall_s"}``."""
+                 video_episodes: int = 0, video_size: int = 192, success_force: str = DEFAULT_SUCCESS_FORCE,
+                 first: int = 0) -> dict:
+    """Run episodes ``first .. first + episodes - 1`` of ``scenario``; returns ``{"records", "traces", "frames", "wall_s"}``.
+
+    Episode ``i`` depends on ``(seed, scenario, i)`` only, so a scenario split into chunks (:func:`evaluate`
+    spreads them over the engine's workers) gives the same records as one run. ``trace_episodes`` and
+    ``video_episodes`` count from episode 0 of the scenario.
+    """
+    from robosuite_peg.engine import report_progress
+
     agent = spec.open()
     shape = scenario_shape(scenario, agent.shape)
     # Sensor noise: the condition's (the task default), whatever the policy was trained with.
@@ -263,7 +276,7 @@ def run_scenario(spec: PolicySpec, scenario: str, episodes: int, seed: int, trac
             fixed["hole_pose"] = task.hole_pose
     records, traces, frames = [], [], []
     try:
-        for i in range(episodes):
+        for i in range(first, first + episodes):
             s = episode_seed(seed, scenario, i)
             options = None if fixed is None else dict(fixed)
             obs, _ = env.reset(seed=s, options=options)
@@ -294,6 +307,7 @@ def run_scenario(spec: PolicySpec, scenario: str, episodes: int, seed: int, trac
             if trace is not None:
                 trace.update(episode=i, outcome=info["outcome"], shape=shape)
                 traces.append(trace)
+            report_progress(1)
     finally:
         env.close()
     return {"records": records, "traces": traces, "frames": frames, "wall_s": time.perf_counter() - t0}
@@ -418,10 +432,36 @@ def resolve_task(agent: Agent, condition: str | None = None, task_kwargs: dict |
     return cond, validate_task_kwargs(task_kwargs, cond)
 
 
+EVAL_CHUNK_MIN = 5
+"""Fewest episodes in one unit of work when a scenario is split over workers (building the env and
+loading the policy costs about one episode)."""
+EVAL_CHUNKS_PER_WORKER = 3
+"""Units per worker the episodes are split into when spread over workers (balances unequal episodes)."""
+
+
+def episode_chunks(episodes: int, scenarios: int, workers: int | None, chunk: int | None = None) -> list[tuple[int, int]]:
+    """How one scenario's ``episodes`` are split into units: ``[(first, count), ...]``.
+
+    ``chunk`` given: units of that many episodes. Otherwise one unit when there is one worker, else
+    about :data:`EVAL_CHUNKS_PER_WORKER` units per worker over all ``scenarios``, of at least
+    :data:`EVAL_CHUNK_MIN` episodes. The split does not change the records (episodes are seeded alone).
+    """
+    if chunk is None:
+        if workers == 1:
+            chunk = episodes
+        else:
+            units = EVAL_CHUNKS_PER_WORKER * (workers or 4)
+            chunk = max(EVAL_CHUNK_MIN, math.ceil(episodes * scenarios / units))
+    if isinstance(chunk, bool) or int(chunk) != chunk or chunk < 1:
+        raise ValueError(f"chunk_episodes={chunk!r} must be an integer >= 1")
+    return [(a, min(chunk, episodes - a)) for a in range(0, episodes, int(chunk))]
+
+
 def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0, out_dir: str | Path | None = None,
-             workers: int = 1, device: str = "auto", shape: str | None = None, video_episodes: int = 3,
+             workers: int | None = None, device: str = "auto", shape: str | None = None, video_episodes: int = 3,
              progress: bool = False, name: str | None = None, success_force: str = DEFAULT_SUCCESS_FORCE,
-             condition: str | None = None, task_kwargs: dict | None = None) -> dict:
+             condition: str | None = None, task_kwargs: dict | None = None, engine: str | Engine = "local",
+             ray_address: str | None = None, chunk_episodes: int | None = None) -> dict:
     """Evaluate ``policy`` (a SAC run dir, ``"scripted"`` or ``"random"``) on ``scenarios``.
 
     Args:
@@ -430,6 +470,11 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
             decides ``success`` and termination and is recorded in every summary (``success_force``).
         condition, task_kwargs: the task condition of the episodes (see :func:`resolve_task`; default:
             the policy's own). Another condition than the training one is a generalisation probe.
+        workers: episode chunks in flight at most (default 1 for the local engine, the cluster's CPUs for Ray).
+        engine, ray_address: where the chunks run (:func:`robosuite_peg.engine.make_engine`); the records
+            are the same on any engine, with any workers and any ``chunk_episodes``.
+        chunk_episodes: episodes per unit of work (default: :func:`episode_chunks`).
+        progress: a progress bar over all the episodes, and a line per finished scenario.
 
     Writes into ``out_dir`` (default ``RUN/eval`` for a SAC run, ``RUN/eval-<condition>`` under another
     condition than its training one): ``<scenario>/episodes.json`` and
@@ -445,12 +490,16 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
     validate_success_force(success_force)
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes={episodes!r} must be an integer >= 1")
-    if workers < 1:
-        raise ValueError(f"workers={workers!r} must be >= 1")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ValueError(f"workers={workers!r} must be an integer >= 1")
+    if chunk_episodes is not None:
+        episode_chunks(1, 1, 1, chunk_episodes)  # validated before any worker starts
     spec = PolicySpec(str(policy), device, shape)
     agent = spec.open()  # validates the policy (and its encoder) before any worker starts
     cond, kwargs = resolve_task(agent, condition, task_kwargs)
-    spec = replace(spec, condition=cond, task_kwargs=kwargs)
+    # Absolute: a Ray worker's working directory is not the driver's.
+    spec = replace(spec, condition=cond, task_kwargs=kwargs,
+                   policy=str(agent.run.resolve()) if isinstance(agent, SACAgent) else spec.policy)
     task = {"condition": cond, "task_kwargs": kwargs, "train_condition": agent.condition}
     name = name or agent.name
     if out_dir is None:
@@ -470,17 +519,14 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
         else:
             todo.append(sc)
     first = scenarios[0]
-    jobs = {sc: (spec, sc, episodes, seed, 1 if sc == first else 0, video_episodes if sc == first else 0, 192, success_force)
-            for sc in todo}
-    if workers == 1 or len(todo) <= 1:
-        outputs = ((sc, run_scenario(*args)) for sc, args in jobs.items())
+    from robosuite_peg.engine import open_engine
+
+    with open_engine(engine, workers, ray_address) as eng:
+        tasks = _episode_tasks(spec, todo, first, episodes, seed, video_episodes, success_force, eng.workers,
+                               chunk_episodes)
+        outputs = _scenarios_as_they_finish(eng.run(tasks, desc=f"evaluate {name}", unit="episode", progress=progress),
+                                            {sc: sum(1 for t in tasks if t.key[0] == sc) for sc in todo})
         _collect_outputs(outputs, out, name, seed, success_force, records, progress, task)
-    else:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
-            futures = {sc: pool.submit(run_scenario, *args) for sc, args in jobs.items()}
-            _collect_outputs(((sc, f.result()) for sc, f in futures.items()), out, name, seed, success_force, records,
-                             progress, task)
     ordered = {sc: {**summarize(records[sc]), "success_force": success_force, **task} for sc in scenarios}
     from robosuite_peg.rl.plots import plot_peak_forces
 
@@ -488,6 +534,34 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
                      f"{name}: per-episode peak contact force", limit_n=FORCE_LIMIT_N)
     merge_results(out / "results.json", {name: ordered})
     return ordered
+
+
+def _episode_tasks(spec: PolicySpec, todo: list[str], first: str, episodes: int, seed: int, video_episodes: int,
+                   success_force: str, workers: int | None, chunk: int | None) -> list:
+    """The units of work: a chunk of episodes of a scenario each, keyed ``(scenario, first episode)``."""
+    from robosuite_peg.engine import Task
+
+    tasks = []
+    for sc in todo:
+        for a, n in episode_chunks(episodes, len(todo), workers, chunk):
+            # The F/T trace and the video come from the first episodes of the first scenario.
+            args = (spec, sc, n, seed, 1 if sc == first else 0, video_episodes if sc == first else 0, 192, success_force, a)
+            tasks.append(Task(run_scenario, args, key=(sc, a), units=n))
+    return tasks
+
+
+def _scenarios_as_they_finish(results, chunks: dict[str, int]):
+    """Yields ``(scenario, output)`` as the last chunk of each scenario finishes, its chunks joined in episode order."""
+    parts: dict[str, list] = {sc: [] for sc in chunks}
+    for task, res in results:
+        sc = task.key[0]
+        parts[sc].append((task.key[1], res))
+        if len(parts[sc]) == chunks[sc]:
+            ordered = [r for _, r in sorted(parts.pop(sc), key=lambda p: p[0])]
+            yield sc, {"records": [x for r in ordered for x in r["records"]],
+                       "traces": [x for r in ordered for x in r["traces"]],
+                       "frames": [x for r in ordered for x in r["frames"]],
+                       "wall_s": sum(r["wall_s"] for r in ordered)}
 
 
 def _finished(path: Path, name: str, seed: int, episodes: int, success_force: str, task: dict) -> list[dict] | None:
