@@ -212,6 +212,23 @@ def _pipeline(args: argparse.Namespace) -> int:
     return 0
 
 
+def _export(args: argparse.Namespace) -> int:
+    from robosuite_peg.data.export import export, verify
+
+    summary = export(args.data, args.out, fmt=args.format, progress=not args.quiet)
+    print(f"exported {args.data} -> {args.out} ({args.format}): {summary['demos']} demos, {summary['samples']} samples "
+          f"(train {summary['train']}, valid {summary['valid']} demos)")
+    if args.verify:
+        results = verify(args.out, demos=args.verify)
+        exact = sum(r["exact"] for r in results)
+        worst = max(r["max_abs_error"] for r in results)
+        print(f"  replay from (model_file, states[0], actions): {exact}/{len(results)} demos bit-exact "
+              f"(max state error {worst:.3g})")
+        if exact != len(results):
+            return 1
+    return 0
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -431,6 +448,15 @@ def build_parser() -> argparse.ArgumentParser:
     _add_engine_args(p)
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=_pipeline)
+
+    p = sub.add_parser("export", help="export a collected dataset to robomimic's HDF5 layout")
+    p.add_argument("--data", type=Path, required=True, help="dataset directory (from 'collect')")
+    p.add_argument("--format", choices=("robomimic",), default="robomimic")
+    p.add_argument("--out", type=Path, required=True, help="output file, e.g. demo.hdf5")
+    p.add_argument("--verify", type=int, default=0, metavar="K",
+                   help="replay the first K demos from their model_file and states[0] and check every state")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_export)
     for subparser in sub.choices.values():
         _add_common_args(subparser, top=False)
     return parser

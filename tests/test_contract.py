@@ -198,3 +198,45 @@ def test_outside_set_state_holds_the_new_pose():
     for _ in range(5):
         env.step(np.zeros(3))
     assert np.linalg.norm(env.peg_tip_pos - tip_moved) < 0.002
+
+
+def test_robosuite_data_collection_wrapper_round_trip(tmp_path):
+    """robosuite's own recorder (``DataCollectionWrapper``: model.xml + state_*.npz) and a playback of its files."""
+    import glob
+
+    from robosuite.wrappers import DataCollectionWrapper
+
+    kw = dict(robots="UR5e", condition="uncertain", peg_shape="random", use_camera_obs=False,
+              has_offscreen_renderer=False, ignore_done=True)
+    env = DataCollectionWrapper(robosuite.make("PegInHoleMultiShape", seed=21, **kw), str(tmp_path))
+    env.reset()
+    for a in _actions(30, 3, seed=2):
+        env.step(a)
+    env.close()
+    (episode,) = glob.glob(str(tmp_path / "ep_*"))
+    xml = open(f"{episode}/model.xml").read()
+    records = [np.load(p, allow_pickle=True) for p in sorted(glob.glob(f"{episode}/state_*.npz"))]
+    states = np.concatenate([r["states"] for r in records])
+    actions = [info["actions"] for r in records for info in r["action_infos"]]
+    assert len(actions) == 30 and len(states) == 31
+    play = robosuite.make("PegInHoleMultiShape", seed=3, **kw)
+    play.reset()
+    play.reset_from_xml_string(play.edit_model_xml(xml))
+    play.sim.reset()
+    play.sim.set_state_from_flattened(states[0])
+    play.sim.forward()
+    for i, a in enumerate(actions):
+        play.step(a)
+        np.testing.assert_array_equal(play.sim.get_state().flatten(), states[i + 1], err_msg=f"step {i}")
+    play.close()
+
+
+def test_robosuite_cameras_beside_workspace():
+    env = robosuite.make("PegInHoleMultiShape", robots="UR5e", camera_names=["workspace", "frontview"],
+                         camera_heights=64, camera_widths=64, seed=0)
+    obs = env.reset()
+    for cam in ("workspace", "frontview"):
+        assert obs[f"{cam}_image"].shape == (64, 64, 3) and obs[f"{cam}_depth"].shape == (64, 64, 1)
+        assert float(np.std(obs[f"{cam}_image"])) > 5.0
+    assert np.abs(obs["workspace_image"].astype(int) - obs["frontview_image"]).mean() > 5.0
+    env.close()

@@ -106,7 +106,8 @@ def test_hole_pose_is_uniform_over_its_range(uncertain_env):
 
 
 def test_only_the_camera_sees_the_hole_pose():
-    env = make_env(condition="uncertain", use_camera_obs=True, seed=3)
+    # use_object_obs=False: no privileged ground truth (hole_pos, ...), which shows the hole by design.
+    env = make_env(condition="uncertain", use_camera_obs=True, use_object_obs=False, seed=3)
     start = env.arena.entry_pos + np.array([0.07, -0.08, 0.07])
     obs = []
     for dx in (-0.015, 0.015):

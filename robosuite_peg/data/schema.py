@@ -1,4 +1,4 @@
-"""Multimodal dataset schema (version 2): what a shard holds and what a sample is.
+"""Multimodal dataset schema (version 3): what a shard holds and what a sample is.
 
 A dataset is a directory with ``manifest.json`` and HDF5 shards ``shard_NNNNN.h5``. Consecutive
 samples of an episode share frames (the next state of step ``t`` is the state of step ``t + 1``), so a
@@ -26,9 +26,14 @@ dataset                shape               dtype     meaning
 ``samples/contact``    (n,)                bool      peg touching block or table at ``t``
 ``samples/target_offset`` (n, 3)           float32   tip minus hole target at ``t``, world, m
 ``samples/hole_pose``  (n, 3)              float32   the episode's hole pose, world (x m, y m, yaw rad)
+``frames/sim_state``   (F, 1 + nq + nv)    float64   MuJoCo state at the frame (``env.sim.get_state().flatten()``)
+``episodes/id``        (E,)                int64     global episode id of each episode in the shard
+``episodes/model_xml`` (E,)                vlen u8   zlib-compressed UTF-8 MJCF of the episode (``env.episode_xml()``)
 =====================  ==================  ========  ==========================================
 
-Version 2 added ``samples/hole_pose`` (the hole moves per episode under the ``uncertain`` and ``tight``
+Version 3 added the MuJoCo states and the episode models: ``(model_xml, sim_state of the episode's
+first frame, samples/command)`` replays the episode bit for bit (:mod:`robosuite_peg.data.export`
+writes robomimic's layout from them). Version 2 added ``samples/hole_pose`` (the hole moves per episode under the ``uncertain`` and ``tight``
 conditions; the manifest's ``config.condition`` names the condition).
 
 The executed displacement (not the command) is the action, as in the paper (Section 2.2.3: "the
@@ -38,7 +43,7 @@ after the movement").
 
 from __future__ import annotations
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 """Bumped whenever a stored array changes meaning, shape or dtype."""
 
 FORMAT = "robosuite_peg.multimodal"
@@ -50,6 +55,9 @@ IMAGE_SIZE = 128
 FRAME_KEYS = ("rgb", "depth", "pose", "ft")
 SAMPLE_KEYS = ("frame", "action", "command", "reward", "episode", "step", "shape", "scenario", "contact",
                "target_offset", "hole_pose")
+STATE_KEY = "sim_state"
+"""Frame dataset of the MuJoCo states (not returned by the torch reader)."""
+EPISODE_KEYS = ("id", "model_xml")
 SAMPLE_TENSOR_KEYS = ("rgb", "depth", "pose", "ft", "action", "next_rgb", "next_depth", "next_pose", "next_ft")
 """Keys of every sample the reader returns (plus the labels ``reward, episode, step, shape, scenario,
 contact, target_offset, hole_pose``)."""

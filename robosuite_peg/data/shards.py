@@ -9,7 +9,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from robosuite_peg.data.schema import FORMAT, FRAME_KEYS, IMAGE_SIZE, MANIFEST, SAMPLE_KEYS, SCHEMA_VERSION
+from robosuite_peg.data.schema import FORMAT, FRAME_KEYS, IMAGE_SIZE, MANIFEST, SAMPLE_KEYS, SCHEMA_VERSION, STATE_KEY
 
 
 class DatasetError(ValueError):
@@ -25,7 +25,8 @@ def _atomic_write_bytes(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
-def write_shard(path: Path, frames: dict[str, np.ndarray], samples: dict[str, np.ndarray], attrs: dict) -> None:
+def write_shard(path: Path, frames: dict[str, np.ndarray], samples: dict[str, np.ndarray], attrs: dict,
+                episodes: dict | None = None) -> None:
     """Write one shard atomically: to a temporary file in the same folder, then ``os.replace``.
 
     A run killed mid-write leaves at most a ``.tmp`` file, never a torn shard under the real name.
@@ -47,9 +48,17 @@ def write_shard(path: Path, frames: dict[str, np.ndarray], samples: dict[str, np
                 image = arr.ndim == 4
                 g.create_dataset(key, data=arr, chunks=(1, *arr.shape[1:]) if image else True,
                                  compression="lzf", shuffle=image)
+            g.create_dataset(STATE_KEY, data=np.asarray(frames[STATE_KEY], dtype=np.float64), chunks=True,
+                             compression="lzf", shuffle=True)
             g = f.create_group("samples")
             for key in SAMPLE_KEYS:
                 g.create_dataset(key, data=np.asarray(samples[key]))
+            episodes = episodes or {"id": np.zeros(0, dtype=np.int64), "model_xml": []}
+            g = f.create_group("episodes")
+            g.create_dataset("id", data=np.asarray(episodes["id"], dtype=np.int64))
+            xml = g.create_dataset("model_xml", (len(episodes["model_xml"]),), dtype=h5py.vlen_dtype(np.uint8))
+            for i, blob in enumerate(episodes["model_xml"]):
+                xml[i] = np.frombuffer(blob, dtype=np.uint8)
             f.attrs["complete"] = True  # written last
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
@@ -78,7 +87,7 @@ def validate_shard(path: Path, expected_samples: int | None = None) -> dict:
             if not bool(f.attrs.get("complete", False)):
                 raise DatasetError(f"shard {path} is incomplete (its writer did not finish)")
             n, n_frames = int(f.attrs["n_samples"]), int(f.attrs["n_frames"])
-            for key in FRAME_KEYS:
+            for key in (*FRAME_KEYS, STATE_KEY):
                 shape = f["frames"][key].shape
                 if shape[0] != n_frames:
                     raise DatasetError(f"shard {path}: frames/{key} has {shape[0]} rows, expected {n_frames}")
@@ -91,6 +100,9 @@ def validate_shard(path: Path, expected_samples: int | None = None) -> dict:
             if n and (frame.min() < 0 or frame.max() + 1 >= n_frames):
                 raise DatasetError(f"shard {path}: samples/frame points outside its {n_frames} frames")
             episodes = np.unique(f["samples/episode"][:]).tolist()
+            stored = sorted(f["episodes/id"][:].tolist())
+            if stored != episodes or f["episodes/model_xml"].shape[0] != len(stored):
+                raise DatasetError(f"shard {path}: episodes/ lists {stored[:5]}..., its samples hold episodes {episodes[:5]}...")
     except DatasetError:
         raise
     except (OSError, KeyError, ValueError) as exc:

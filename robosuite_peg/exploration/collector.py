@@ -141,18 +141,22 @@ class CollectConfig:
 # ---------------------------------------------------------------------------------------- one shard
 
 
+def collection_env_kwargs(config: CollectConfig) -> dict:
+    """``robosuite.make("PegInHoleMultiShape", **kwargs)`` kwargs of the collector's env (JSON-serialisable;
+    the robomimic export stores them as ``env_args``)."""
+    noise = {} if config.sensor_noise == "default" else {"sensor_noise": None}
+    return dict(robots="UR5e", peg_shape=list(config.shapes), condition=config.condition, camera_names=CAMERA,
+                camera_heights=IMAGE_SIZE, camera_widths=IMAGE_SIZE, horizon=200, seed=config.seed,
+                action_scale_m=config.to_dict()["env"]["action_scale_m"], **noise, **config.task_kwargs)
+
+
 def make_collection_env(config: CollectConfig):
     """The task as the collector runs it: camera on, the configured noise, all configured shapes."""
     import robosuite
 
     import robosuite_peg  # noqa: F401  (registers the task)
 
-    noise = {} if config.sensor_noise == "default" else {"sensor_noise": None}
-    return robosuite.make(
-        "PegInHoleMultiShape", robots="UR5e", peg_shape=list(config.shapes), condition=config.condition,
-        camera_names=CAMERA, camera_heights=IMAGE_SIZE, camera_widths=IMAGE_SIZE, horizon=200, seed=config.seed,
-        action_scale_m=config.to_dict()["env"]["action_scale_m"], **noise, **config.task_kwargs,
-    )
+    return robosuite.make("PegInHoleMultiShape", **collection_env_kwargs(config))
 
 
 def _start_offset(env, scenario: str, config: CollectConfig, rng: np.random.Generator) -> np.ndarray | None:
@@ -166,8 +170,11 @@ def _start_offset(env, scenario: str, config: CollectConfig, rng: np.random.Gene
 
 def collect_shard(env, config: CollectConfig, index: int, n_samples: int,
                   progress: Callable[[int], None] | None = None) -> tuple[dict, dict, dict]:
-    """Run episodes until shard ``index`` has ``n_samples`` samples; returns (frames, samples, stats)."""
-    frames = {k: [] for k in ("rgb", "depth", "pose", "ft")}
+    """Run episodes until shard ``index`` has ``n_samples`` samples; returns (frames, samples, episodes, stats)."""
+    import zlib
+
+    frames = {k: [] for k in ("rgb", "depth", "pose", "ft", "sim_state")}
+    episodes = {"id": [], "model_xml": []}
     samples = {k: [] for k in ("frame", "action", "command", "reward", "episode", "step", "shape", "scenario",
                                "contact", "target_offset", "hole_pose")}
     mix = np.asarray(config.scenario_mix, dtype=float)
@@ -188,12 +195,16 @@ def collect_shard(env, config: CollectConfig, index: int, n_samples: int,
         explorer = RewardExplorer(config.exploration, rng, action_dim=env.action_dim)
         shape = SHAPES.index(env.peg_shape)
         gid = index * EPISODE_STRIDE + episode
+        # The episode's model and per-frame MuJoCo states: (model, first state, commands) replay it exactly.
+        episodes["id"].append(gid)
+        episodes["model_xml"].append(zlib.compress(env.episode_xml().encode(), 6))
 
         def add_frame(o):
             frames["rgb"].append(o[f"{CAMERA}_image"])
             frames["depth"].append(o[f"{CAMERA}_depth"])
             frames["pose"].append(o["peg_pose"])
             frames["ft"].append(o["ft"])
+            frames["sim_state"].append(env.sim.get_state().flatten())
 
         add_frame(obs)
         for t in range(config.episode_steps):
@@ -202,6 +213,8 @@ def collect_shard(env, config: CollectConfig, index: int, n_samples: int,
             tip = env.peg_tip_pos
             command, _ = explorer.select(tip, lambda c, tip=tip: env.reward_at(tip + c[..., :3] * scale))
             contact, offset = env.in_contact, tip - env.hole_target_pos
+            # Stepped with the command exactly as stored (float32): the recorded actions replay the episode.
+            command = np.asarray(command, dtype=np.float32)
             next_obs, reward, done, info = env.step(command)
             samples["frame"].append(len(frames["rgb"]) - 1)
             samples["action"].append(next_obs["peg_pose"][:3] - obs["peg_pose"][:3])
@@ -221,14 +234,15 @@ def collect_shard(env, config: CollectConfig, index: int, n_samples: int,
             if done or info["is_success"] or "sim_error" in info:
                 break
         episode += 1
-    dtypes = {"rgb": np.uint8, "depth": np.float32, "pose": np.float32, "ft": np.float32}
+    dtypes = {"rgb": np.uint8, "depth": np.float32, "pose": np.float32, "ft": np.float32, "sim_state": np.float64}
     frames = {k: np.asarray(v, dtype=dtypes[k]) for k, v in frames.items()}
     sdt = {"frame": np.int64, "action": np.float32, "command": np.float32, "reward": np.float32, "episode": np.int64,
            "step": np.int32, "shape": np.uint8, "scenario": np.uint8, "contact": bool, "target_offset": np.float32,
            "hole_pose": np.float32}
     samples = {k: np.asarray(v, dtype=sdt[k]) for k, v in samples.items()}
     stats = _shard_stats(samples)
-    return frames, samples, stats
+    episodes["id"] = np.asarray(episodes["id"], dtype=np.int64)
+    return frames, samples, episodes, stats
 
 
 # ---------------------------------------------------------------------------------------- workers
@@ -276,13 +290,19 @@ def _shard_is_valid(path: Path, config: CollectConfig, index: int, n: int) -> bo
 
 def _make_shard(env, config: CollectConfig, index: int, n: int, root: Path, progress) -> dict:
     started = time.time()
-    frames, samples, stats = collect_shard(env, config, index, n, progress)
+    frames, samples, episodes, stats = collect_shard(env, config, index, n, progress)
     write_shard(root / shard_name(index), frames, samples,
-                attrs={"shard_index": index, "seed": config.seed, "action_scale_m": env.action_scale_m})
+                attrs={"shard_index": index, "seed": config.seed, "action_scale_m": env.action_scale_m},
+                episodes=episodes)
     stats["index"] = index
     # Wall-clock span of making the shard (informational: benchmarks/collect_speed.py uses it).
     stats["made"] = [started, time.time(), os.getpid()]
     return stats
+
+
+def config_from_dict(d: dict) -> CollectConfig:
+    """The :class:`CollectConfig` a manifest's ``config`` records."""
+    return _config_from_dict(d)
 
 
 def _config_from_dict(d: dict) -> CollectConfig:
