@@ -253,7 +253,7 @@ def run_pipeline(run_dir: str | Path, preset: str | Preset = "quick", progress: 
             the evaluation records do not depend on it. On a Ray cluster the run directory must be on storage
             every node sees at the same path (the trials and the evaluation read and write it).
     """
-    from robosuite_peg.fusion.train import resolve_device
+    from robosuite_peg.fusion.checkpoint import resolve_device
 
     preset = get_preset(preset) if isinstance(preset, str) else preset
     if condition is not None or task_kwargs is not None:

@@ -51,12 +51,23 @@ class ArchConfig:
     """Input and output image side, pixels (a multiple of 64)."""
     hidden: int = 128
     """Width of the hidden layers of the MLPs."""
+    use_pose: bool = True
+    """Whether the pose is an input of the encoder (the paper's network: yes). ``False``: the code is fused
+    from RGB and depth alone (no pose encoder), while the pose decoder still predicts the next pose, so the
+    code must read the peg's pose from the images (the ablation study's ``vision_ft`` state)."""
 
     def __post_init__(self):
         if len(self.channels) != 6 or any(c < 1 for c in self.channels):
             raise ValueError(f"channels={self.channels!r} must be 6 positive widths (6 strided convolutions)")
         if self.image_size % 64 or self.image_size < 64:
             raise ValueError(f"image_size={self.image_size!r} must be a multiple of 64")
+        if not isinstance(self.use_pose, bool):
+            raise ValueError(f"use_pose={self.use_pose!r} must be True or False")
+
+    @property
+    def modalities(self) -> tuple[str, ...]:
+        """The encoder's inputs, in the fixed key order."""
+        return MODALITIES if self.use_pose else tuple(m for m in MODALITIES if m != "pose")
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -126,18 +137,19 @@ class FusionEncoder(nn.Module):
 
     def __init__(self, arch: ArchConfig):
         super().__init__()
-        self.encoders = nn.ModuleDict({
-            "rgb": ConvEncoder(3, arch),
-            "depth": ConvEncoder(1, arch),
-            "pose": _mlp([6, arch.hidden, arch.hidden, arch.hidden, ENCODER_FEATURES], last_activation=True),
-        })
-        self.fusion = _mlp([len(MODALITIES) * ENCODER_FEATURES, 2 * arch.hidden, CODE_DIM])
+        encoders = {"rgb": ConvEncoder(3, arch), "depth": ConvEncoder(1, arch)}
+        if arch.use_pose:
+            encoders["pose"] = _mlp([6, arch.hidden, arch.hidden, arch.hidden, ENCODER_FEATURES], last_activation=True)
+        self.encoders = nn.ModuleDict(encoders)
+        self.use_pose = arch.use_pose
+        self.fusion = _mlp([len(arch.modalities) * ENCODER_FEATURES, 2 * arch.hidden, CODE_DIM])
 
     def forward(self, rgb: torch.Tensor, depth: torch.Tensor, pose: torch.Tensor, return_skips: bool = False):
+        """``pose`` is ignored when the network was built with ``use_pose=False``."""
         f_rgb, s_rgb = self.encoders["rgb"](rgb)
         f_depth, s_depth = self.encoders["depth"](depth)
-        f_pose = self.encoders["pose"](pose)
-        code = self.fusion(torch.cat([f_rgb, f_depth, f_pose], dim=1))
+        features = [f_rgb, f_depth] + ([self.encoders["pose"](pose)] if self.use_pose else [])
+        code = self.fusion(torch.cat(features, dim=1))
         return (code, {"rgb": s_rgb, "depth": s_depth}) if return_skips else code
 
 

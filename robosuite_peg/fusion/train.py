@@ -14,9 +14,9 @@
 * ``loss_curves.png`` (Fig. 5 analogue), ``predictions.png`` (current / true next / predicted next
   RGB and depth), and TensorBoard scalars under ``tb/``.
 
-Checkpoints hold only tensors and plain Python values, so they load with
-``torch.load(path, weights_only=True)``. A checkpoint written before the ``condition`` field existed
-counts as ``"paper"`` (the only condition there was).
+Checkpoints (:mod:`robosuite_peg.fusion.checkpoint`, the serving side this trainer imports) hold only
+tensors and plain Python values, so they load with ``torch.load(path, weights_only=True)``. A checkpoint
+written before the ``condition`` field existed counts as ``"paper"`` (the only condition there was).
 
 The network's action input is the dataset's ``action``: the executed 3-D translation of the peg tip
 (paper Section 2.2.3). Under the ``tight`` condition's 4-D action space the yaw increment is not an
@@ -35,13 +35,22 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
-from robosuite_peg.fusion.model import ARCH_VERSION, ArchConfig, FusionEncoder, FusionModel, fusion_losses
+from robosuite_peg.fusion.checkpoint import (  # noqa: F401  (re-exported: the old import names keep working)
+    CHECKPOINT_FORMAT,
+    LEGACY_CONDITION,
+    FrozenEncoder,
+    build_model,
+    check_condition,
+    checkpoint_condition,
+    load_encoder,
+    read_checkpoint,
+    resolve_device,
+    save_checkpoint,
+)
+from robosuite_peg.fusion.model import ARCH_VERSION, ArchConfig, FusionModel, fusion_losses
 from robosuite_peg.fusion.preprocess import PREPROCESS_VERSION, pose_stats, preprocess
 
-CHECKPOINT_FORMAT = "robosuite_peg.fusion"
 LOSS_KEYS = ("total", "rgb", "depth", "pose")
-LEGACY_CONDITION = "paper"
-"""Condition of checkpoints (and datasets) written before the ``condition`` field existed."""
 HOLE_STATIC_STD_M = 1e-6
 """Below this std (m) of the hole's x or y in a split, the hole does not move there: no hole probe."""
 
@@ -91,136 +100,6 @@ class TrainConfig:
     @property
     def weights(self) -> dict[str, float]:
         return {"rgb": self.rgb_weight, "depth": self.depth_weight, "pose": self.pose_weight}
-
-
-def resolve_device(device: str) -> torch.device:
-    """``auto`` -> CUDA when available, else CPU; ``cuda`` without a GPU is an error."""
-    if device == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if device == "cuda" and not torch.cuda.is_available():
-        raise ValueError("device='cuda' but torch sees no CUDA device; use --device cpu or auto")
-    if device not in ("cpu", "cuda"):
-        raise ValueError(f"device={device!r}; valid devices are ['auto', 'cpu', 'cuda']")
-    return torch.device(device)
-
-
-# ---------------------------------------------------------------------------------------- checkpoints
-
-
-def save_checkpoint(path: Path, model: FusionModel, stats: dict, action_scale_m: float, extra: dict | None = None) -> None:
-    payload = {
-        "format": CHECKPOINT_FORMAT,
-        "arch_version": ARCH_VERSION,
-        "preprocess_version": PREPROCESS_VERSION,
-        "arch": model.arch.to_dict(),
-        "stats": stats,
-        "action_scale_m": float(action_scale_m),
-        "model": {k: v.detach().cpu() for k, v in model.state_dict().items()},
-        **(extra or {}),
-    }
-    tmp = Path(path).with_suffix(".tmp")
-    torch.save(payload, tmp)
-    tmp.replace(path)
-
-
-def read_checkpoint(path: str | Path) -> dict:
-    """Load a fusion checkpoint (``weights_only=True``) and check its format and versions.
-
-    Raises:
-        ValueError: the file is missing, not a fusion checkpoint, or was written for another
-            architecture or preprocessing version (the message says which).
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"fusion checkpoint {path} does not exist")
-    try:
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001  (torch raises several types for a bad file)
-        raise ValueError(f"{path} is not a loadable checkpoint ({type(exc).__name__}: {exc})") from exc
-    if not isinstance(ckpt, dict) or ckpt.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path} is not a robosuite_peg fusion checkpoint")
-    for key, want in (("arch_version", ARCH_VERSION), ("preprocess_version", PREPROCESS_VERSION)):
-        if ckpt.get(key) != want:
-            raise ValueError(f"{path} has {key}={ckpt.get(key)}; this robosuite_peg needs {key}={want} "
-                             "(retrain the fusion network)")
-    return ckpt
-
-
-def build_model(ckpt: dict) -> FusionModel:
-    arch = ArchConfig(**{**ckpt["arch"], "channels": tuple(ckpt["arch"]["channels"])})
-    model = FusionModel(arch)
-    try:
-        model.load_state_dict(ckpt["model"])
-    except RuntimeError as exc:
-        raise ValueError(f"checkpoint weights do not match the architecture {ckpt['arch']}: {exc}") from exc
-    return model
-
-
-def checkpoint_condition(ckpt: dict) -> tuple[str, dict]:
-    """``(condition, task_kwargs)`` of the dataset a checkpoint was trained on (older checkpoints: paper, ``{}``)."""
-    return str(ckpt.get("condition", LEGACY_CONDITION)), dict(ckpt.get("task_kwargs") or {})
-
-
-def check_condition(encoder_condition: str, env_condition: str, allow_mismatch: bool = False,
-                    source: str = "the fusion encoder") -> None:
-    """Refuse an encoder trained under one task condition in an env of another, unless ``allow_mismatch``.
-
-    Raises:
-        ValueError: the conditions differ and ``allow_mismatch`` is off; the message names both and the override.
-    """
-    if encoder_condition != env_condition and not allow_mismatch:
-        raise ValueError(f"{source} was trained on a dataset of condition {encoder_condition!r} but is used under "
-                         f"condition {env_condition!r}; use condition {encoder_condition!r}, train an encoder under "
-                         f"{env_condition!r}, or pass allow_condition_mismatch=True (CLI --allow-condition-mismatch)")
-
-
-class FrozenEncoder(torch.nn.Module):
-    """The trained :class:`FusionEncoder` in ``eval()`` with gradients off, plus its preprocessing stats.
-
-    ``condition`` and ``task_kwargs`` name the task condition of the dataset it was trained on.
-    """
-
-    def __init__(self, encoder: FusionEncoder, stats: dict, action_scale_m: float, condition: str = LEGACY_CONDITION,
-                 task_kwargs: dict | None = None):
-        super().__init__()
-        self.condition = condition
-        self.task_kwargs = dict(task_kwargs or {})
-        self.encoder = encoder.eval()
-        for p in self.encoder.parameters():
-            p.requires_grad_(False)
-        # Buffers, not lists: built once and moved by .to() with the weights (preprocess would otherwise
-        # rebuild them on every call, the wrapper's hot path).
-        for k, v in stats.items():
-            self.register_buffer(k, torch.as_tensor(v, dtype=torch.float32))
-        self._stat_keys = tuple(stats)
-        self.action_scale_m = action_scale_m
-        self.eval()
-
-    def train(self, mode: bool = True):  # stays in eval mode
-        return super().train(False)
-
-    @property
-    def device(self) -> torch.device:
-        return getattr(self, self._stat_keys[0]).device  # the buffers move with the weights
-
-    @property
-    def stats(self) -> dict[str, torch.Tensor]:
-        """The preprocessing statistics (pose mean and std) as tensors on the encoder's device."""
-        return {k: getattr(self, k) for k in self._stat_keys}
-
-    def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        """Reader-format ``rgb, depth, pose`` (batched) -> (B, 128) code."""
-        x = preprocess({k: batch[k].to(self.device) for k in ("rgb", "depth", "pose")}, self.stats)
-        return self.encoder(x["rgb"], x["depth"], x["pose"])
-
-
-def load_encoder(checkpoint: str | Path, device: str = "auto") -> FrozenEncoder:
-    """The frozen encoder of a ``fusion.pt`` (``eval()``, ``requires_grad=False``) on ``device``."""
-    ckpt = read_checkpoint(checkpoint)
-    model = build_model(ckpt)
-    condition, task_kwargs = checkpoint_condition(ckpt)
-    return FrozenEncoder(model.encoder, ckpt["stats"], ckpt["action_scale_m"], condition, task_kwargs).to(
-        resolve_device(device))
 
 
 # ---------------------------------------------------------------------------------------- training
@@ -379,7 +258,7 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
         # Extending the run (more epochs, other patience, device or loader workers) is allowed.
         free = ("epochs", "patience", "device", "num_workers")
         same = {k: v for k, v in ckpt.get("resolved", {}).get("train", {}).items() if k not in free}
-        if same != {k: v for k, v in resolved["train"].items() if k not in free} or ckpt["arch"] != resolved["arch"]:
+        if same != {k: v for k, v in resolved["train"].items() if k not in free} or {"use_pose": True, **ckpt["arch"]} != resolved["arch"]:
             raise ValueError(f"{last} was trained with other settings; resume with the same ones or use another --out")
         if ckpt.get("condition", data_condition) != data_condition:
             raise ValueError(f"{last} was trained on a dataset of condition {ckpt['condition']!r}, but {data_dir} is of "

@@ -181,7 +181,7 @@ class SACAgent(Agent):
     def __init__(self, run_dir: str | Path, device: str = "auto"):
         from stable_baselines3 import SAC
 
-        from robosuite_peg.fusion.train import resolve_device
+        from robosuite_peg.fusion.checkpoint import resolve_device
         from robosuite_peg.rl.train import check_encoder, read_run_config
 
         run = Path(run_dir)

@@ -393,7 +393,7 @@ def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str
     from stable_baselines3 import SAC
     from stable_baselines3.common.callbacks import CallbackList, EvalCallback
 
-    from robosuite_peg.fusion.train import check_condition, checkpoint_condition, read_checkpoint, resolve_device
+    from robosuite_peg.fusion.checkpoint import check_condition, checkpoint_condition, read_checkpoint, resolve_device
     from robosuite_peg.rl.overlap import OverlapSAC
 
     config = config or SACConfig()

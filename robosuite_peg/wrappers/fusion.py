@@ -10,7 +10,7 @@ import torch
 
 from robosuite_peg.data.dataset import frame_tensors
 from robosuite_peg.fusion.preprocess import scale_ft
-from robosuite_peg.fusion.train import FrozenEncoder, check_condition, load_encoder
+from robosuite_peg.fusion.checkpoint import FrozenEncoder, check_condition, load_encoder
 
 CAMERA = "workspace"
 STATE_DIM = 134
