@@ -4,7 +4,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 import warnings
 
 import h5py
@@ -123,10 +122,15 @@ def test_collection_schema_shapes_dtypes_ranges(dataset):
 def test_frames_pair_up_with_next_state(dataset):
     root, _ = dataset
     ds = load_dataset(root, split="all")
-    a, b = ds[0], ds[1]
-    if int(a["episode"]) == int(b["episode"]) and int(b["step"]) == int(a["step"]) + 1:
-        assert np.array_equal(a["next_rgb"].numpy(), b["rgb"].numpy())
-        assert np.array_equal(a["next_pose"].numpy(), b["pose"].numpy())
+    labels = ds.labels()
+    # The first sample whose successor in the file is the next step of the same episode (episodes of 20 steps:
+    # the first pair already is one; the test fails, rather than skips, if none were).
+    i = next(i for i in range(len(ds) - 1) if labels["episode"][i] == labels["episode"][i + 1]
+             and labels["step"][i + 1] == labels["step"][i] + 1)
+    a, b = ds[i], ds[i + 1]
+    assert np.array_equal(a["next_rgb"].numpy(), b["rgb"].numpy())
+    assert np.array_equal(a["next_depth"].numpy(), b["depth"].numpy())
+    assert np.array_equal(a["next_pose"].numpy(), b["pose"].numpy())
     np.testing.assert_allclose(a["action"].numpy(), (a["next_pose"] - a["pose"]).numpy()[:3], atol=1e-6)
 
 
@@ -150,7 +154,8 @@ def test_split_by_episode_reproducible(dataset):
     episodes = sorted(e_train | e_test)
     tr, te = split_episodes(episodes, seed=SMALL["seed"], test_fraction=0.2)
     assert te == e_test and len(te) == round(0.2 * len(episodes))
-    assert split_episodes(episodes, seed=SMALL["seed"] + 1, test_fraction=0.2)[1] != te or len(episodes) < 4
+    assert len(episodes) >= 4  # enough episodes that another seed can draw another test split
+    assert split_episodes(episodes, seed=SMALL["seed"] + 1, test_fraction=0.2)[1] != te
 
 
 def test_corrupted_shard_is_reported_and_the_rest_loads(dataset, tmp_path):
@@ -200,18 +205,34 @@ def test_cli_bad_input(tmp_path, capsys):
     assert afile.read_text() == "not a dir"  # untouched
 
 
+KILL_AFTER_FIRST_SHARD = """
+import os, signal, sys
+import robosuite_peg.exploration.collector as collector
+from robosuite_peg.cli import main
+
+write = collector.write_manifest
+
+def write_then_die(root, manifest):
+    write(root, manifest)
+    if manifest["shards"] and not manifest.get("complete"):
+        os.kill(os.getpid(), signal.SIGKILL)
+
+collector.write_manifest = write_then_die
+sys.exit(main(sys.argv[1:]))
+"""
+
+
 def test_kill_and_resume_gives_exactly_n_unique_samples(tmp_path):
     out = tmp_path / "killed"
     args = ["collect", "--out", str(out), "--samples", "90", "--shard-size", "30", "--episode-steps", "20",
             "--seed", "9", "--quiet"]
-    proc = subprocess.Popen([sys.executable, "-m", "robosuite_peg", *args], stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
-    deadline = time.time() + 120
-    while not (out / shard_name(0)).exists() and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.05)
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    assert (out / shard_name(0)).exists() and not (out / shard_name(2)).exists(), "the kill came too late to test"
+    # Deterministic, not a race against the clock: the process SIGKILLs itself right after the manifest first
+    # lists a finished shard (one worker: shards are made in order, so shard 2 cannot exist yet).
+    proc = subprocess.run([sys.executable, "-c", KILL_AFTER_FIRST_SHARD, *args], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr
+    assert (out / shard_name(0)).exists() and not (out / shard_name(2)).exists()
+    assert list(read_manifest(out)["shards"]) == [shard_name(0)] and not read_manifest(out).get("complete")
     with pytest.raises(DatasetError, match="not finished"):
         load_dataset(out)  # a partial dataset would give another split than the finished one
     assert cli_main(args) == 0

@@ -73,7 +73,7 @@ def test_preprocess_mappings():
     assert torch.equal(normalize_depth(torch.tensor([0.0])), torch.tensor([0.0]))
 
 
-def test_small_fit_lowers_the_test_loss(fusion_run):
+def test_small_fit_lowers_the_test_loss(fusion_run, small_dataset):
     run, metrics = fusion_run
     history = metrics["history"]
     assert history[0]["epoch"] == 0  # the untrained network
@@ -83,7 +83,18 @@ def test_small_fit_lowers_the_test_loss(fusion_run):
     on_disk = json.loads((run / "metrics.json").read_text())
     assert set(on_disk["test"]) == {"total", "rgb", "depth", "pose"}
     probe = on_disk["probe"]
-    assert -10 < probe["target_offset_r2"] <= 1 and 0 <= probe["contact_accuracy"] <= 1
+    # The probe's figures are the test split's (3 epochs on 96 samples: the R^2 itself means little here, so
+    # check that it, its RMSE and the split's own spread agree, rather than a range any number passes).
+    test = load_dataset(small_dataset, split="test").labels()
+    y = np.asarray(test["target_offset"], dtype=float)
+    ss_tot_axes = ((y - y.mean(0)) ** 2).sum(0)
+    rmse_m = probe["target_offset_rmse_mm"] / 1000
+    assert probe["target_offset_r2"] == pytest.approx(1 - rmse_m**2 * len(y) / ss_tot_axes.sum(), rel=1e-3, abs=1e-4)
+    pooled = 1 - sum((1 - r) * t for r, t in zip(probe["target_offset_r2_xyz"], ss_tot_axes, strict=True)) / ss_tot_axes.sum()
+    assert probe["target_offset_r2"] == pytest.approx(pooled, rel=1e-3, abs=1e-4)
+    contact = np.asarray(test["contact"], dtype=bool)
+    assert probe["contact_fraction_test"] == pytest.approx(contact.mean())
+    assert probe["contact_majority_accuracy"] in (pytest.approx(contact.mean()), pytest.approx(1 - contact.mean()))
     assert any((run / "tb").iterdir())
 
 

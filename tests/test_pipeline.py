@@ -1,5 +1,6 @@
 """The pipeline on a tiny preset: every stage's files, the report, resume by stage, and bad run directories."""
 
+import hashlib
 import json
 from dataclasses import replace
 
@@ -23,19 +24,25 @@ TINY = Preset(
 def tiny_run(tmp_path_factory):
     run = tmp_path_factory.mktemp("pipeline") / "run"
     first = run_pipeline(run, TINY, progress=False, device="cpu", stop_after="fusion")
-    data_mtime = (run / "data" / "manifest.json").stat().st_mtime_ns
+    data_id = _identity(run / "data" / "manifest.json")
     second = run_pipeline(run, TINY, progress=False, device="cpu")
-    return run, first, second, data_mtime
+    return run, first, second, data_id
+
+
+def _identity(path):
+    """Inode and content hash: the manifest is written atomically (tmp + rename), so a rewrite is a new inode
+    even where the clock or the file system's time resolution would give it the same mtime."""
+    return path.stat().st_ino, hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def test_pipeline_stops_after_a_stage_and_resumes_the_rest(tiny_run):
-    run, first, second, data_mtime = tiny_run
+    run, first, second, data_id = tiny_run
     assert list(first["stages"]) == ["collect", "fusion"]
     assert list(second["stages"]) == ["collect", "fusion", "sac", "evaluate", "report"]
     # Finished stages were skipped: same records, dataset untouched.
     assert second["stages"]["collect"] == first["stages"]["collect"]
     assert second["stages"]["fusion"] == first["stages"]["fusion"]
-    assert (run / "data" / "manifest.json").stat().st_mtime_ns == data_mtime
+    assert _identity(run / "data" / "manifest.json") == data_id
     assert all(s["done"] for s in second["stages"].values())
 
 

@@ -4,6 +4,7 @@ Learning runs here are tiny (a few hundred SAC steps): they check the files, fie
 not the success rate (that is the pipeline's job, reported in the README).
 """
 
+import hashlib
 import importlib
 import json
 import shutil
@@ -295,9 +296,13 @@ def test_evaluation_files_fields_and_scenario_semantics(tmp_path):
 def test_finished_scenarios_are_not_rerun(tmp_path):
     evaluate("scripted", scenarios=("random",), episodes=2, seed=0, out_dir=tmp_path, video_episodes=0)
     path = tmp_path / "random" / "episodes.json"
-    before = path.stat().st_mtime_ns
+
+    def identity(p):  # episodes.json is written atomically (tmp + rename): a rewrite is a new inode, whatever the clock
+        return p.stat().st_ino, hashlib.sha256(p.read_bytes()).hexdigest()
+
+    before = identity(path)
     evaluate("scripted", scenarios=("random",), episodes=2, seed=0, out_dir=tmp_path, video_episodes=0)
-    assert path.stat().st_mtime_ns == before
+    assert identity(path) == before
     evaluate("scripted", scenarios=("random",), episodes=3, seed=0, out_dir=tmp_path, video_episodes=0)
     assert len(json.loads(path.read_text())["records"]) == 3
 
@@ -402,7 +407,12 @@ def test_trained_policy_evaluates_with_the_protocol(privileged_run, tmp_path):
     res = evaluate(run, scenarios=("fixed", "hexagon"), episodes=1, seed=0, out_dir=tmp_path, video_episodes=0)
     data = json.loads((tmp_path / "results.json").read_text())
     assert list(data) == ["privileged_sac"] and data["privileged_sac"]["hexagon"]["episodes"] == 1
-    assert res["fixed"]["success"] + res["fixed"]["inserted"] + res["fixed"]["contact"] + res["fixed"]["failure"] == 1
+    for sc in ("fixed", "hexagon"):
+        (rec,) = json.loads((tmp_path / sc / "episodes.json").read_text())["records"]
+        counts = {k: res[sc][k] for k in ("success", "inserted", "contact", "failure")}
+        assert counts == {k: int(k == rec["outcome"]) for k in counts}, (sc, rec["outcome"])  # counted in its class
+        assert res[sc]["success_rate"] == float(rec["outcome"] == "success") and rec["shape"] == \
+            ("square" if sc == "fixed" else "hexagon")
 
 
 def test_fusion_sac_smoke_and_encoder_checks(fusion_run, tmp_path):

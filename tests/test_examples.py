@@ -1,0 +1,86 @@
+"""Examples and benchmarks run as a newcomer runs them (subprocess, from outside the repository), tiny budgets.
+
+Each takes 10-60 s on 2 cores (an env build or two, a few dozen steps): all are ``slow``. They check the
+script's exit status, that it printed its figures, and the files or values it promises.
+"""
+
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+pytestmark = pytest.mark.slow
+
+
+def _run(script: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if not k.startswith("ROBOSUITE_PEG_")}
+    proc = subprocess.run([sys.executable, str(ROOT / script), *args], cwd=cwd, capture_output=True, text=True,
+                          env=env, timeout=600)
+    assert proc.returncode == 0, f"{script} failed:\n{proc.stdout[-2000:]}\n{proc.stderr[-3000:]}"
+    return proc
+
+
+def _number(pattern: str, text: str) -> float:
+    match = re.search(pattern, text)
+    assert match, f"{pattern!r} not in:\n{text}"
+    return float(match.group(1))
+
+
+def test_scripted_demo_solves_every_shape(tmp_path):
+    out = tmp_path / "demo"
+    _run("examples/scripted_demo.py", "--episodes", "1", "--out", str(out), cwd=tmp_path)
+    episodes = json.loads((out / "episodes.json").read_text())
+    assert [e["shape"] for e in episodes] == ["circle", "triangle", "square", "hexagon"]
+    assert all(e["outcome"] == "success" and e["depth_mm"] > 30 for e in episodes), episodes
+    for name in ("summary.txt", "episode_strip.png", "sample_rgb.png", "sample_depth.png"):
+        assert (out / name).stat().st_size > 0, name
+
+
+def test_admittance_demo_pushes_softer_than_osc(tmp_path):
+    out = tmp_path / "adm"
+    _run("examples/admittance_demo.py", "--hold-s", "0.5", "--out", str(out), cwd=tmp_path)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["admittance"]["steady_force_n"] < summary["osc"]["steady_force_n"]
+    assert (out / "admittance_vs_osc.png").stat().st_size > 0
+
+
+def test_env_speed_benchmark(tmp_path):
+    proc = _run("benchmarks/env_speed.py", "--steps", "40", "--chunk", "20", cwd=tmp_path)
+    assert _number(r"ratio camera / no camera :\s+([\d.]+)", proc.stdout) > 0
+    assert _number(r"reset switching shape\s+:\s+([\d.]+) ms", proc.stdout) > 0
+
+
+def test_controller_speed_benchmark(tmp_path):
+    proc = _run("benchmarks/controller_speed.py", "--steps", "40", "--chunk", "20", cwd=tmp_path)
+    assert _number(r"ratio controller cost admittance / OSC :\s+([\d.]+)", proc.stdout) > 0
+
+
+def test_collect_speed_benchmark(tmp_path):
+    proc = _run("benchmarks/collect_speed.py", "--samples", "40", cwd=tmp_path)
+    assert _number(r"collector, 1 worker\s+:\s+([\d.]+) samples/s", proc.stdout) > 0
+    assert _number(r"scaling 1 -> 2 workers, steady state\s+:\s+([\d.]+)x", proc.stdout) > 0
+
+
+def test_fusion_speed_benchmark(tmp_path):
+    proc = _run("benchmarks/fusion_speed.py", "--steps", "5", "--rounds", "1", cwd=tmp_path)
+    assert re.search(r"\d", proc.stdout) and "ms" in proc.stdout
+
+
+def test_sac_speed_benchmark(tmp_path):
+    proc = _run("benchmarks/sac_speed.py", "--steps", "20", "--buffer", "300", "--state", "privileged", cwd=tmp_path)
+    assert "steps/s" in proc.stdout or "ms" in proc.stdout
+
+
+def test_fit_checks_benchmark(tmp_path):
+    proc = _run("benchmarks/fit_checks.py", "--episodes", "1", "--clearances", "2", cwd=tmp_path)
+    assert "100 %" in proc.stdout or "1/1" in proc.stdout, proc.stdout
+
+
+def test_force_realism_benchmark(tmp_path):
+    proc = _run("benchmarks/force_realism.py", "--episodes", "1", "--speed-steps", "20", cwd=tmp_path)
+    assert re.search(r"\d+(\.\d+)?\s*N", proc.stdout), proc.stdout
