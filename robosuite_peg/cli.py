@@ -121,8 +121,11 @@ def _train_sac(args: argparse.Namespace) -> int:
         condition=args.condition, task_kwargs=_task_kwargs(args) or {},
         allow_condition_mismatch=args.allow_condition_mismatch,
     )
-    encoder = args.encoder if args.state == "fusion" else None
-    if args.state != "fusion" and args.encoder is not None:
+    from robosuite_peg.rl.states import get_state
+
+    needs_encoder = get_state(args.state).needs_encoder
+    encoder = args.encoder if needs_encoder else None
+    if not needs_encoder and args.encoder is not None:
         print(f"robosuite-peg train-sac: note: --encoder is not used by state {args.state!r}", file=sys.stderr)
     metrics = train_sac(args.out, config, encoder=encoder, resume=args.resume, progress=not args.quiet)
     rate = metrics["train_success_rate_last20"]

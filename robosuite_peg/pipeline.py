@@ -32,6 +32,7 @@ from robosuite_peg.exploration import CollectConfig
 from robosuite_peg.fusion import TrainConfig
 from robosuite_peg.rl.config import SACConfig, validate_task_kwargs
 from robosuite_peg.rl.evaluate import SCENARIOS
+from robosuite_peg.rl.states import get_state
 
 PIPELINE_FORMAT = "robosuite_peg.pipeline"
 STAGES = ("collect", "fusion", "sac", "evaluate", "report")
@@ -203,7 +204,8 @@ def stage_sac(run: Path, preset: Preset, device: str, engine: Engine, progress: 
         cfg = replace(preset.sac_config(state), device=device)
         out = run / "sac" / state
         if not _sac_done(out, cfg):
-            tasks.append(Task(_train_one, (str(out.resolve()), cfg, encoder if state == "fusion" else None, progress),
+            enc = encoder if get_state(state).needs_encoder else None  # the pipeline trains the paper's encoder only
+            tasks.append(Task(_train_one, (str(out.resolve()), cfg, enc, progress),
                               key=f"sac/{state}", resources=trial_resources(engine, device, cfg.n_envs, SAC_GPU_SHARE)))
     for _ in engine.run(tasks, desc="sac trials", unit="trial", progress=False):
         pass

@@ -24,7 +24,8 @@ class SACConfig:
     """
 
     state: str = "fusion"
-    """Policy input: ``fusion`` (134-d, paper), ``privileged`` or ``pose_ft`` (12-d baselines)."""
+    """Policy input, a registered state (:data:`robosuite_peg.rl.states.STATES`): ``fusion`` (134-d, paper),
+    ``fusion_no_ft``, ``vision_ft``, ``privileged`` or ``pose_ft`` (12-d baselines)."""
     shape: str = "square"
     """Peg shape trained on (paper: square)."""
     condition: str = "paper"

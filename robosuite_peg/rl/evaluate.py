@@ -232,8 +232,10 @@ class BaselineAgent(Agent):
         self._policy.reset()
 
     def act(self, obs, task):
-        # pose_ft state: obs[6:9] is the noisy force reading / FORCE_SCALE_N (an observation slice, not an action).
-        return self._policy(task, np.asarray(obs[6:9], dtype=float) * self._force_scale)
+        from robosuite_peg.rl.states import force_reading_n
+
+        # The state's noisy force reading (where the registry says it sits), in N.
+        return self._policy(task, force_reading_n(self.state, obs))
 
 
 # ---------------------------------------------------------------------------------------- episodes

@@ -13,12 +13,21 @@ PAPER_SUCCESS = {"fixed": 1.00, "random": 1.00, "circle": 1.00, "triangle": 0.84
 PAPER_STEPS = {"fixed": "~50-150", "random": "~40-150"}
 PAPER_FUSION_LOSSES = {"total": 1.5e-3, "rgb": 8.7e-4, "depth": 6.3e-4, "pose": 1.05e-5}
 POLICY_LABELS = {
-    "fusion_sac": "SAC, fused state (paper's method)",
-    "privileged_sac": "SAC, privileged state (true hole-relative pose + noise-free F/T)",
-    "pose_ft_sac": "SAC, pose + noisy F/T (no vision, no fusion)",
     "scripted": "scripted inserter (privileged)",
     "random": "random actions",
 }
+"""Labels of the untrained baselines; a SAC policy ``<state>_sac`` takes its state's registry label (:func:`policy_label`)."""
+
+
+def policy_label(name: str) -> str:
+    """The report label of a policy name in ``results.json`` (``<state>_sac``, ``scripted``, ``random``)."""
+    from robosuite_peg.rl.states import STATES, get_state
+
+    if name in POLICY_LABELS:
+        return POLICY_LABELS[name]
+    if name.endswith("_sac") and name[:-4] in STATES:
+        return get_state(name[:-4]).label or name
+    return name
 
 
 def _pct(r: dict | None) -> str:
@@ -54,7 +63,7 @@ def force_table(results: dict, scenarios: list[str], limit_n: float = FORCE_LIMI
                 continue
             key = _level_key(r, limit_n)
             above = "-" if key is None else f"{r['time_above_n'][key]:.3f}"
-            lines.append(f"| {POLICY_LABELS.get(name, name)} | {s} | {r['peak_force_n']['median']:.1f} | "
+            lines.append(f"| {policy_label(name)} | {s} | {r['peak_force_n']['median']:.1f} | "
                          f"{r['peak_force_n']['p95']:.1f} | {r['peak_force_10hz_n']['p95']:.1f} | {above} | "
                          f"{100 * r['success_rate_end']:.0f} % | {100 * r['success_rate_mean']:.0f} % |")
     return lines if len(lines) > 2 else []
@@ -128,11 +137,11 @@ def write_report(run: str | Path, preset, state: dict) -> Path:
     lines.append(f"| {paper_label} | " + " | ".join(
         f"{100 * PAPER_SUCCESS[s]:.0f} %" if s in PAPER_SUCCESS else "-" for s in scenarios) + " |")
     for name, per in results.items():
-        lines.append(f"| {POLICY_LABELS.get(name, name)} | " + " | ".join(_pct(per.get(s)) for s in scenarios) + " |")
+        lines.append(f"| {policy_label(name)} | " + " | ".join(_pct(per.get(s)) for s in scenarios) + " |")
     lines += ["", "![success rates](comparison.png)", ""]
 
     for name, per in results.items():
-        lines += [f"### {POLICY_LABELS.get(name, name)} (`{name}`)", "",
+        lines += [f"### {policy_label(name)} (`{name}`)", "",
                   "| scenario | success | inserted | contact | failure | steps of successes min / median / max | "
                   "final depth mm (mean) | cumulative reward (mean) | peak force N (mean / max) | mean force N |",
                   "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
@@ -209,6 +218,8 @@ def write_report(run: str | Path, preset, state: dict) -> Path:
         lines += [f"![fusion losses]({_rel(run, run / 'fusion' / 'loss_curves.png')})", ""]
 
     lines += ["## Configuration", "", "```json", json.dumps(preset.to_dict(), indent=2), "```", ""]
+    from robosuite_peg.rl.states import get_state
+
     lines += ["## Commands", "", "Each stage can be re-run by hand (the pipeline calls the same code):", "", "```sh",
               f"robosuite-peg collect --out {run}/data --samples {preset.collect.samples} --workers {preset.workers} "
               f"--seed {preset.collect.seed}{flags}",
@@ -216,7 +227,7 @@ def write_report(run: str | Path, preset, state: dict) -> Path:
               f"--batch-size {preset.fusion.batch_size}"]
     for s in ("fusion", *preset.baselines):
         cfg = preset.sac_config(s)
-        enc = f" --encoder {run}/fusion/fusion.pt" if s == "fusion" else ""
+        enc = f" --encoder {run}/fusion/fusion.pt" if get_state(s).needs_encoder else ""
         lines.append(f"robosuite-peg train-sac --state {s}{enc} --out {run}/sac/{s} --steps {cfg.total_steps} "
                      f"--shape {cfg.shape} --seed {cfg.seed}{flags}")
     for name in results:

@@ -1,7 +1,17 @@
-"""The states a policy can act on: the paper's fused state and the two simpler baselines' states.
+"""The states a policy can act on, in one registry (like SB3's ``policy_aliases``).
+
+Every consumer (the CLI's ``--state`` choices, :class:`~robosuite_peg.rl.config.SACConfig`, training,
+evaluation, the pipeline, the study and the reports) reads a state's needs from its :class:`StateSpec`
+(:func:`get_state`): its dimension, whether it needs the camera and a fusion encoder (and which kind:
+:data:`ENCODER_KINDS`), where its noisy force reading sits, its label and its builder. A new state is one
+:func:`register_state` call; :data:`STATES` lists the registered names (a live view).
 
 * ``"fusion"``: the paper's 134-d state, the frozen fusion code of (RGB, depth, pose) plus the scaled
   noisy F/T (:class:`robosuite_peg.wrappers.FusionObservation`); needs the camera and a ``fusion.pt``.
+* ``"fusion_no_ft"``: the 128-d fusion code alone (same encoder; the F/T reading is not appended).
+* ``"vision_ft"``: 134-d, the code of a fusion network trained *without* the pose input
+  (``ArchConfig(use_pose=False)``, encoder kind ``"vision"``) plus the scaled noisy F/T: the peg's pose
+  must come from the images.
 * ``"privileged"``: 12-d ground truth a real robot does not have: the tip's offset from the hole target
   (world frame, / :data:`POS_SCALE_M`; the true tip and the episode's hole, so in-hand error and hole
   motion are in it), the peg's roll/pitch/yaw error (rad; the yaw relative to the episode's hole yaw)
@@ -21,6 +31,8 @@ camera, through ``fusion``) knows where it is.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import gymnasium
@@ -28,20 +40,115 @@ import numpy as np
 
 from robosuite_peg.fusion.preprocess import FORCE_SCALE_N, TORQUE_SCALE_NM
 
-STATES = ("fusion", "privileged", "pose_ft")
-"""Valid policy states."""
 POS_SCALE_M = 0.1
 """Positions in the low-dimensional states are divided by this (the start offsets are 60-100 mm)."""
 WORKSPACE_CENTER_BASE_M = (0.5, 0.0, 0.0)
 """Centre subtracted from the ``pose_ft`` tip position (robot base frame, m): a round point in the
 middle of the default start volume, 62 mm above the hole entry (the policy learns where the hole is)."""
 LOWDIM_DIM = 12
+ENCODER_KINDS = {"fusion": {"use_pose": True}, "vision": {"use_pose": False}}
+"""Kinds of fusion encoder a state can need: ``fusion`` (the paper's network, pose input) and ``vision``
+(trained without the pose input); the values are the :class:`~robosuite_peg.fusion.ArchConfig` fields."""
+
+
+@dataclass(frozen=True)
+class StateSpec:
+    """What a policy state is and needs (one entry of the registry).
+
+    ``builder(env_kwargs, encoder)`` returns the Gymnasium env of the state: ``env_kwargs`` are the task
+    kwargs (``condition`` included), ``encoder`` the loaded :class:`~robosuite_peg.fusion.FrozenEncoder`
+    (``None`` for a state without one). The builder makes the task env itself (``PegInHoleGymEnv``, dict
+    observations when it needs the camera).
+    """
+
+    name: str
+    dim: int
+    """Dimension of the observation vector."""
+    builder: Callable[..., gymnasium.Env]
+    needs_camera: bool = False
+    """Whether the env renders the camera (the slow part of a step)."""
+    encoder: str | None = None
+    """The kind of fusion encoder it needs (a key of :data:`ENCODER_KINDS`), ``None``: none."""
+    ft_index: int | None = None
+    """Index of the scaled noisy force reading (3 values, / ``FORCE_SCALE_N``) in the observation, for
+    policies that read the force from the state (the scripted baseline); ``None``: not in it."""
+    label: str = ""
+    """One line for reports."""
+
+    def __post_init__(self):
+        if not isinstance(self.name, str) or not self.name.isidentifier():
+            raise ValueError(f"state name {self.name!r} must be an identifier (it names files and report rows)")
+        if isinstance(self.dim, bool) or not isinstance(self.dim, int) or self.dim < 1:
+            raise ValueError(f"state {self.name!r}: dim={self.dim!r} must be an integer >= 1")
+        if not callable(self.builder):
+            raise ValueError(f"state {self.name!r}: builder must be callable")
+        if self.encoder is not None and self.encoder not in ENCODER_KINDS:
+            raise ValueError(f"state {self.name!r}: encoder={self.encoder!r}; valid kinds are {list(ENCODER_KINDS)} or None")
+
+    @property
+    def needs_encoder(self) -> bool:
+        return self.encoder is not None
+
+
+_REGISTRY: dict[str, StateSpec] = {}
+
+
+class _Names(Sequence):
+    """The registered state names, in registration order (a live view of the registry)."""
+
+    def __getitem__(self, i):
+        return tuple(_REGISTRY)[i]
+
+    def __len__(self) -> int:
+        return len(_REGISTRY)
+
+    def __contains__(self, name) -> bool:
+        return name in _REGISTRY
+
+    def __repr__(self) -> str:
+        return repr(tuple(_REGISTRY))
+
+    def __eq__(self, other) -> bool:
+        return tuple(self) == tuple(other) if isinstance(other, (tuple, list, _Names)) else NotImplemented
+
+    __hash__ = None
+
+
+STATES: Sequence[str] = _Names()
+"""Valid policy states: the registered names (``tuple(STATES)`` for a snapshot)."""
+
+
+def register_state(spec: StateSpec, overwrite: bool = False) -> StateSpec:
+    """Add a state to the registry (every consumer then accepts it); ``overwrite`` replaces one of the same name."""
+    if not isinstance(spec, StateSpec):
+        raise TypeError(f"register_state needs a StateSpec, got {type(spec).__name__}")
+    if spec.name in _REGISTRY and not overwrite:
+        raise ValueError(f"state {spec.name!r} is already registered (pass overwrite=True to replace it)")
+    _REGISTRY[spec.name] = spec
+    return spec
+
+
+def unregister_state(name: str) -> None:
+    """Remove a registered state (tests that register one clean up with this)."""
+    validate_state(name)
+    del _REGISTRY[name]
 
 
 def validate_state(state: str) -> str:
-    if state not in STATES:
-        raise ValueError(f"state={state!r}; valid states are {list(STATES)}")
+    if not isinstance(state, str) or state not in _REGISTRY:
+        raise ValueError(f"state={state!r}; valid states are {list(_REGISTRY)}")
     return state
+
+
+def get_state(state: str) -> StateSpec:
+    """The :class:`StateSpec` of a registered state (``ValueError`` naming the valid ones otherwise)."""
+    return _REGISTRY[validate_state(state)]
+
+
+def encoder_kind_of(encoder) -> str:
+    """The :data:`ENCODER_KINDS` key of a loaded encoder (by its ``use_pose``)."""
+    use_pose = bool(getattr(encoder, "use_pose", True))
+    return next(k for k, v in ENCODER_KINDS.items() if v["use_pose"] == use_pose)
 
 
 def _scaled_ft(ft: np.ndarray) -> np.ndarray:
@@ -80,32 +187,80 @@ class PoseFTObservation(gymnasium.ObservationWrapper):
         return np.concatenate([pos, observation[3:6], _scaled_ft(observation[6:12])]).astype(np.float32)
 
 
-def make_state_env(state: str, encoder: str | Path | None = None, device: str = "auto",
-                   allow_condition_mismatch: bool = False, **env_kwargs) -> gymnasium.Env:
-    """The Gymnasium env a policy on ``state`` acts in.
-
-    Args:
-        state: one of :data:`STATES`.
-        encoder: ``fusion.pt`` (or a loaded ``FrozenEncoder``); required for ``"fusion"`` only.
-        device: device of the fusion encoder.
-        allow_condition_mismatch: ``"fusion"``: accept an encoder trained under another condition than the env's.
-        **env_kwargs: task kwargs (``condition``, ``peg_shape``, ``reward_scale``, ``sensor_noise``, ``render_mode`` ...).
-    """
+def _task_env(obs_mode: str, env_kwargs: dict, **extra) -> gymnasium.Env:
     import robosuite_peg  # noqa: F401  (registers the Gymnasium id)
     from robosuite_peg.environments.gym_env import PegInHoleGymEnv
 
-    validate_state(state)
-    if state == "fusion":
-        if encoder is None:
-            raise ValueError("state='fusion' needs an encoder checkpoint (fusion.pt from robosuite-peg train-fusion)")
-        from robosuite_peg.fusion.train import FrozenEncoder, check_condition, load_encoder
+    return PegInHoleGymEnv(obs_mode=obs_mode, **extra, **env_kwargs)
+
+
+def _fusion_builder(with_ft: bool):
+    def build(env_kwargs: dict, encoder=None, allow_condition_mismatch: bool = False) -> gymnasium.Env:
         from robosuite_peg.wrappers import FusionObservation
+
+        return FusionObservation(_task_env("dict", env_kwargs), encoder, allow_condition_mismatch=allow_condition_mismatch,
+                                 with_ft=with_ft)
+    return build
+
+
+def _lowdim_builder(wrapper):
+    def build(env_kwargs: dict, encoder=None, allow_condition_mismatch: bool = False) -> gymnasium.Env:
+        return wrapper(_task_env("flat", env_kwargs, keys=["peg_pose", "ft"]))
+    return build
+
+
+register_state(StateSpec("fusion", 134, _fusion_builder(True), needs_camera=True, encoder="fusion", ft_index=128,
+                         label="SAC, fused state (paper's method)"))
+register_state(StateSpec("fusion_no_ft", 128, _fusion_builder(False), needs_camera=True, encoder="fusion",
+                         label="SAC, fusion code alone (no F/T appended)"))
+register_state(StateSpec("vision_ft", 134, _fusion_builder(True), needs_camera=True, encoder="vision", ft_index=128,
+                         label="SAC, vision-only fusion code (no pose input) + noisy F/T"))
+register_state(StateSpec("privileged", LOWDIM_DIM, _lowdim_builder(PrivilegedObservation), ft_index=None,
+                         label="SAC, privileged state (true hole-relative pose + noise-free F/T)"))
+register_state(StateSpec("pose_ft", LOWDIM_DIM, _lowdim_builder(PoseFTObservation), ft_index=6,
+                         label="SAC, pose + noisy F/T (no vision, no fusion)"))
+
+
+def make_state_env(state: str, encoder: str | Path | None = None, device: str = "auto",
+                   allow_condition_mismatch: bool = False, **env_kwargs) -> gymnasium.Env:
+    """The Gymnasium env a policy on ``state`` acts in (built by the state's registered builder).
+
+    Args:
+        state: one of :data:`STATES`.
+        encoder: ``fusion.pt`` (or a loaded ``FrozenEncoder``) of the state's encoder kind; required for
+            the states that need one (``fusion``, ``fusion_no_ft``, ``vision_ft``), refused for the others.
+        device: device of the fusion encoder.
+        allow_condition_mismatch: accept an encoder trained under another condition than the env's.
+        **env_kwargs: task kwargs (``condition``, ``peg_shape``, ``reward_scale``, ``sensor_noise``, ``render_mode`` ...).
+    """
+    spec = get_state(state)
+    frozen = None
+    if spec.needs_encoder:
+        if encoder is None:
+            raise ValueError(f"state={state!r} needs a {spec.encoder!r} encoder checkpoint (fusion.pt from "
+                             "robosuite-peg train-fusion)")
+        from robosuite_peg.fusion.checkpoint import FrozenEncoder, check_condition, load_encoder
 
         # Check the condition before the (slow) env is built; the wrapper checks it again on the env itself.
         frozen = encoder if isinstance(encoder, FrozenEncoder) else load_encoder(encoder, device=device)
-        check_condition(frozen.condition, env_kwargs.get("condition", "paper"), allow_condition_mismatch,
-                        "the fusion encoder" if frozen is encoder else f"the fusion encoder {encoder}")
-        return FusionObservation(PegInHoleGymEnv(obs_mode="dict", **env_kwargs), frozen,
-                                 allow_condition_mismatch=allow_condition_mismatch)
-    env = PegInHoleGymEnv(obs_mode="flat", keys=["peg_pose", "ft"], **env_kwargs)
-    return PrivilegedObservation(env) if state == "privileged" else PoseFTObservation(env)
+        source = "the fusion encoder" if frozen is encoder else f"the fusion encoder {encoder}"
+        check_encoder_kind(spec, frozen, source)
+        check_condition(frozen.condition, env_kwargs.get("condition", "paper"), allow_condition_mismatch, source)
+    return spec.builder(env_kwargs, frozen, allow_condition_mismatch=allow_condition_mismatch)
+
+
+def check_encoder_kind(spec: StateSpec, encoder, source: str = "the fusion encoder") -> None:
+    """Refuse an encoder of another kind than the state needs (a pose-input network for ``vision_ft``, ...)."""
+    kind = encoder_kind_of(encoder)
+    if kind != spec.encoder:
+        want = ENCODER_KINDS[spec.encoder]["use_pose"]
+        raise ValueError(f"state {spec.name!r} needs a {spec.encoder!r} encoder (use_pose={want}), but {source} is a "
+                         f"{kind!r} encoder (use_pose={not want}); train one with ArchConfig(use_pose={want})")
+
+
+def force_reading_n(state: str, obs: np.ndarray) -> np.ndarray:
+    """The noisy 3-D force reading (N) in an observation of ``state`` (for the scripted baseline)."""
+    spec = get_state(state)
+    if spec.ft_index is None:
+        raise ValueError(f"state {state!r} has no noisy force reading in its observation")
+    return np.asarray(obs[spec.ft_index:spec.ft_index + 3], dtype=float) * FORCE_SCALE_N

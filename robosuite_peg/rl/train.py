@@ -395,15 +395,23 @@ def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str
 
     from robosuite_peg.fusion.checkpoint import check_condition, checkpoint_condition, read_checkpoint, resolve_device
     from robosuite_peg.rl.overlap import OverlapSAC
+    from robosuite_peg.rl.states import ENCODER_KINDS, get_state
 
     config = config or SACConfig()
     run = Path(run_dir)
     encoder_condition = None
-    if config.state == "fusion":
+    spec = get_state(config.state)
+    if spec.needs_encoder:
         if encoder is None:
-            raise ValueError("state='fusion' needs --encoder RUN/fusion.pt (robosuite-peg train-fusion)")
-        # A clear error for a missing or incompatible file, or one of another condition, before any env is built.
-        encoder_condition = checkpoint_condition(read_checkpoint(encoder))[0]
+            raise ValueError(f"state={config.state!r} needs --encoder RUN/fusion.pt (robosuite-peg train-fusion) of a "
+                             f"{spec.encoder!r} encoder")
+        # A clear error for a missing or incompatible file, or one of another condition or kind, before any env is built.
+        ckpt = read_checkpoint(encoder)
+        use_pose = bool(ckpt["arch"].get("use_pose", True))
+        if use_pose != ENCODER_KINDS[spec.encoder]["use_pose"]:
+            raise ValueError(f"state {config.state!r} needs a {spec.encoder!r} encoder (use_pose="
+                             f"{ENCODER_KINDS[spec.encoder]['use_pose']}), but {encoder} was trained with use_pose={use_pose}")
+        encoder_condition = checkpoint_condition(ckpt)[0]
         check_condition(encoder_condition, config.condition, config.allow_condition_mismatch,
                         f"the fusion encoder {encoder}")
     elif encoder is not None:

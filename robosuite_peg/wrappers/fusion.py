@@ -9,12 +9,14 @@ import numpy as np
 import torch
 
 from robosuite_peg.data.dataset import frame_tensors
-from robosuite_peg.fusion.preprocess import scale_ft
 from robosuite_peg.fusion.checkpoint import FrozenEncoder, check_condition, load_encoder
+from robosuite_peg.fusion.preprocess import scale_ft
 
 CAMERA = "workspace"
 STATE_DIM = 134
 """128-d fusion code + 6-d scaled F/T (paper: the SAC state)."""
+CODE_DIM = 128
+"""The fusion code alone (``with_ft=False``)."""
 
 
 class FusionObservation(gymnasium.ObservationWrapper):
@@ -24,6 +26,8 @@ class FusionObservation(gymnasium.ObservationWrapper):
     torque / 0.5 N m). The images go through ``robosuite_peg.data.frame_tensors`` and
     ``robosuite_peg.fusion.preprocess``, the same code the dataset reader and the training use. The
     encoder runs under ``torch.inference_mode()`` and never trains.
+
+    ``with_ft=False`` gives the 128-d code alone (the ablation study's ``fusion_no_ft`` state).
 
     The encoder must have been trained under the env's task condition (``env.unwrapped.robosuite_env.condition``):
     another condition is a ``ValueError`` naming both, unless ``allow_condition_mismatch=True``. An env
@@ -37,8 +41,9 @@ class FusionObservation(gymnasium.ObservationWrapper):
     """
 
     def __init__(self, env: gymnasium.Env, checkpoint: str | Path | FrozenEncoder, device: str = "auto",
-                 allow_condition_mismatch: bool = False):
+                 allow_condition_mismatch: bool = False, with_ft: bool = True):
         super().__init__(env)
+        self.with_ft = bool(with_ft)
         space = env.observation_space
         needed = (f"{CAMERA}_image", f"{CAMERA}_depth", "peg_pose", "ft")
         if not isinstance(space, gymnasium.spaces.Dict) or any(k not in space.spaces for k in needed):
@@ -49,13 +54,16 @@ class FusionObservation(gymnasium.ObservationWrapper):
         if env_condition is not None:
             source = f"the fusion encoder {checkpoint}" if not isinstance(checkpoint, FrozenEncoder) else "the fusion encoder"
             check_condition(self.encoder.condition, env_condition, allow_condition_mismatch, source)
-        self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, shape=(STATE_DIM,), dtype=np.float32)
+        dim = STATE_DIM if self.with_ft else CODE_DIM
+        self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
 
     def observation(self, observation: dict) -> np.ndarray:
         frame = frame_tensors(observation[f"{CAMERA}_image"], observation[f"{CAMERA}_depth"],
                               observation["peg_pose"], observation["ft"])
         with torch.inference_mode():
             code = self.encoder({k: v[None] for k, v in frame.items()})[0].cpu()
+            if not self.with_ft:
+                return code.numpy().astype(np.float32)
             ft = scale_ft(frame["ft"])
         return torch.cat([code, ft]).numpy().astype(np.float32)
 
