@@ -351,13 +351,20 @@ def collect(out: str | Path, config: CollectConfig, workers: int | None = None, 
         DatasetError: ``out`` holds a dataset of another schema version.
         RuntimeError: a worker died on every retry of a shard (the finished shards are kept: re-run to resume).
     """
-    from robosuite_peg.engine import Task, WorkerDied, open_engine
+    from robosuite_peg.engine import open_engine
 
     if workers is not None and (isinstance(workers, bool) or int(workers) != workers or workers < 1):
         raise ValueError(f"workers={workers!r} must be an integer >= 1")
     if shard_store is not None and shard_store not in SHARD_STORES:
         raise ValueError(f"shard_store={shard_store!r}; valid stores are {list(SHARD_STORES)}")
-    root = Path(out)
+    # The engine first: a bad engine name or an unreachable Ray address fails before any file is touched.
+    with open_engine(engine, workers, ray_address) as eng:
+        return _collect_into(Path(out), config, eng, progress, shard_store)
+
+
+def _collect_into(root: Path, config: CollectConfig, eng: Engine, progress: bool, shard_store: str | None) -> dict:
+    from robosuite_peg.engine import Task, WorkerDied
+
     if root.exists() and not root.is_dir():
         raise ValueError(f"--out {root} is a file; give a directory for the dataset")
     root.mkdir(parents=True, exist_ok=True)
@@ -398,32 +405,31 @@ def collect(out: str | Path, config: CollectConfig, workers: int | None = None, 
 
     t0 = time.perf_counter()
     made = {}
-    with open_engine(engine, workers, ray_address) as eng:
-        store = shard_store or ("shared" if eng.shared_filesystem else "driver")
-        log.info("collect %s: %d shards to make on the %s, shards written by the %s", root, len(todo), eng.describe(),
-                 "workers" if store == "shared" else "driver")
-        # Absolute: a Ray worker's working directory is not the driver's.
-        tasks = [Task(_shard_task, (config.to_dict(), i, n, str(root.resolve()), store), key=i, units=n) for i, n in todo]
-        try:
-            for _, result in eng.run(tasks, desc="collect", unit="sample", progress=progress, initial=done_samples,
-                                        total=config.samples):
-                stats = result["stats"]
-                index = stats.pop("index")
-                name = shard_name(index)
-                if "data" in result:
-                    _write_bytes_atomically(root / name, result["data"])
-                elif not (root / name).is_file():
-                    raise RuntimeError(f"shard {name} was made but is not in {root}: the workers do not share this "
-                                       "folder with the driver; use shard_store='driver' (--shard-store driver)")
-                # The manifest holds only what the config determines (byte-identical on any engine); the wall-clock
-                # span of making the shard goes to the summary (benchmarks/collect_speed.py reads it).
-                if "made" in stats:
-                    made[name] = stats.pop("made")
-                manifest["shards"][name] = stats
-                write_manifest(root, manifest)  # the driver alone writes the manifest
-        except WorkerDied as exc:
-            raise RuntimeError(f"a collector worker died ({exc}); the finished shards are kept, "
-                               "re-run the same command to resume") from exc
+    store = shard_store or ("shared" if eng.shared_filesystem else "driver")
+    log.info("collect %s: %d shards to make on the %s, shards written by the %s", root, len(todo), eng.describe(),
+             "workers" if store == "shared" else "driver")
+    # Absolute: a Ray worker's working directory is not the driver's.
+    tasks = [Task(_shard_task, (config.to_dict(), i, n, str(root.resolve()), store), key=i, units=n) for i, n in todo]
+    try:
+        for _, result in eng.run(tasks, desc="collect", unit="sample", progress=progress, initial=done_samples,
+                                 total=config.samples):
+            stats = result["stats"]
+            index = stats.pop("index")
+            name = shard_name(index)
+            if "data" in result:
+                _write_bytes_atomically(root / name, result["data"])
+            elif not (root / name).is_file():
+                raise RuntimeError(f"shard {name} was made but is not in {root}: the workers do not share this "
+                                   "folder with the driver; use shard_store='driver' (--shard-store driver)")
+            # The manifest holds only what the config determines (byte-identical on any engine); the wall-clock
+            # span of making the shard goes to the summary (benchmarks/collect_speed.py reads it).
+            if "made" in stats:
+                made[name] = stats.pop("made")
+            manifest["shards"][name] = stats
+            write_manifest(root, manifest)  # the driver alone writes the manifest
+    except WorkerDied as exc:
+        raise RuntimeError(f"a collector worker died ({exc}); the finished shards are kept, "
+                           "re-run the same command to resume") from exc
     _remove_strays(root)  # a retried unit's first attempt may have died mid-write
     manifest["complete"] = True
     write_manifest(root, manifest)
