@@ -7,17 +7,19 @@ the ratios (target: admittance <= 1.2x OSC's controller cost). The two envs take
 ``--chunk`` steps, because the machine is shared and its speed drifts.
 """
 
+# ruff: noqa: I001  (robosuite_peg is imported first on purpose)
 from __future__ import annotations
 
 import argparse
 import time
+
+import robosuite_peg  # noqa: F401  (first: it picks the GL backend and holds robosuite's import notices)
 
 import numpy as np
 import robosuite
 from _timing import Stopwatch
 from robosuite.controllers import load_composite_controller_config
 
-import robosuite_peg  # noqa: F401
 from robosuite_peg.controllers import load_admittance_config
 from robosuite_peg.controllers.admittance import LEGACY_OVERRIDES
 from robosuite_peg.controllers.experiments import legacy_arm

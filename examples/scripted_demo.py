@@ -3,17 +3,19 @@
 Run: ``python examples/scripted_demo.py --episodes 3 --out outputs/demo``
 """
 
+# ruff: noqa: I001  (robosuite_peg is imported first on purpose)
 from __future__ import annotations
 
 import argparse
 import json
 from pathlib import Path
 
+import robosuite_peg  # noqa: F401  (first: registers the task, picks the GL backend, holds robosuite's import notices)
+
 import imageio.v2 as imageio
 import numpy as np
 import robosuite
 
-import robosuite_peg  # noqa: F401  (registers the task)
 from robosuite_peg.policies import ScriptedInserter
 
 SHAPES = ("circle", "triangle", "square", "hexagon")

@@ -228,6 +228,7 @@ np.save(sys.argv[2], np.array(states))
 """
 
 
+@pytest.mark.slow  # two Lift rollouts (~6 s)
 def test_stock_lift_unchanged_by_import(tmp_path):
     """Same seed, same Lift states, with and without ``import robosuite_peg`` (fresh interpreters)."""
     import subprocess

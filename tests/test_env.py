@@ -116,6 +116,7 @@ def test_pressing_block_top_force_grows_with_push(lowdim_env):
     assert forces[1] == pytest.approx(200 * 0.012, rel=0.3)
 
 
+@pytest.mark.slow  # a full scripted episode per shape (~20 s each)
 @pytest.mark.parametrize("shape", SHAPES)
 def test_scripted_policy_solves_each_shape(lowdim_env, shape):
     lowdim_env.shape_choices = [shape]
@@ -124,6 +125,7 @@ def test_scripted_policy_solves_each_shape(lowdim_env, shape):
     assert wins >= 19
 
 
+@pytest.mark.slow  # many random episodes (~4 s)
 def test_random_policy_rarely_succeeds(lowdim_env):
     lowdim_env.shape_choices = ["square"]
     policy = RandomPolicy(seed=0)

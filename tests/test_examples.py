@@ -68,19 +68,22 @@ def test_collect_speed_benchmark(tmp_path):
 
 def test_fusion_speed_benchmark(tmp_path):
     proc = _run("benchmarks/fusion_speed.py", "--steps", "5", "--rounds", "1", cwd=tmp_path)
-    assert re.search(r"\d", proc.stdout) and "ms" in proc.stdout
+    assert _number(r"encoder latency, batch 1\s+:\s+([\d.]+) ms", proc.stdout) > 0
+    assert _number(r"training, batch 32\s+:\s+([\d.]+) samples/s", proc.stdout) > 0
 
 
 def test_sac_speed_benchmark(tmp_path):
     proc = _run("benchmarks/sac_speed.py", "--steps", "20", "--buffer", "300", "--state", "privileged", cwd=tmp_path)
-    assert "steps/s" in proc.stdout or "ms" in proc.stdout
+    assert _number(r"env steps/s: old ([\d.]+)", proc.stdout) > 0
 
 
 def test_fit_checks_benchmark(tmp_path):
     proc = _run("benchmarks/fit_checks.py", "--episodes", "1", "--clearances", "2", cwd=tmp_path)
-    assert "100 %" in proc.stdout or "1/1" in proc.stdout, proc.stdout
+    # The scripted inserter at 2 mm clearance: one episode per shape, all four succeed.
+    row = next(line for line in proc.stdout.splitlines() if line.startswith(" 2.0 mm") and "%" in line)
+    assert row.count("100 %") == 4, row
 
 
 def test_force_realism_benchmark(tmp_path):
     proc = _run("benchmarks/force_realism.py", "--episodes", "1", "--speed-steps", "20", cwd=tmp_path)
-    assert re.search(r"\d+(\.\d+)?\s*N", proc.stdout), proc.stdout
+    assert _number(r"controller cost per step / OSC's\s+<= 1.2\s+[\d.]+\s+([\d.]+)", proc.stdout) > 0

@@ -90,6 +90,7 @@ def dataset(tmp_path_factory):
     return root, summary
 
 
+@pytest.mark.slow  # uses the 160-sample collection (module fixture, ~12 s)
 def test_collection_schema_shapes_dtypes_ranges(dataset):
     root, summary = dataset
     assert summary["samples"] == 160 and summary["shards"] == 4
@@ -119,6 +120,7 @@ def test_collection_schema_shapes_dtypes_ranges(dataset):
     assert set(np.unique(labels["scenario"])) <= {0, 1, 2} and len(np.unique(labels["episode"])) >= 4
 
 
+@pytest.mark.slow  # uses the 160-sample collection (module fixture, ~12 s)
 def test_frames_pair_up_with_next_state(dataset):
     root, _ = dataset
     ds = load_dataset(root, split="all")
@@ -134,6 +136,7 @@ def test_frames_pair_up_with_next_state(dataset):
     np.testing.assert_allclose(a["action"].numpy(), (a["next_pose"] - a["pose"]).numpy()[:3], atol=1e-6)
 
 
+@pytest.mark.slow  # uses the 160-sample collection (module fixture, ~12 s)
 def test_same_dataset_with_one_worker(dataset, tmp_path):
     root, _ = dataset
     collect(tmp_path / "one", CollectConfig(**SMALL), workers=1, progress=False)
@@ -144,6 +147,7 @@ def test_same_dataset_with_one_worker(dataset, tmp_path):
                     assert np.array_equal(a[group][key][:], b[group][key][:]), f"{group}/{key} of shard {i}"
 
 
+@pytest.mark.slow  # uses the 160-sample collection (module fixture, ~12 s)
 def test_split_by_episode_reproducible(dataset):
     root, _ = dataset
     train, test = load_dataset(root, "train"), load_dataset(root, "test")
@@ -158,6 +162,7 @@ def test_split_by_episode_reproducible(dataset):
     assert split_episodes(episodes, seed=SMALL["seed"] + 1, test_fraction=0.2)[1] != te
 
 
+@pytest.mark.slow  # uses the 160-sample collection (module fixture, ~12 s)
 def test_corrupted_shard_is_reported_and_the_rest_loads(dataset, tmp_path):
     root, _ = dataset
     copy = tmp_path / "copy"
@@ -179,6 +184,7 @@ def test_corrupted_shard_is_reported_and_the_rest_loads(dataset, tmp_path):
         assert len(load_dataset(copy, split="all")) == 160
 
 
+@pytest.mark.slow  # uses the 160-sample collection (module fixture, ~12 s)
 def test_schema_version_and_foreign_settings_are_refused(dataset, tmp_path):
     root, _ = dataset
     copy = tmp_path / "copy"
@@ -222,6 +228,7 @@ sys.exit(main(sys.argv[1:]))
 """
 
 
+@pytest.mark.slow  # two collections, one killed (~11 s)
 def test_kill_and_resume_gives_exactly_n_unique_samples(tmp_path):
     out = tmp_path / "killed"
     args = ["collect", "--out", str(out), "--samples", "90", "--shard-size", "30", "--episode-steps", "20",
@@ -260,6 +267,7 @@ def test_dead_worker_raises_instead_of_hanging(tmp_path, monkeypatch):
     assert not list((tmp_path / "d").glob("shard_*")) and not read_manifest(tmp_path / "d")["complete"]
 
 
+@pytest.mark.slow  # uses the 160-sample collection (module fixture, ~12 s)
 def test_dataset_pickles_after_reading(dataset):
     import pickle
 

@@ -73,6 +73,7 @@ def test_preprocess_mappings():
     assert torch.equal(normalize_depth(torch.tensor([0.0])), torch.tensor([0.0]))
 
 
+@pytest.mark.slow  # uses the trained fusion run (dataset + 3 epochs, ~25 s fixture)
 def test_small_fit_lowers_the_test_loss(fusion_run, small_dataset):
     run, metrics = fusion_run
     history = metrics["history"]
@@ -98,6 +99,7 @@ def test_small_fit_lowers_the_test_loss(fusion_run, small_dataset):
     assert any((run / "tb").iterdir())
 
 
+@pytest.mark.slow  # uses the trained fusion run (dataset + 3 epochs, ~25 s fixture)
 def test_checkpoint_round_trip_and_mismatch(fusion_run, tmp_path):
     run, _ = fusion_run
     ckpt = torch.load(run / "fusion.pt", weights_only=True)  # plain tensors and values only
@@ -126,6 +128,7 @@ def test_checkpoint_round_trip_and_mismatch(fusion_run, tmp_path):
         load_encoder(tmp_path / "missing.pt")
 
 
+@pytest.mark.slow  # uses the trained fusion run (dataset + 3 epochs, ~25 s fixture)
 def test_train_and_serve_see_identical_inputs(small_dataset, fusion_run):
     """The reader's tensors and the wrapper's (from the raw frame as the env gives it) are identical."""
     from robosuite_peg.wrappers import FusionObservation
@@ -165,6 +168,7 @@ def fusion_env(fusion_run):
     env.close()
 
 
+@pytest.mark.slow  # uses the trained fusion run (dataset + 3 epochs, ~25 s fixture)
 def test_wrapper_space_dtype_determinism(fusion_env, fusion_run):
     import robosuite_peg
 
@@ -184,6 +188,7 @@ def test_wrapper_space_dtype_determinism(fusion_env, fusion_run):
     assert not np.array_equal(step_obs, obs)
 
 
+@pytest.mark.slow  # uses the trained fusion run (dataset + 3 epochs, ~25 s fixture)
 def test_wrapper_rejects_flat_observations(fusion_run):
     from robosuite_peg.wrappers import FusionObservation
 
@@ -195,6 +200,7 @@ def test_wrapper_rejects_flat_observations(fusion_run):
         FusionObservation(Flat(), fusion_run[0] / "fusion.pt", device="cpu")
 
 
+@pytest.mark.slow  # uses the trained fusion run (dataset + 3 epochs, ~25 s fixture)
 def test_encoder_frozen_under_stepping_and_sac_updates(fusion_env):
     from stable_baselines3 import SAC
 
@@ -213,6 +219,7 @@ def test_encoder_frozen_under_stepping_and_sac_updates(fusion_env):
     assert not any(p.requires_grad for p in env.encoder.parameters())
 
 
+@pytest.mark.slow  # uses the trained fusion run (dataset + 3 epochs, ~25 s fixture)
 def test_shard_frames_match_what_the_reader_returns(small_dataset):
     ds = load_dataset(small_dataset, split="all")
     with h5py.File(small_dataset / shard_name(0)) as f:
@@ -220,6 +227,7 @@ def test_shard_frames_match_what_the_reader_returns(small_dataset):
     assert torch.equal(ds[0]["rgb"], torch.from_numpy(rgb0.transpose(2, 0, 1).copy()).float() / 255)
 
 
+@pytest.mark.slow  # uses the trained fusion run (dataset + 3 epochs, ~25 s fixture)
 def test_resume_continues_like_an_uninterrupted_run(small_dataset, fusion_run, tmp_path):
     from robosuite_peg.fusion import TrainConfig, train_fusion
 
@@ -236,6 +244,7 @@ def test_resume_continues_like_an_uninterrupted_run(small_dataset, fusion_run, t
                      progress=False)
 
 
+@pytest.mark.slow  # uses the trained fusion run (dataset + 3 epochs, ~25 s fixture)
 def test_train_fusion_cli_bad_input(small_dataset, tmp_path, capsys):
     from robosuite_peg.cli import main
 
@@ -266,6 +275,7 @@ def test_hole_probe_on_synthetic_codes():
     assert p["hole_xy_r2"] is None and p["hole_xy_rmse_mm"] is None and "does not move" in p["hole_xy_note"]
 
 
+@pytest.mark.slow  # uses the trained fusion run (dataset + 3 epochs, ~25 s fixture)
 def test_paper_run_records_its_condition_and_no_hole_probe(fusion_run):
     run, metrics = fusion_run
     assert metrics["condition"] == "paper" and metrics["probe"]["hole_xy_r2"] is None
@@ -288,6 +298,7 @@ def uncertain_run(tmp_path_factory):
     return root / "ds", root / "run", metrics
 
 
+@pytest.mark.slow  # uses the trained fusion run (dataset + 3 epochs, ~25 s fixture)
 def test_uncertain_run_writes_the_hole_probe_and_its_condition(uncertain_run):
     data, run, metrics = uncertain_run
     probe = json.loads((run / "metrics.json").read_text())["probe"]
@@ -319,6 +330,7 @@ class _TaskEnv(gymnasium.Env):
         self.robosuite_env = type("Task", (), {"condition": condition})()
 
 
+@pytest.mark.slow  # uses the trained fusion run (dataset + 3 epochs, ~25 s fixture)
 def test_encoder_of_another_condition_is_refused_unless_overridden(uncertain_run, fusion_run, tmp_path):
     import robosuite_peg
     from robosuite_peg.rl import make_state_env
@@ -347,6 +359,7 @@ def test_encoder_of_another_condition_is_refused_unless_overridden(uncertain_run
         FusionObservation(_TaskEnv("uncertain"), tmp_path / "legacy.pt", device="cpu")
 
 
+@pytest.mark.slow  # uses the trained fusion run (dataset + 3 epochs, ~25 s fixture)
 def test_make_fusion_env_defaults_to_the_encoders_condition(uncertain_run):
     import robosuite_peg
 
@@ -361,6 +374,7 @@ def test_make_fusion_env_defaults_to_the_encoders_condition(uncertain_run):
         env.close()
 
 
+@pytest.mark.slow  # uses the trained fusion run (dataset + 3 epochs, ~25 s fixture)
 def test_train_sac_refuses_an_encoder_of_another_condition(uncertain_run, tmp_path, capsys):
     from robosuite_peg.cli import main
     from robosuite_peg.rl import SACConfig, train_sac

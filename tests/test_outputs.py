@@ -50,6 +50,7 @@ def test_gif_and_bad_inputs(tmp_path):
         write_video(tmp_path / "r.mp4", frames, fps=0)
 
 
+@pytest.mark.slow  # a tiny SAC run (~10-20 s)
 def test_sac_progress_bar_counts_steps_with_eta(tmp_path, monkeypatch):
     from robosuite_peg.rl import SACConfig, train_sac
     from robosuite_peg.rl import train as train_module

@@ -35,6 +35,7 @@ def _identity(path):
     return path.stat().st_ino, hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+@pytest.mark.slow  # runs the tiny pipeline (module fixture, ~60-80 s)
 def test_pipeline_stops_after_a_stage_and_resumes_the_rest(tiny_run):
     run, first, second, data_id = tiny_run
     assert list(first["stages"]) == ["collect", "fusion"]
@@ -46,6 +47,7 @@ def test_pipeline_stops_after_a_stage_and_resumes_the_rest(tiny_run):
     assert all(s["done"] for s in second["stages"].values())
 
 
+@pytest.mark.slow  # runs the tiny pipeline (module fixture, ~60-80 s)
 def test_pipeline_results_and_report(tiny_run):
     run = tiny_run[0]
     results = json.loads((run / "results.json").read_text())
@@ -61,6 +63,7 @@ def test_pipeline_results_and_report(tiny_run):
     assert "robosuite-peg train-sac --state fusion --encoder" in report
 
 
+@pytest.mark.slow  # runs the tiny pipeline (module fixture, ~60-80 s)
 def test_pipeline_refuses_another_preset_or_changed_settings(tiny_run, tmp_path):
     run = tiny_run[0]
     with pytest.raises(ValueError, match="is a run of preset 'tiny', not 'quick'"):
@@ -82,6 +85,7 @@ def test_presets_are_consistent():
         assert json.loads(json.dumps(preset.to_dict()))["name"] == preset.name
 
 
+@pytest.mark.slow  # runs the tiny pipeline (module fixture, ~60-80 s)
 def test_paper_run_records_its_condition(tiny_run):
     run = tiny_run[0]
     state = json.loads((run / "pipeline.json").read_text())
@@ -106,6 +110,7 @@ def test_preset_with_condition_sets_every_stage():
         TINY.with_condition("paper", {"seed": 1})
 
 
+@pytest.mark.slow  # collects under a condition (~4 s)
 def test_pipeline_under_a_condition_records_it_and_refuses_another(tmp_path):
     run = tmp_path / "run"
     preset = replace(TINY, collect=replace(TINY.collect, samples=40, shard_size=40, episode_steps=5),

@@ -252,6 +252,7 @@ def test_lateral_shaping_is_potential_based():
 # ---------------------------------------------------------------------------------------- evaluation
 
 
+@pytest.mark.slow  # full evaluations or SAC runs (5-55 s)
 def test_scripted_policy_scores_high_and_random_policy_scores_zero(tmp_path):
     scripted = evaluate("scripted", scenarios=("random", "triangle"), episodes=10, seed=3, out_dir=tmp_path / "s",
                         video_episodes=0)
@@ -262,6 +263,7 @@ def test_scripted_policy_scores_high_and_random_policy_scores_zero(tmp_path):
     assert rnd["random"]["steps_all_episodes"]["min"] == 200  # never terminates early
 
 
+@pytest.mark.slow  # full evaluations or SAC runs (5-55 s)
 def test_evaluation_files_fields_and_scenario_semantics(tmp_path):
     out = tmp_path / "eval"
     res = evaluate("scripted", scenarios=SCENARIOS, episodes=2, seed=1, out_dir=out, video_episodes=1)
@@ -293,6 +295,7 @@ def test_evaluation_files_fields_and_scenario_semantics(tmp_path):
     assert rnd["random"]["episodes"] == 1
 
 
+@pytest.mark.slow  # full evaluations or SAC runs (5-55 s)
 def test_finished_scenarios_are_not_rerun(tmp_path):
     evaluate("scripted", scenarios=("random",), episodes=2, seed=0, out_dir=tmp_path, video_episodes=0)
     path = tmp_path / "random" / "episodes.json"
@@ -307,6 +310,7 @@ def test_finished_scenarios_are_not_rerun(tmp_path):
     assert len(json.loads(path.read_text())["records"]) == 3
 
 
+@pytest.mark.slow  # full evaluations or SAC runs (5-55 s)
 def test_success_force_rule_is_an_evaluation_option(tmp_path):
     res = evaluate("scripted", scenarios=("random",), episodes=2, seed=2, out_dir=tmp_path, video_episodes=0,
                    success_force="mean")
@@ -343,6 +347,7 @@ def privileged_run(tmp_path_factory):
     return run, metrics
 
 
+@pytest.mark.slow  # uses the trained privileged SAC run (module fixture, ~9 s)
 def test_sac_run_writes_its_files(privileged_run):
     run, metrics = privileged_run
     for name in ("policy.zip", "config.json", "metrics.json", "train_episodes.csv", "checkpoints/model.zip",
@@ -359,6 +364,7 @@ def test_sac_run_writes_its_files(privileged_run):
     assert record["config"]["force_penalty_weight"] == 0.0 and all(e["force_penalty"] == 0.0 for e in episodes)
 
 
+@pytest.mark.slow  # uses the trained privileged SAC run (module fixture, ~9 s)
 def test_sac_resume_continues_from_the_checkpoint_with_its_replay_buffer(privileged_run, tmp_path):
     src, _ = privileged_run
     run = tmp_path / "run"
@@ -372,6 +378,7 @@ def test_sac_resume_continues_from_the_checkpoint_with_its_replay_buffer(privile
     assert episodes[-1]["timesteps"] == 360
 
 
+@pytest.mark.slow  # uses the trained privileged SAC run (module fixture, ~9 s)
 def test_sac_refuses_bad_runs(privileged_run, tmp_path):
     run, _ = privileged_run
     with pytest.raises(ValueError, match="already holds a SAC run"):
@@ -387,6 +394,7 @@ def test_sac_refuses_bad_runs(privileged_run, tmp_path):
         train_sac(tmp_path / "f", SACConfig(state="fusion", **TINY), encoder=tmp_path / "not.pt")
 
 
+@pytest.mark.slow  # uses the trained privileged SAC run (module fixture, ~9 s)
 def test_corrupt_or_incomplete_policy_runs_are_refused(privileged_run, tmp_path):
     src, _ = privileged_run
     run = tmp_path / "run"
@@ -402,6 +410,7 @@ def test_corrupt_or_incomplete_policy_runs_are_refused(privileged_run, tmp_path)
         evaluate(run, scenarios=("random",), episodes=1)
 
 
+@pytest.mark.slow  # uses the trained privileged SAC run (module fixture, ~9 s)
 def test_trained_policy_evaluates_with_the_protocol(privileged_run, tmp_path):
     run, _ = privileged_run
     res = evaluate(run, scenarios=("fixed", "hexagon"), episodes=1, seed=0, out_dir=tmp_path, video_episodes=0)
@@ -415,6 +424,7 @@ def test_trained_policy_evaluates_with_the_protocol(privileged_run, tmp_path):
             ("square" if sc == "fixed" else "hexagon")
 
 
+@pytest.mark.slow  # full evaluations or SAC runs (5-55 s)
 def test_fusion_sac_smoke_and_encoder_checks(fusion_run, tmp_path):
     fusion_dir, _ = fusion_run
     encoder = tmp_path / "fusion.pt"
@@ -437,6 +447,7 @@ def test_fusion_sac_smoke_and_encoder_checks(fusion_run, tmp_path):
         evaluate(run, scenarios=("circle",), episodes=1)
 
 
+@pytest.mark.slow  # full evaluations or SAC runs (5-55 s)
 def test_sac_with_subprocess_envs_and_the_force_penalty(tmp_path):
     config = SACConfig(state="pose_ft", n_envs=2, seed=1, force_penalty_weight=0.05, force_penalty_threshold_n=5.0,
                        **{**TINY, "total_steps": 200, "eval_freq": 0, "checkpoint_freq": 0})
@@ -457,6 +468,7 @@ def _cli(*args, cwd=None):
     return subprocess.run([sys.executable, "-m", "robosuite_peg", *args], capture_output=True, text=True, timeout=300, cwd=cwd)
 
 
+@pytest.mark.slow  # CLI runs in subprocesses (10-20 s)
 def test_cli_bad_input_gives_clear_errors(tmp_path):
     r = _cli("evaluate", "--policy", str(tmp_path / "nope"), "--episodes", "1")
     assert r.returncode == 2 and "does not exist" in r.stderr
@@ -472,6 +484,7 @@ def test_cli_bad_input_gives_clear_errors(tmp_path):
     assert r.returncode == 2 and "invalid choice: 'huge'" in r.stderr
 
 
+@pytest.mark.slow  # CLI runs in subprocesses (10-20 s)
 def test_cli_evaluate_prints_the_table(tmp_path):
     r = _cli("evaluate", "--policy", "scripted", "--scenario", "hexagon", "--episodes", "2", "--out", str(tmp_path),
              "--video-episodes", "0", "--quiet")
@@ -520,6 +533,7 @@ def test_sac_config_rejects_bad_conditions_and_task_kwargs(kwargs, match):
         SACConfig(**kwargs)
 
 
+@pytest.mark.slow  # full evaluations or SAC runs (5-55 s)
 def test_baselines_evaluate_under_the_tight_condition_with_4d_actions(tmp_path):
     res = evaluate("scripted", scenarios=("fixed", "random"), episodes=2, seed=5, out_dir=tmp_path / "s", video_episodes=0,
                    condition="tight")
@@ -546,6 +560,7 @@ def test_baselines_evaluate_under_the_tight_condition_with_4d_actions(tmp_path):
         evaluate("scripted", scenarios=("random",), episodes=1, out_dir=tmp_path, condition="windy")
 
 
+@pytest.mark.slow  # full evaluations or SAC runs (5-55 s)
 def test_sac_trains_and_evaluates_with_the_4d_action_of_tight(tmp_path):
     from stable_baselines3 import SAC
 
@@ -588,6 +603,7 @@ def test_privileged_state_yaw_is_relative_to_the_hole():
         env.close()
 
 
+@pytest.mark.slow  # CLI runs in subprocesses (10-20 s)
 def test_cli_condition_and_task_kwargs_errors(tmp_path):
     r = _cli("evaluate", "--policy", "scripted", "--condition", "windy", "--out", str(tmp_path))
     assert r.returncode == 2 and "invalid choice: 'windy'" in r.stderr
@@ -649,6 +665,7 @@ def _assert_same_learning(run_a, run_b, n):
     assert (run_a / "train_episodes.csv").read_text() == (run_b / "train_episodes.csv").read_text()
 
 
+@pytest.mark.slow  # uses the trained privileged SAC run (module fixture, ~9 s)
 def test_overlapped_collection_replays_the_serial_path_exactly(privileged_run, tmp_path):
     """The env in a subprocess with each update run during the env step: the serial run's transitions and updates."""
     serial, serial_metrics = privileged_run
@@ -663,6 +680,7 @@ def test_overlapped_collection_replays_the_serial_path_exactly(privileged_run, t
     assert read_run_config(run)["config"].overlap is True and "overlap_updates" not in serial_metrics
 
 
+@pytest.mark.slow  # uses the trained privileged SAC run (module fixture, ~9 s)
 def test_overlapped_resume_continues_exactly(privileged_run, tmp_path):
     """A serial run resumed with overlap on learns exactly what it learns resumed serially (overlap is resumable)."""
     src, _ = privileged_run
@@ -688,6 +706,7 @@ def test_sac_config_rejects_bad_n_envs_and_overlap(kwargs, match):
         SACConfig(state="privileged", **kwargs)
 
 
+@pytest.mark.slow  # CLI runs in subprocesses (10-20 s)
 def test_cli_bad_n_envs_and_overlap_give_clear_errors(tmp_path):
     r = _cli("train-sac", "--state", "pose_ft", "--out", str(tmp_path / "a"), "--n-envs", "0")
     assert r.returncode == 2 and "--n-envs" in r.stderr and "0" in r.stderr
@@ -698,6 +717,7 @@ def test_cli_bad_n_envs_and_overlap_give_clear_errors(tmp_path):
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
 
 
+@pytest.mark.slow  # full evaluations or SAC runs (5-55 s)
 def test_overlapped_collection_keeps_the_per_env_sequences_of_parallel_envs(tmp_path):
     """Two envs in subprocesses, serial vs overlapped updates: the same per-env transitions and networks."""
     runs = {}
