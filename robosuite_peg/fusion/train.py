@@ -26,6 +26,7 @@ input of the fusion network (the pose input carries the resulting yaw).
 from __future__ import annotations
 
 import json
+import logging
 import math
 import time
 from dataclasses import asdict, dataclass
@@ -49,6 +50,8 @@ from robosuite_peg.fusion.checkpoint import (  # noqa: F401  (re-exported: the o
 )
 from robosuite_peg.fusion.model import ARCH_VERSION, ArchConfig, FusionModel, fusion_losses
 from robosuite_peg.fusion.preprocess import PREPROCESS_VERSION, pose_stats, preprocess
+
+logger = logging.getLogger(__name__)
 
 LOSS_KEYS = ("total", "rgb", "depth", "pose")
 HOLE_STATIC_STD_M = 1e-6
@@ -352,9 +355,9 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
                                                      "best": best, "best_epoch": best_epoch, "resolved": resolved,
                                                      "best_model": best_state, "shuffle_rng": gen.get_state(), **tag})
         if progress:
-            print(f"epoch {epoch}: train {train_losses['total']:.4f}  test {test_losses['total']:.4f} "
-                  f"(rgb {test_losses['rgb']:.4f} depth {test_losses['depth']:.4f} pose {test_losses['pose']:.4f})"
-                  f"  {n / seconds:.0f} samples/s")
+            logger.info("epoch %d/%d: train %.4f  test %.4f (rgb %.4f depth %.4f pose %.4f)  %.0f samples/s", epoch,
+                        config.epochs, train_losses["total"], test_losses["total"], test_losses["rgb"],
+                        test_losses["depth"], test_losses["pose"], n / seconds)
     writer.close()
     if best_epoch < 0:
         raise ValueError("no epoch was trained (epochs already reached?)")
