@@ -279,6 +279,10 @@ def test_evaluation_files_fields_and_scenario_semantics(tmp_path):
     assert (out / "peak_forces.png").stat().st_size > 0
     assert (out / "ft_trace.png").exists() and (out / "rollouts.gif").stat().st_size > 1000
     eps = {sc: json.loads((out / sc / "episodes.json").read_text())["records"] for sc in SCENARIOS}
+    from robosuite_peg.video import read_mp4
+
+    mp4 = read_mp4(out / "rollouts.mp4")  # video_episodes=1: one frame per step of the first scenario's episode 0
+    assert len(mp4) == eps[SCENARIOS[0]][0]["steps"] > 1 and mp4[0].ndim == 3 and mp4[0].std() > 5
     assert eps["fixed"][0]["start_pos"] == eps["fixed"][1]["start_pos"]  # one start, repeated
     assert eps["random"][0]["start_pos"] != eps["random"][1]["start_pos"]
     assert {r["shape"] for r in eps["triangle"]} == {"triangle"} and {r["shape"] for r in eps["random"]} == {"square"}

@@ -184,6 +184,8 @@ def write_report(run: str | Path, preset, state: dict) -> Path:
             lines += [f"Force/torque of one episode (paper Fig. 8): ![F/T]({_rel(run, ev / 'ft_trace.png')})", ""]
         if (ev / "rollouts.gif").exists():
             lines += [f"Camera view of evaluation episodes: ![rollouts]({_rel(run, ev / 'rollouts.gif')})", ""]
+            if (ev / "rollouts.mp4").exists():
+                lines += [f"The same as MP4: [rollouts.mp4]({_rel(run, ev / 'rollouts.mp4')})", ""]
 
     lines += ["## Training (paper Fig. 6)", "", "| state | steps | episodes | first success (episode) | "
               "training success, last 20 episodes | wall time | updates/s |", "|---|---:|---:|---:|---:|---:|---:|"]
