@@ -13,6 +13,8 @@ Subcommands:
   per-scenario episodes and plots.
 * ``pipeline --preset quick|paper --out RUN``: collect -> train-fusion -> train-sac (+ baselines) ->
   evaluate -> ``RUN/report.md``, resumable stage by stage (re-run the same command).
+* ``study --preset quick|full --out DIR [--config FILE --set KEY=VALUE --estimate]``: the multi-seed ablation
+  study (:mod:`robosuite_peg.study`): ``DIR/study.md``, ``DIR/study.json``, resumable trial by trial.
 
 Every one of them takes the task condition, ``--condition paper|uncertain|tight``, and explicit task
 kwargs on top of it, ``--task-kwargs '{"clearance": 0.001}'`` (a JSON object; the valid names are
@@ -212,6 +214,23 @@ def _pipeline(args: argparse.Namespace) -> int:
     summary = run_pipeline(args.out, preset, progress=not args.quiet, device=args.device, workers=args.workers,
                            engine=args.engine, ray_address=args.ray_address)
     print(f"pipeline {args.out} ({preset.name}, condition {preset.condition}): done in {summary['wall_s']:.0f} s; report {Path(args.out) / 'report.md'}")
+    return 0
+
+
+def _study(args: argparse.Namespace) -> int:
+    from robosuite_peg.study import estimate, format_estimate, resolve_study_config, run_study
+
+    config = resolve_study_config(args.preset, args.config, args.set)
+    if args.print_config:
+        print(json.dumps(config.to_dict(), indent=2))
+        print(format_estimate(config, estimate(config, workers=args.workers)))
+        return 0
+    if args.estimate:
+        print(format_estimate(config, estimate(config, workers=args.workers)))
+        return 0
+    run_study(args.out, config, progress=not args.quiet, device=args.device, workers=args.workers, engine=args.engine,
+              ray_address=args.ray_address)
+    print(f"study {args.out} ({config.name}): {Path(args.out) / 'study.md'}, {Path(args.out) / 'study.json'}")
     return 0
 
 
@@ -452,6 +471,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=_pipeline)
 
+    from robosuite_peg.study import PRESETS as STUDY_PRESETS
+
+    p = sub.add_parser("study", help="multi-seed ablation study of the states under the paper's and the uncertain "
+                                     "conditions, with robustness probes and statistics, resumable trial by trial")
+    p.add_argument("--preset", choices=sorted(STUDY_PRESETS), default=None,
+                   help="quick: ~2 h on 2 CPU cores; full: every state, paper budgets (cluster/GPU); smoke: minutes "
+                        "(or the --config file's 'preset')")
+    _add_config_args(p)
+    p.add_argument("--estimate", action="store_true", help="print the wall-time estimate and exit")
+    p.add_argument("--out", type=Path, default=None, help="study directory (re-run the same command to resume)")
+    p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
+    p.add_argument("--workers", type=_positive_int, default=None,
+                   help="trials (and shards) run at once (default: the preset's; on Ray the cluster's CPUs)")
+    _add_engine_args(p)
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=_study)
+
     p = sub.add_parser("export", help="export a collected dataset to robomimic's HDF5 layout")
     p.add_argument("--data", type=Path, required=True, help="dataset directory (from 'collect')")
     p.add_argument("--format", choices=("robomimic",), default="robomimic")
@@ -471,8 +507,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     configure(args.log_level, verbose=args.verbose)
-    if args.command == "pipeline" and args.out is None and not args.print_config:
-        parser.error("pipeline: the following arguments are required: --out")
+    if args.command in ("pipeline", "study") and args.out is None and not args.print_config \
+            and not getattr(args, "estimate", False):
+        parser.error(f"{args.command}: the following arguments are required: --out")
     try:
         return args.func(args)
     except ValueError as exc:  # bad input: one clear line, no traceback (DatasetError is a ValueError)

@@ -138,6 +138,10 @@ class PolicySpec:
     """Task condition of the evaluation episodes."""
     task_kwargs: dict = field(default_factory=dict)
     """Explicit task kwargs of the evaluation episodes (on top of ``condition``)."""
+    probe: dict = field(default_factory=dict)
+    """A robustness probe's episode settings (the ablation study's): ``sensor_noise`` (an env kwarg beside
+    the task kwargs) and ``hole_offset_m`` (``(dx, dy)`` m: every episode's hole at that offset from the
+    nominal hole, yaw 0, a held-out pose). Empty: none."""
 
     def open(self) -> Agent:
         if self.policy in BASELINE_POLICIES:
@@ -255,7 +259,8 @@ def run_scenario(spec: PolicySpec, scenario: str, episodes: int, seed: int, trac
     agent = spec.open()
     shape = scenario_shape(scenario, agent.shape)
     # Sensor noise: the condition's (the task default), whatever the policy was trained with.
-    env = agent.make_env(peg_shape=shape, horizon=EVAL_HORIZON, condition=spec.condition, **spec.task_kwargs,
+    extra = {k: v for k, v in spec.probe.items() if k == "sensor_noise"}
+    env = agent.make_env(peg_shape=shape, horizon=EVAL_HORIZON, condition=spec.condition, **spec.task_kwargs, **extra,
                          success_force=success_force)
     task = env.unwrapped.robosuite_env
     model = getattr(agent, "model", None)
@@ -281,6 +286,11 @@ def run_scenario(spec: PolicySpec, scenario: str, episodes: int, seed: int, trac
         for i in range(first, first + episodes):
             s = episode_seed(seed, scenario, i)
             options = None if fixed is None else dict(fixed)
+            if spec.probe.get("hole_offset_m") is not None:
+                from robosuite_peg.models.arenas import HOLE_XY
+
+                dx, dy = spec.probe["hole_offset_m"]
+                options = {**(options or {}), "hole_pose": [HOLE_XY[0] + dx, HOLE_XY[1] + dy, 0.0]}
             obs, _ = env.reset(seed=s, options=options)
             agent.reset(s)
             total, infos = 0.0, []
@@ -463,7 +473,7 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
              workers: int | None = None, device: str = "auto", shape: str | None = None, video_episodes: int = 3,
              progress: bool = False, name: str | None = None, success_force: str = DEFAULT_SUCCESS_FORCE,
              condition: str | None = None, task_kwargs: dict | None = None, engine: str | Engine = "local",
-             ray_address: str | None = None, chunk_episodes: int | None = None) -> dict:
+             ray_address: str | None = None, chunk_episodes: int | None = None, probe: dict | None = None) -> dict:
     """Evaluate ``policy`` (a SAC run dir, ``"scripted"`` or ``"random"``) on ``scenarios``.
 
     Args:
@@ -476,6 +486,7 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
         engine, ray_address: where the chunks run (:func:`robosuite_peg.engine.make_engine`); the records
             are the same on any engine, with any workers and any ``chunk_episodes``.
         chunk_episodes: episodes per unit of work (default: :func:`episode_chunks`).
+        probe: a robustness probe's settings (:attr:`PolicySpec.probe`), recorded in each summary as ``probe``.
         progress: a progress bar over all the episodes, and a line per finished scenario.
 
     Writes into ``out_dir`` (default ``RUN/eval`` for a SAC run, ``RUN/eval-<condition>`` under another
@@ -500,9 +511,10 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
     agent = spec.open()  # validates the policy (and its encoder) before any worker starts
     cond, kwargs = resolve_task(agent, condition, task_kwargs)
     # Absolute: a Ray worker's working directory is not the driver's.
-    spec = replace(spec, condition=cond, task_kwargs=kwargs,
+    spec = replace(spec, condition=cond, task_kwargs=kwargs, probe=dict(probe or {}),
                    policy=str(agent.run.resolve()) if isinstance(agent, SACAgent) else spec.policy)
-    task = {"condition": cond, "task_kwargs": kwargs, "train_condition": agent.condition}
+    task = {"condition": cond, "task_kwargs": kwargs, "train_condition": agent.condition,
+            **({"probe": json.loads(json.dumps(probe))} if probe else {})}
     name = name or agent.name
     if out_dir is None:
         if isinstance(agent, SACAgent):
@@ -575,7 +587,8 @@ def _finished(path: Path, name: str, seed: int, episodes: int, success_force: st
     same = (saved.get("policy") == name and saved.get("seed") == seed and len(records) == episodes
             and saved.get("success_force", DEFAULT_SUCCESS_FORCE) == success_force
             # Records written before conditions existed are of the paper condition, without task kwargs.
-            and saved.get("condition", "paper") == task["condition"] and saved.get("task_kwargs", {}) == task["task_kwargs"])
+            and saved.get("condition", "paper") == task["condition"] and saved.get("task_kwargs", {}) == task["task_kwargs"]
+            and saved.get("probe") == task.get("probe"))
     if not same or not all(k in r for r in records for k in RECORD_FORCE_FIELDS):
         return None  # other settings, or written before the force metrics existed
     return records
