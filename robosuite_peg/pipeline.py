@@ -69,6 +69,13 @@ class Preset:
             raise ValueError(f"preset {self.name!r} collects under condition {self.collect.condition!r} "
                              f"{self.collect.task_kwargs} but trains SAC under {self.sac.condition!r} {self.sac.task_kwargs}; "
                              "use Preset.with_condition to set both")
+        # A misspelt state here would silently train with the default budget (e.g. from --set sac_steps.X=N).
+        states = (self.sac.state, *self.baselines)
+        for state, steps in self.sac_steps.items():
+            if state not in states:
+                raise ValueError(f"sac_steps[{state!r}]: not a state this preset trains; valid states: {', '.join(states)}")
+            if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
+                raise ValueError(f"sac_steps[{state!r}]={steps!r} must be an integer >= 1")
 
     @property
     def condition(self) -> str:

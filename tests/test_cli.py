@@ -196,6 +196,8 @@ def test_config_file_json_and_yaml_then_set_on_top(tmp_path, capsys):
     (["--set", "sac.overlap=yes please"], "sac.overlap='yes please': expected true or false"),
     (["--set", "collect.scenario_mix=[1, 0]"], "expected 3 values"),
     (["--set", "samples"], "expected KEY=VALUE"),
+    (["--set", "sac_steps.privilegd=5"], "sac_steps['privilegd']: not a state this preset trains; valid states: fusion"),
+    (["--set", "sac_steps.pose_ft=0"], "sac_steps['pose_ft']=0 must be an integer >= 1"),
 ])
 def test_bad_overrides_are_one_clear_line(capsys, extra, match):
     assert cli_main(["pipeline", "--preset", "quick", *extra, "--print-config"]) == 2
