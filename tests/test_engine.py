@@ -90,6 +90,7 @@ def test_address_from_the_environment(monkeypatch):
     assert resolve_address(None) is None  # embedded
 
 
+@pytest.mark.slow  # spawns a process pool (~3-10 s)
 @pytest.mark.parametrize("workers", [1, 2])
 def test_local_engine_runs_every_unit_once_with_one_progress_bar(workers, capsys):
     tasks = [Task(_square, (k,), key=k, units=max(k, 1)) for k in range(5)]
@@ -101,6 +102,7 @@ def test_local_engine_runs_every_unit_once_with_one_progress_bar(workers, capsys
     assert engine.pool_starts == (0 if workers == 1 else 1)
 
 
+@pytest.mark.slow  # spawns a process pool (~3-10 s)
 def test_local_engine_reruns_a_unit_whose_worker_died(tmp_path):
     engine = LocalEngine(2)
     tasks = [Task(_die_once, (str(tmp_path / "marker"),), key="dies"), Task(_square, (3,), key="fine")]
@@ -109,6 +111,7 @@ def test_local_engine_reruns_a_unit_whose_worker_died(tmp_path):
     assert engine.pool_starts == 2  # the pool broke once and was rebuilt once
 
 
+@pytest.mark.slow  # spawns a process pool (~3-10 s)
 def test_local_engine_gives_up_after_max_retries():
     engine = LocalEngine(2)
     with pytest.raises(WorkerDied, match=f"unit 'doomed' \\({MAX_RETRIES + 1} attempts"):
@@ -116,6 +119,7 @@ def test_local_engine_gives_up_after_max_retries():
     assert engine.pool_starts == MAX_RETRIES + 1
 
 
+@pytest.mark.slow  # spawns a process pool (~3-10 s)
 @pytest.mark.parametrize("workers", [1, 2])
 def test_a_units_own_exception_is_not_retried_and_arrives_unchanged(workers):
     engine = LocalEngine(workers)

@@ -255,6 +255,7 @@ def test_kill_and_resume_gives_exactly_n_unique_samples(tmp_path):
             assert np.array_equal(a["samples/action"][:], b["samples/action"][:])
 
 
+@pytest.mark.slow  # three process pools spawned (~10 s)
 def test_dead_worker_raises_instead_of_hanging(tmp_path, monkeypatch):
     from robosuite_peg.engine import MAX_RETRIES, LocalEngine
 
