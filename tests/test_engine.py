@@ -25,7 +25,9 @@ import pytest
 from robosuite_peg.cli import main as cli_main
 from robosuite_peg.engine import (
     MAX_RETRIES,
+    Engine,
     LocalEngine,
+    Resources,
     Task,
     WorkerDied,
     make_engine,
@@ -136,6 +138,25 @@ def test_episode_chunks_cover_every_episode_once():
     assert episode_chunks(7, 1, 2, chunk=3) == [(0, 3), (3, 3), (6, 1)]
     with pytest.raises(ValueError, match="chunk_episodes=0"):
         episode_chunks(7, 1, 2, chunk=0)
+
+
+class _Cluster(Engine):
+    """An engine that only reports resources (what a trial asks for depends on them)."""
+
+    def __init__(self, resources: dict):
+        self.resources = resources
+
+    def cluster_resources(self) -> dict:
+        return self.resources
+
+
+def test_trials_ask_for_what_the_cluster_can_give():
+    from robosuite_peg.pipeline import SAC_GPU_SHARE, trial_resources
+
+    assert trial_resources(_Cluster({"CPU": 2.0}), "auto", cpus=4) == Resources(cpus=2.0, gpus=0.0)  # never unschedulable
+    assert trial_resources(_Cluster({"CPU": 8.0, "GPU": 1.0}), "auto", 4, SAC_GPU_SHARE) == Resources(4.0, SAC_GPU_SHARE)
+    assert trial_resources(_Cluster({"CPU": 8.0}), "cuda") == Resources(1.0, 1.0)
+    assert trial_resources(_Cluster({"CPU": 8.0, "GPU": 2.0}), "cpu") == Resources(1.0, 0.0)
 
 
 def test_cli_engine_flags_bad_input(tmp_path, capsys):
