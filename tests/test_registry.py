@@ -68,6 +68,7 @@ def test_registry_lists_the_states_and_their_needs():
         force_reading_n("privileged", obs)
 
 
+@pytest.mark.slow  # trains and evaluates a SAC run (~20 s)
 def test_a_registered_state_trains_evaluates_and_reaches_the_cli(test_state, tmp_path):
     from robosuite_peg.cli import build_parser
     from robosuite_peg.rl import SACConfig, evaluate, train_sac
@@ -142,6 +143,7 @@ def load_encoder_with_pose(tmp_path):
     return load_encoder(path, device="cpu")
 
 
+@pytest.mark.slow  # uses the trained fusion run (dataset + 3 epochs, ~25 s session fixture)
 def test_fusion_states_build_from_one_encoder(fusion_run):
     run, _ = fusion_run
     for state, dim in (("fusion", 134), ("fusion_no_ft", 128)):
