@@ -186,9 +186,9 @@ def _resolve_preset(args: argparse.Namespace):
     for where, keys in layers:
         if "condition" in keys:
             condition = keys.pop("condition")
-        task = {k.partition(".")[2]: keys.pop(k) for k in [k for k in keys if k.startswith("task_kwargs.")]}
-        if "task_kwargs" in keys:
-            task = {**(keys.pop("task_kwargs") or {}), **task}
+        task = dict(keys.pop("task_kwargs", None) or {})
+        for k in [k for k in keys if k.startswith("task_kwargs.")]:
+            task = overrides.set_path(task, k.partition(".")[2], keys.pop(k))
         if task:
             task_kwargs = {**(task_kwargs or {}), **task}
         preset = overrides.apply_overrides(preset, keys, where=where)

@@ -88,8 +88,9 @@ def load_config_file(path: str | Path) -> dict[str, Any]:
 
 
 def flatten(mapping: dict[str, Any], prefix: str = "") -> dict[str, Any]:
-    """Nested mapping -> dotted keys. Mapping values stop the descent only where the schema wants a dict
-    (handled by :func:`apply_overrides`); here every nested mapping is flattened."""
+    """Nested mapping -> dotted keys (``{"a": {"b": 1}}`` -> ``{"a.b": 1}``). Every non-empty mapping is
+    descended into, those under a dict field too: :func:`apply_overrides` puts such a dotted path back
+    together inside the dict (``task_kwargs.hole_pose_range.xy``)."""
     out: dict[str, Any] = {}
     for key, value in mapping.items():
         dotted = f"{prefix}{key}"
@@ -97,6 +98,18 @@ def flatten(mapping: dict[str, Any], prefix: str = "") -> dict[str, Any]:
             out.update(flatten(value, dotted + "."))
         else:
             out[dotted] = value
+    return out
+
+
+def set_path(mapping: dict[str, Any], dotted: str, value: Any) -> dict[str, Any]:
+    """``mapping`` with ``value`` at the dotted path (nested dicts made or copied as needed; the input is kept)."""
+    out = dict(mapping)
+    head, _, rest = dotted.partition(".")
+    if rest:
+        inner = out.get(head)
+        out[head] = set_path(inner if isinstance(inner, dict) else {}, rest, value)
+    else:
+        out[head] = value
     return out
 
 
@@ -168,8 +181,9 @@ def valid_keys(obj: Any, prefix: str = "") -> list[str]:
 def apply_overrides(obj: Any, overrides: dict[str, Any], where: str = "--set", prefix: str = "") -> Any:
     """``obj`` (a dataclass instance, nested ones included) with dotted-key ``overrides`` applied.
 
-    A key into a dict field (``sac_steps.privileged``) sets that entry; a mapping given for a nested
-    dataclass (``{"collect": {...}}``) is flattened first. Each level is rebuilt with
+    A dotted key into a dict field (``sac_steps.privileged``, ``task_kwargs.hole_pose_range.xy``) sets
+    that entry and keeps the others; a whole value for a dict field replaces it; a mapping given for a
+    nested dataclass (``{"collect": {...}}``) is flattened first. Each level is rebuilt with
     :func:`dataclasses.replace` once, so the configs' own ``__post_init__`` checks run on the result.
     ``prefix`` is the dotted path of ``obj`` itself (for the messages).
 
@@ -195,9 +209,7 @@ def apply_overrides(obj: Any, overrides: dict[str, Any], where: str = "--set", p
         elif rest:
             if not isinstance(current, dict):
                 raise ValueError(f"{where}: {prefix + head!r} is {_describe(hints[head])}, it has no key {rest!r}")
-            entry = dict(direct.get(head, current))
-            entry[rest] = value
-            direct[head] = entry
+            direct[head] = set_path(direct.get(head, current), rest, value)
         else:
             try:
                 direct[head] = _coerce(prefix + key, value, hints[head])

@@ -238,5 +238,12 @@ def test_apply_overrides_is_generic_and_leaves_the_original():
     assert (new.sac.seed, new.workers, base.sac.seed, base.workers) == (3, 1, 0, 2)
     assert overrides.apply_overrides(base, {}) is base
     assert "collect.exploration.n_candidates" in overrides.valid_keys(base)
+    # A dotted path into a dict field keeps its other entries and nests (a file's mapping flattens to it).
+    from robosuite_peg.rl.config import SACConfig
+
+    sac = overrides.apply_overrides(SACConfig(task_kwargs={"clearance": 0.001}),
+                                    overrides.flatten({"task_kwargs": {"hole_pose_range": {"xy": 0.01}}}))
+    assert sac.task_kwargs == {"clearance": 0.001, "hole_pose_range": {"xy": 0.01}}
+    assert overrides.set_path({"a": {"b": 1}}, "a.c.d", 2) == {"a": {"b": 1, "c": {"d": 2}}}
     assert overrides.parse_set(["a=1e-4", "b=true", "c=hello", "d=[1, 2]", "e=null"]) == \
         {"a": 1e-4, "b": True, "c": "hello", "d": [1, 2], "e": None}
