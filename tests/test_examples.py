@@ -87,3 +87,10 @@ def test_fit_checks_benchmark(tmp_path):
 def test_force_realism_benchmark(tmp_path):
     proc = _run("benchmarks/force_realism.py", "--episodes", "1", "--speed-steps", "20", cwd=tmp_path)
     assert _number(r"controller cost per step / OSC's\s+<= 1.2\s+[\d.]+\s+([\d.]+)", proc.stdout) > 0
+
+
+@pytest.mark.ray  # starts an embedded Ray (twice)
+def test_engine_speed_benchmark(tmp_path):
+    proc = _run("benchmarks/engine_speed.py", "--samples", "16", "--noop-tasks", "20", cwd=tmp_path)
+    assert _number(r"ray / local, 1 worker\s+: whole call\s+([\d.]+)", proc.stdout) > 0
+    assert _number(r"per-task overhead, no-op unit, 2 workers: local pool\s+([\d.]+) ms", proc.stdout) > 0
