@@ -240,3 +240,20 @@ def test_robosuite_cameras_beside_workspace():
         assert float(np.std(obs[f"{cam}_image"])) > 5.0
     assert np.abs(obs["workspace_image"].astype(int) - obs["frontview_image"]).mean() > 5.0
     env.close()
+
+
+def test_episode_model_does_not_depend_on_the_envs_history():
+    """The same episode (seeded) gives the same XML in a fresh env and in one that ran other episodes first."""
+    kw = dict(robots="UR5e", condition="uncertain", peg_shape="random", use_camera_obs=False,
+              has_offscreen_renderer=False)
+    used = robosuite.make("PegInHoleMultiShape", seed=1, **kw)
+    for _ in range(6):
+        used.reset()
+    fresh = robosuite.make("PegInHoleMultiShape", seed=1, **kw)
+    for env in (used, fresh):
+        env.rng = np.random.default_rng(77)
+        np.random.seed(77)
+    assert used.reset() is not None and fresh.reset() is not None
+    assert used.episode_xml() == fresh.episode_xml()
+    used.close()
+    fresh.close()

@@ -785,6 +785,10 @@ class PegInHoleMultiShape(ManipulationEnv):
     def _apply_friction(self) -> None:
         mu = NOMINAL_FRICTION if self.friction_range is None else float(self.rng.uniform(*self.friction_range))
         m = self.sim.model
+        # Every shape back to nominal first: a parked shape keeps no friction from an earlier episode, so the
+        # episode's model (``episode_xml``) does not depend on the env's history.
+        parked = [g for s in self.model_shapes for g in (self._peg_geoms[s], *self._block_geoms[s])]
+        m.geom_friction[parked, 0] = NOMINAL_FRICTION
         geoms = [self._peg_geoms[self._peg_shape], *self._block_geoms[self._peg_shape]]
         m.geom_friction[geoms, 0] = mu
         self._episode_friction = mu
