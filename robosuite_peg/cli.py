@@ -221,12 +221,15 @@ def _study(args: argparse.Namespace) -> int:
     from robosuite_peg.study import estimate, format_estimate, resolve_study_config, run_study
 
     config = resolve_study_config(args.preset, args.config, args.set)
+    timings = None
+    if args.timings_from is not None:
+        from robosuite_peg.study import measure_timings
+
+        timings = measure_timings(args.timings_from)
     if args.print_config:
         print(json.dumps(config.to_dict(), indent=2))
-        print(format_estimate(config, estimate(config, workers=args.workers)))
-        return 0
-    if args.estimate:
-        print(format_estimate(config, estimate(config, workers=args.workers)))
+    if args.print_config or args.estimate:
+        print(format_estimate(config, estimate(config, timings, workers=args.workers)))
         return 0
     run_study(args.out, config, progress=not args.quiet, device=args.device, workers=args.workers, engine=args.engine,
               ray_address=args.ray_address)
@@ -480,6 +483,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "(or the --config file's 'preset')")
     _add_config_args(p)
     p.add_argument("--estimate", action="store_true", help="print the wall-time estimate and exit")
+    p.add_argument("--timings-from", type=Path, default=None, metavar="DIR",
+                   help="estimate from the per-unit costs measured in a finished study directory (e.g. a --preset smoke run)")
     p.add_argument("--out", type=Path, default=None, help="study directory (re-run the same command to resume)")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     p.add_argument("--workers", type=_positive_int, default=None,

@@ -1,0 +1,181 @@
+"""The ablation study: a tiny study end to end, killed after 2 trials and resumed; bad input; the estimate."""
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+from dataclasses import replace
+
+import pytest
+
+from robosuite_peg.study import (
+    KILL_AFTER_ENV,
+    KILL_EXIT_CODE,
+    PRESETS,
+    PROBES,
+    estimate,
+    resolve_study_config,
+    run_study,
+    trial_dir,
+)
+
+TINY = {
+    "preset": "smoke",
+    "conditions": ["paper"],
+    "states": ["fusion", "pose_ft"],
+    "seeds": [0, 1],
+    "collect": {"samples": 60, "shard_size": 60, "episode_steps": 15},
+    "fusion": {"epochs": 1, "batch_size": 16, "max_batches": 2},
+    "sac": {"total_steps": 120, "learning_starts": 60, "batch_size": 32, "horizon": 40},
+    "eval_episodes": 2,
+    "probes": ["hole_15mm"],
+    "probe_episodes": 1,
+    "workers": 1,
+    "n_boot": 500,
+}
+
+
+def _sha(path):
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def tiny_study(tmp_path_factory):
+    """Run the tiny study in a subprocess that exits after 2 trials (the kill hook), then resume it here."""
+    root = tmp_path_factory.mktemp("study")
+    cfg_file = root / "tiny.json"
+    cfg_file.write_text(json.dumps(TINY))
+    out = root / "run"
+    env = {**os.environ, KILL_AFTER_ENV: "2"}
+    cmd = [sys.executable, "-m", "robosuite_peg", "study", "--config", str(cfg_file), "--out", str(out), "--device",
+           "cpu", "--quiet"]
+    killed = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    config = resolve_study_config(None, cfg_file)
+    results = sorted(out.glob("*/trials/*/seed-*/result.json"))
+    before = {p: _sha(p) for p in results}
+    state_before = json.loads((out / "study_state.json").read_text())
+    study = run_study(out, config, progress=False, device="cpu")
+    return out, config, killed, before, state_before, study
+
+
+@pytest.mark.slow
+def test_killed_study_resumes_without_rerunning_finished_trials(tiny_study):
+    out, config, killed, before, state_before, _ = tiny_study
+    assert killed.returncode == KILL_EXIT_CODE, killed.stderr[-2000:]
+    assert len(before) == 2 and len(state_before["trial_runs"]) == 2  # exactly two trials ran before the "kill"
+    state = json.loads((out / "study_state.json").read_text())
+    keys = [r["key"] for r in state["trial_runs"]]
+    assert sorted(keys) == sorted(f"paper/{s}/seed-{k}" for s in ("fusion", "pose_ft") for k in (0, 1))
+    assert len(set(keys)) == 4  # every trial ran exactly once, over both processes
+    for path, sha in before.items():
+        assert _sha(path) == sha  # the finished trials' results are untouched (same run_id, same content)
+    # The dataset and the encoder of the first process were reused, not redone.
+    assert state["stages"]["data/paper"] == state_before["stages"]["data/paper"]
+    assert state["stages"]["encoder/paper/fusion"] == state_before["stages"]["encoder/paper/fusion"]
+    again = run_study(out, config, progress=False, device="cpu")  # all finished: nothing runs
+    assert len(json.loads((out / "study_state.json").read_text())["trial_runs"]) == 4
+    assert again == json.loads((out / "study.json").read_text())
+
+
+@pytest.mark.slow
+def test_study_json_layout_and_report(tiny_study):
+    out, config, _, _, _, study = tiny_study
+    saved = json.loads((out / "study.json").read_text())
+    assert saved == study and saved["format"] == "robosuite_peg.study" and saved["preset"] == "smoke"
+    assert saved["config"]["states"] == ["fusion", "pose_ft"]
+    for state in ("fusion", "pose_ft"):
+        e = saved["conditions"]["paper"][state]
+        assert set(e["seeds"]) == {"0", "1"}
+        for s in e["seeds"].values():
+            assert s["episodes"] == 2 and 0 <= s["success_rate"] <= 1 and len(s["success_ci95"]) == 2
+            assert s["train_timesteps"] == 120  # equal budgets
+        lo, hi = e["success_ci95"]
+        assert lo <= e["success_mean"] <= hi
+        assert e["success_mean"] == pytest.approx(sum(s["success_rate"] for s in e["seeds"].values()) / 2)
+        assert set(e["probes"]) == {"hole_15mm"}
+    comp = saved["comparisons"]["paper"]
+    assert set(comp) == {"pose_ft"} and comp["pose_ft"]["reference"] == "fusion"
+    c = comp["pose_ft"]
+    assert c["diff"] == pytest.approx(saved["conditions"]["paper"]["fusion"]["success_mean"]
+                                      - saved["conditions"]["paper"]["pose_ft"]["success_mean"])
+    assert 0 <= c["p_value"] <= 1 and c["pairs"] == 4 and "hole_15mm" in c["probes"]
+    # Paired: every state and seed met the same episode seeds, and the probe moved the hole by 15 mm.
+    results = [json.loads((trial_dir(out, "paper", s, k) / "result.json").read_text())
+               for s in ("fusion", "pose_ft") for k in (0, 1)]
+    assert len({tuple(r["scenarios"]["random"]["episode_seeds"]) for r in results}) == 1
+    probe_eps = json.loads((trial_dir(out, "paper", "pose_ft", 0) / "eval" / "probe-hole_15mm" / "random" /
+                            "episodes.json").read_text())
+    assert probe_eps["probe"] == {"hole_offset_m": [0.015, 0.0]}
+    assert probe_eps["records"][0]["hole_pose"][0] == pytest.approx(-0.06 + 0.015)
+    report = (out / "study.md").read_text()
+    assert "# Ablation study `smoke`" in report and "McNemar" in report and "(`pose_ft`)" in report
+    assert "paper's fused-state SAC (1 seed, 50 episodes) | 100 %" in report
+    assert (out / "success_paper.png").stat().st_size > 1000 and (out / "robustness.png").stat().st_size > 1000
+
+
+@pytest.mark.slow
+def test_study_refuses_another_study_directory(tiny_study, tmp_path):
+    out, config, *_ = tiny_study
+    with pytest.raises(ValueError, match="is a study of preset 'smoke', not 'quick'"):
+        run_study(out, "quick", progress=False)
+    with pytest.raises(ValueError, match="with other settings .*eval_episodes"):
+        run_study(out, replace(config, eval_episodes=3), progress=False)
+    (tmp_path / "pipe").mkdir()
+    (tmp_path / "pipe" / "pipeline.json").write_text("{}")
+    with pytest.raises(ValueError, match="is a pipeline run"):
+        run_study(tmp_path / "pipe", config, progress=False)
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "x.txt").write_text("x")
+    with pytest.raises(ValueError, match="not empty and holds no study_state.json"):
+        run_study(tmp_path / "full", config, progress=False)
+
+
+@pytest.mark.parametrize("sets, match", [
+    (["states=[\"fusion\",\"sonar\"]"], r"state='sonar'; valid states are \['fusion'"),
+    (["conditions=[\"windy\"]"], r"condition='windy'; valid conditions are \['paper', 'uncertain', 'tight'\]"),
+    (["probes=[\"earthquake\"]"], r"probe='earthquake'; valid probes are \['hole_5mm'"),
+    (["seeds=[0, 0]"], r"seeds=\[0, 0\] repeats a value"),
+    (["eval_episodes=0"], r"eval_episodes=0 must be an integer >= 1"),
+    (["bogus=1"], r"unknown key 'bogus'; valid keys"),
+])
+def test_study_config_bad_fields_name_the_valid_values(sets, match):
+    with pytest.raises(ValueError, match=match):
+        resolve_study_config("quick", None, sets)
+
+
+def test_study_presets_unknown_and_file(tmp_path):
+    with pytest.raises(ValueError, match=r"study preset='huge'; valid presets are \['full', 'quick', 'smoke'\]"):
+        resolve_study_config("huge")
+    f = tmp_path / "s.yaml"
+    f.write_text("preset: quick\nseeds: [3, 4, 5]\nsac: {total_steps: 8000}\n")
+    c = resolve_study_config(None, f, ["eval_episodes=6"])
+    assert (c.name, c.seeds, c.sac.total_steps, c.eval_episodes) == ("quick", (3, 4, 5), 8000, 6)
+    f.write_text("preset: quick\nsac: {totl_steps: 8000}\n")
+    with pytest.raises(ValueError, match="unknown key 'sac.totl_steps'"):
+        resolve_study_config(None, f)
+    with pytest.raises(ValueError, match="give --preset"):
+        resolve_study_config(None)
+
+
+def test_quick_preset_meets_the_issue_and_fits_two_hours():
+    quick, full = PRESETS["quick"], PRESETS["full"]
+    assert {"fusion", "pose_ft", "privileged"} <= set(quick.states) and len(quick.seeds) >= 3
+    assert {"paper", "uncertain"} <= set(quick.conditions)
+    assert estimate(quick)["total_s"] <= 2 * 3600
+    assert set(full.states) == {"fusion", "fusion_no_ft", "vision_ft", "pose_ft", "privileged"}
+    assert full.eval_episodes == 50 and full.sac.total_steps == 100_000 and set(full.probes) == set(PROBES)
+    assert full.encoder_kinds() == ("fusion", "vision") and quick.encoder_kinds() == ("fusion",)
+    # Every trial of a preset has the same SAC budget whatever its state (equal budgets by construction).
+    steps = {quick.sac_config(c, s, k).total_steps for c, s, k in quick.trials()}
+    assert steps == {quick.sac.total_steps}
+
+
+def test_probe_settings_under_each_condition():
+    from robosuite_peg.environments.peg_in_hole import REAL_WRIST_FT_NOISE
+
+    kwargs, probe = PROBES["ft_noise_x4"].settings("uncertain")
+    assert kwargs == {} and probe["sensor_noise"]["ft"] == pytest.approx([4 * v for v in REAL_WRIST_FT_NOISE])
+    kwargs, probe = PROBES["clearance_0.2mm"].settings("paper")
+    assert kwargs == {"clearance": 0.0002} and probe == {}
+    assert PROBES["hole_10mm_diag"].settings("paper")[1]["hole_offset_m"] == pytest.approx([0.00707, 0.00707])
