@@ -9,8 +9,8 @@ from robosuite_peg.rl.evaluate import (
            summarize,
            wilson_interval,
 )
-from robosuite_peg.rl.states import STATES, make_state_env
+from robosuite_peg.rl.states import STATES, StateSpec, get_state, make_state_env, register_state
 from robosuite_peg.rl.train import read_run_config, train_sac
 
-__all__ = ["BASELINE_POLICIES", "PAPER_SCENARIOS", "SCENARIOS", "STATES", "SACConfig", "evaluate", "make_state_env",
-           "read_run_config", "summarize", "train_sac", "wilson_interval"]
+__all__ = ["BASELINE_POLICIES", "PAPER_SCENARIOS", "SCENARIOS", "STATES", "SACConfig", "StateSpec", "evaluate", "get_state",
+           "make_state_env", "read_run_config", "register_state", "summarize", "train_sac", "wilson_interval"]
