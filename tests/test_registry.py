@@ -69,7 +69,6 @@ def test_registry_lists_the_states_and_their_needs():
 
 
 @pytest.mark.slow  # trains and evaluates a SAC run (~20 s)
-@pytest.mark.slow  # a SAC run and an evaluation, or the shared fusion run (~20-60 s)
 def test_a_registered_state_trains_evaluates_and_reaches_the_cli(test_state, tmp_path):
     from robosuite_peg.cli import build_parser
     from robosuite_peg.rl import SACConfig, evaluate, train_sac
@@ -145,7 +144,6 @@ def load_encoder_with_pose(tmp_path):
 
 
 @pytest.mark.slow  # uses the trained fusion run (dataset + 3 epochs, ~25 s session fixture)
-@pytest.mark.slow  # a SAC run and an evaluation, or the shared fusion run (~20-60 s)
 def test_fusion_states_build_from_one_encoder(fusion_run):
     run, _ = fusion_run
     for state, dim in (("fusion", 134), ("fusion_no_ft", 128)):
