@@ -803,7 +803,8 @@ def plot_robustness_heatmap(conditions: dict, probes: list[str], path: Path) -> 
     import numpy as np
 
     conds = list(conditions)
-    fig, axes = plt.subplots(1, len(conds), figsize=(0.9 * len(probes) * len(conds) + 3, 0.6 * len(next(iter(conditions.values()))) + 2.2),
+    width = max(0.9 * len(probes), 3.5) + 1.5  # per condition: room for the state names and the title
+    fig, axes = plt.subplots(1, len(conds), figsize=(width * len(conds) + 1, 0.6 * len(next(iter(conditions.values()))) + 2.4),
                              squeeze=False)
     for ax, cond in zip(axes[0], conds, strict=True):
         states = list(conditions[cond])
@@ -813,7 +814,8 @@ def plot_robustness_heatmap(conditions: dict, probes: list[str], path: Path) -> 
             ax.text(c, r, f"{100 * v:.0f}", ha="center", va="center", color="w" if v < 0.6 else "k", fontsize=8)
         ax.set_xticks(range(len(probes)), probes, rotation=45, ha="right", fontsize=8)
         ax.set_yticks(range(len(states)), states)
-        ax.set_title(f"{cond}: success under each probe (%)", fontsize=10)
+        ax.set_title(f"{cond}\nsuccess under each probe (%)", fontsize=10)
+    fig.subplots_adjust(wspace=0.4)
     fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8)
     fig.savefig(path, dpi=100, bbox_inches="tight")
     plt.close(fig)
