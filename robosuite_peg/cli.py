@@ -507,25 +507,25 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from robosuite_peg.logging_utils import configure
+    from robosuite_peg.logging_utils import cli_logging
 
     parser = build_parser()
     args = parser.parse_args(argv)
-    configure(args.log_level, verbose=args.verbose)
     if args.command in ("pipeline", "study") and args.out is None and not args.print_config \
             and not getattr(args, "estimate", False):
         parser.error(f"{args.command}: the following arguments are required: --out")
-    try:
-        return args.func(args)
-    except ValueError as exc:  # bad input: one clear line, no traceback (DatasetError is a ValueError)
-        print(f"robosuite-peg {args.command}: error: {exc}", file=sys.stderr)
-        return 2
-    except RuntimeError as exc:  # e.g. a collector worker died: say so, keep what is finished
-        print(f"robosuite-peg {args.command}: failed: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print(f"robosuite-peg {args.command}: interrupted; re-run the same command to resume", file=sys.stderr)
-        return 130
+    with cli_logging(args.log_level, verbose=args.verbose):  # restored afterwards (in-process callers)
+        try:
+            return args.func(args)
+        except ValueError as exc:  # bad input: one clear line, no traceback (DatasetError is a ValueError)
+            print(f"robosuite-peg {args.command}: error: {exc}", file=sys.stderr)
+            return 2
+        except RuntimeError as exc:  # e.g. a collector worker died: say so, keep what is finished
+            print(f"robosuite-peg {args.command}: failed: {exc}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            print(f"robosuite-peg {args.command}: interrupted; re-run the same command to resume", file=sys.stderr)
+            return 130
 
 
 if __name__ == "__main__":

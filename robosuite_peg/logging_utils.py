@@ -135,3 +135,28 @@ def configure(level: str | int = "INFO", verbose: bool = False) -> logging.Logge
     logger.addHandler(handler)
     logger.setLevel(level)
     return logger
+
+
+class cli_logging:
+    """:func:`configure` for the length of one command, then everything as it was (the handler, the
+    levels, :data:`ROBOSUITE_LEVEL_ENV`): ``robosuite_peg.cli.main`` called in-process (tests, notebooks)
+    leaves no handler behind."""
+
+    def __init__(self, level: str | int = "INFO", verbose: bool = False):
+        self.level, self.verbose = level, verbose
+
+    def __enter__(self) -> logging.Logger:
+        self._env = os.environ.get(ROBOSUITE_LEVEL_ENV)
+        self._levels = {name: logging.getLogger(name).level for name in ("robosuite_peg", ROBOSUITE_LOGGER)}
+        return configure(self.level, self.verbose)
+
+    def __exit__(self, *exc) -> None:
+        logger = logging.getLogger("robosuite_peg")
+        for h in [h for h in logger.handlers if isinstance(h, _TqdmHandler)]:
+            logger.removeHandler(h)
+        for name, level in self._levels.items():
+            logging.getLogger(name).setLevel(level)
+        if self._env is None:
+            os.environ.pop(ROBOSUITE_LEVEL_ENV, None)
+        else:
+            os.environ[ROBOSUITE_LEVEL_ENV] = self._env

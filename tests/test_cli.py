@@ -118,6 +118,17 @@ def test_configure_sets_the_package_logger(capsys):
         logging.getLogger(logging_utils.ROBOSUITE_LOGGER).setLevel(logging.INFO)
 
 
+def test_cli_main_in_process_leaves_logging_as_it_was(capsys):
+    logger = logging.getLogger("robosuite_peg")
+    before = (list(logger.handlers), logger.level, os.environ.get(logging_utils.ROBOSUITE_LEVEL_ENV),
+              logging.getLogger(logging_utils.ROBOSUITE_LOGGER).level)
+    assert cli_main(["--log-level", "DEBUG", "pipeline", "--preset", "quick", "--print-config"]) == 0
+    capsys.readouterr()
+    after = (list(logger.handlers), logger.level, os.environ.get(logging_utils.ROBOSUITE_LEVEL_ENV),
+             logging.getLogger(logging_utils.ROBOSUITE_LOGGER).level)
+    assert after == before
+
+
 # ---------------------------------------------------------------------------- defaults from the dataclasses
 
 
