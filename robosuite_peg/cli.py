@@ -15,6 +15,13 @@ Subcommands:
   evaluate -> ``RUN/report.md``, resumable stage by stage (re-run the same command).
 * ``study --preset quick|full --out DIR [--config FILE --set KEY=VALUE --estimate]``: the multi-seed ablation
   study (:mod:`robosuite_peg.study`): ``DIR/study.md``, ``DIR/study.json``, resumable trial by trial.
+* ``export --data DIR --format robomimic --out FILE.hdf5 [--verify K]``: the dataset in robomimic's layout
+  (:mod:`robosuite_peg.data.export`); ``--verify`` replays K demos from their model and first state.
+
+The long commands (``collect``, ``evaluate``, ``pipeline``, ``study``) take ``--engine local|ray`` and
+``--ray-address ADDR`` (or ``RAY_ADDRESS``; :mod:`robosuite_peg.engine`); every command takes
+``--log-level`` and ``--verbose`` (robosuite's own import notices), and ``robosuite-peg --version``
+prints the version.
 
 Every one of them takes the task condition, ``--condition paper|uncertain|tight``, and explicit task
 kwargs on top of it, ``--task-kwargs '{"clearance": 0.001}'`` (a JSON object; the valid names are
