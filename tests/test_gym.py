@@ -37,6 +37,7 @@ def test_check_env_passes(obs_mode):
     env.close()
 
 
+@pytest.mark.slow  # check_env per condition (~3 s each; the paper condition's check_env stays fast)
 @pytest.mark.parametrize("condition", ["uncertain", "tight"])
 def test_condition_gym_ids_pass_check_env(condition):
     env = gymnasium.make(robosuite_peg.GYM_IDS[condition], seed=0, render_mode="rgb_array").unwrapped

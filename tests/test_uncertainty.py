@@ -208,6 +208,7 @@ def test_chamfer_catches_an_offset_the_square_edge_does_not():
 # ------------------------------------------------------------------------------------------ shapes
 
 
+@pytest.mark.slow  # builds the n-gon model and runs scripted episodes (~4 s)
 def test_ngon_shapes_build_and_the_scripted_inserter_solves_them():
     env = make_env(peg_shape=["pentagon", "ngon:7", "octagon"], sensor_noise=None, seed=2)
     assert set(env.model_shapes) >= {"pentagon", "ngon:7", "octagon", *SHAPES}
@@ -245,6 +246,7 @@ def test_scripted_inserter_under_uncertainty(shape):
     env.close()
 
 
+@pytest.mark.slow  # a scripted episode into a yawed hole (~3 s)
 def test_scripted_inserter_turns_to_a_yawed_hole():
     env = make_env(condition="tight", peg_shape="square", seed=4)
     policy = ScriptedInserter()
