@@ -113,6 +113,7 @@ def _actions(n, dim, seed=0):
     return a
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("condition", ["paper", "uncertain", "tight"])
 def test_action_playback_from_xml_and_state(condition):
     """robosuite's ``test_action_playback.py`` procedure: record on the XML-loaded env, replay, compare."""
@@ -145,6 +146,7 @@ def test_action_playback_from_xml_and_state(condition):
     env.close()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("condition", ["paper", "tight"])
 def test_recorded_episode_replays_in_a_fresh_env(condition):
     """A plain episode (reset, then steps) recorded as (XML, states, actions) replays exactly in another
@@ -200,6 +202,7 @@ def test_outside_set_state_holds_the_new_pose():
     assert np.linalg.norm(env.peg_tip_pos - tip_moved) < 0.002
 
 
+@pytest.mark.slow
 def test_robosuite_data_collection_wrapper_round_trip(tmp_path):
     """robosuite's own recorder (``DataCollectionWrapper``: model.xml + state_*.npz) and a playback of its files."""
     import glob
@@ -242,6 +245,7 @@ def test_robosuite_cameras_beside_workspace():
     env.close()
 
 
+@pytest.mark.slow
 def test_episode_model_does_not_depend_on_the_envs_history():
     """The same episode (seeded) gives the same XML in a fresh env and in one that ran other episodes first."""
     kw = dict(robots="UR5e", condition="uncertain", peg_shape="random", use_camera_obs=False,

@@ -86,6 +86,7 @@ def test_replay_notices_a_wrong_action(exported):
     assert not result["exact"] and result["first_mismatch"] == 0
 
 
+@pytest.mark.slow
 def test_tight_condition_with_yaw_actions_replays(tmp_path):
     from robosuite_peg.exploration import CollectConfig, collect
 
@@ -108,6 +109,7 @@ def test_bad_input(small_dataset, tmp_path):
     assert not (tmp_path / "x.hdf5").exists()
 
 
+@pytest.mark.slow
 def test_cli_export_with_verify(small_dataset, tmp_path):
     out = tmp_path / "cli.hdf5"
     proc = subprocess.run([sys.executable, "-m", "robosuite_peg", "export", "--data", str(small_dataset), "--out", str(out),
