@@ -16,7 +16,8 @@ class DatasetError(ValueError):
     """A dataset, manifest or shard that cannot be used (the message names the file and the reason)."""
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (temporary file in the same folder, fsync, ``os.replace``)."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     with open(tmp, "wb") as f:
         f.write(data)
@@ -132,4 +133,4 @@ def read_manifest(root: Path) -> dict:
 
 def write_manifest(root: Path, manifest: dict) -> None:
     """Write ``manifest.json`` atomically."""
-    _atomic_write_bytes(Path(root) / MANIFEST, (json.dumps(manifest, indent=1, sort_keys=True) + "\n").encode())
+    atomic_write_bytes(Path(root) / MANIFEST, (json.dumps(manifest, indent=1, sort_keys=True) + "\n").encode())

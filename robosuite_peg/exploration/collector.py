@@ -36,7 +36,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from robosuite_peg.data.schema import EPISODE_STRIDE, FORMAT, IMAGE_SIZE, SCENARIOS, SCHEMA_VERSION, shard_name
-from robosuite_peg.data.shards import DatasetError, read_manifest, validate_shard, write_manifest, write_shard
+from robosuite_peg.data.shards import (
+    DatasetError,
+    atomic_write_bytes,
+    read_manifest,
+    validate_shard,
+    write_manifest,
+    write_shard,
+)
 from robosuite_peg.exploration.strategy import ExplorationConfig, RewardExplorer
 from robosuite_peg.models.shapes import SHAPES
 
@@ -417,7 +424,7 @@ def _collect_into(root: Path, config: CollectConfig, eng: Engine, progress: bool
             index = stats.pop("index")
             name = shard_name(index)
             if "data" in result:
-                _write_bytes_atomically(root / name, result["data"])
+                atomic_write_bytes(root / name, result["data"])
             elif not (root / name).is_file():
                 raise RuntimeError(f"shard {name} was made but is not in {root}: the workers do not share this "
                                    "folder with the driver; use shard_store='driver' (--shard-store driver)")
@@ -444,15 +451,6 @@ def _collect_into(root: Path, config: CollectConfig, eng: Engine, progress: bool
 def _remove_strays(root: Path) -> None:
     for stray in root.glob(".shard_*.tmp"):
         stray.unlink(missing_ok=True)
-
-
-def _write_bytes_atomically(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def _shard_attrs(path: Path, *keys: str) -> tuple:

@@ -48,6 +48,7 @@ import numpy as np
 
 from robosuite_peg.environments.peg_in_hole import OUTCOMES, SUCCESS_FORCE_RULES
 from robosuite_peg.models.shapes import validate_shape
+from robosuite_peg.rl.stats import wilson_interval  # noqa: F401  (one implementation; re-exported here)
 
 if TYPE_CHECKING:
     from robosuite_peg.engine import Engine
@@ -362,19 +363,6 @@ def _render_front(task, size: int) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------- statistics
-
-
-def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float, float]:
-    """95 % Wilson score interval of a binomial proportion (sensible at 0 % and 100 %, unlike the normal one)."""
-    if n == 0:
-        return (0.0, 1.0)
-    p = successes / n
-    denom = 1 + z**2 / n
-    centre = (p + z**2 / (2 * n)) / denom
-    half = z * math.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / denom
-    lo = 0.0 if successes == 0 else max(0.0, centre - half)
-    hi = 1.0 if successes == n else min(1.0, centre + half)  # exact at the ends (no 0.9999999)
-    return (lo, hi)
 
 
 def _stats(values) -> dict:
