@@ -205,7 +205,10 @@ class StudyConfig:
         return [(c, s, seed) for c in self.conditions for s in self.states for seed in self.seeds]
 
 
-_QUICK_SAC = SACConfig(total_steps=10_000, learning_starts=1_000, eval_freq=0, checkpoint_freq=2_500)
+# 30K steps: at 10K (50 episodes) the fused-state policy had no success at all under ``paper`` (0/10 for each of
+# seeds 0 and 1, no training success; measured 2026-12-15), and the pipeline's 40K-step fused run had its first
+# success at episode 73. At this budget the quick study exceeds 2 h on 2 cores at today's SAC rate (--estimate).
+_QUICK_SAC = SACConfig(total_steps=30_000, learning_starts=1_000, eval_freq=0, checkpoint_freq=5_000)
 PRESETS: dict[str, StudyConfig] = {
     "smoke": StudyConfig(
         name="smoke", description="a few minutes: every stage once at toy sizes (timings for the estimates)",
@@ -215,8 +218,8 @@ PRESETS: dict[str, StudyConfig] = {
         seeds=(0, 1), eval_episodes=2, probes=("hole_15mm", "ft_noise_x4"), probe_episodes=2, workers=2,
     ),
     "quick": StudyConfig(
-        name="quick", description="fusion, pose_ft and privileged x 3 seeds x paper and uncertain, 10K SAC steps "
-                                  "each; about 2 h on a 2-core CPU (see the printed estimate)",
+        name="quick", description="fusion, pose_ft and privileged x 3 seeds x paper and uncertain, 30K SAC steps "
+                                  "each; several hours on a 2-core CPU (see the printed estimate)",
         collect=CollectConfig(samples=1_500, seed=0, shard_size=250),
         fusion=TrainConfig(epochs=5, batch_size=32, seed=0),
         sac=_QUICK_SAC,
@@ -360,6 +363,11 @@ def measure_timings(study_dir: str | Path) -> dict:
         ev.setdefault(k, []).append(run_s / max(r["eval_steps"], 1))
         calls.append((r["wall_s"]["eval"] - run_s) / max(len(list(path.parent.glob("eval/*"))), 1))
         over.setdefault(k, []).append(r["wall_s"]["total"] - learn_s - r["wall_s"]["eval"])
+    missing = sorted({"camera", "lowdim"} - set(sac))
+    if missing:
+        raise ValueError(f"--timings-from {run}: no finished trial of a {' or '.join(missing)} state yet (finished: "
+                         f"{sorted(p.parent.relative_to(run).as_posix() for p in run.glob('*/trials/*/seed-*/result.json'))}); "
+                         "run the smoke preset to completion first")
     out["sac_s_per_step"] = {k: round(sum(v) / len(v), 5) for k, v in sac.items()}
     out["eval_s_per_step"] = {k: round(sum(v) / len(v), 5) for k, v in ev.items()}
     out["trial_overhead_s"] = {k: round(sum(v) / len(v), 2) for k, v in over.items()}
