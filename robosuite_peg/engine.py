@@ -191,10 +191,26 @@ def _execute(fn: Callable, args: tuple, tag: int, cwd: str | None = None) -> Any
         _REPORTER[0] = None
 
 
+PARENT_CHECK_S = 1.0
+"""How often a local pool worker checks that its driver is alive, s."""
+
+
+def _exit_with_parent(parent: int) -> None:
+    # A driver killed outright (SIGKILL, or SIGTERM before the pool shuts down) cannot stop its pool: without
+    # this the workers would finish their units (a SAC trial: many minutes) as orphans, holding the cores.
+    while True:
+        time.sleep(PARENT_CHECK_S)
+        if os.getppid() != parent:
+            os._exit(1)
+
+
 def _worker_init(sink) -> None:
     # One unit per process and core: keep BLAS/torch from oversubscribing the machine.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     _SINK[0] = sink  # a queue reaches a pool worker only through its initializer
+    import threading
+
+    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True, name="exit-with-driver").start()
 
 
 # ---------------------------------------------------------------------------------------- the interface

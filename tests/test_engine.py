@@ -378,3 +378,33 @@ def test_killing_a_worker_node_mid_collection_loses_and_repeats_nothing(cluster,
     assert len(labels["episode"]) == CFG.samples and len(pairs) == CFG.samples  # exactly N unique samples
     assert not list(out.glob(".*.tmp"))
     assert _digests(out) == _digests(reference)
+
+
+@pytest.mark.slow  # spawns a process pool (~3-10 s)
+def test_local_pool_workers_exit_when_their_driver_is_killed(tmp_path):
+    """A SIGKILLed driver leaves no orphan worker running its unit on (a SAC trial would hold a core for minutes)."""
+    (tmp_path / "unitmod.py").write_text(
+        "import os, time\nfrom pathlib import Path\n\n"
+        "def hold(path):\n    Path(path).write_text(str(os.getpid()))\n    time.sleep(300)\n")
+    pidfile = tmp_path / "worker.pid"
+    driver = subprocess.Popen([sys.executable, "-c",
+                               "import sys; sys.path.insert(0, sys.argv[1]); from unitmod import hold\n"
+                               "from robosuite_peg.engine import LocalEngine, Task\n"
+                               "list(LocalEngine(2).run([Task(hold, (sys.argv[2],), key=0), Task(hold, (sys.argv[2] + '2',), key=1)],"
+                               " progress=False))\n", str(tmp_path), str(pidfile)])
+    deadline = time.monotonic() + 120
+    while not (pidfile.exists() and pidfile.read_text()) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert pidfile.exists(), "the unit never started"
+    worker = int(pidfile.read_text())
+    driver.kill()
+    driver.wait()
+    deadline = time.monotonic() + 30
+    alive = True
+    while alive and time.monotonic() < deadline:
+        try:
+            os.kill(worker, 0)
+            time.sleep(0.2)
+        except ProcessLookupError:
+            alive = False
+    assert not alive, f"worker {worker} outlived its killed driver"
