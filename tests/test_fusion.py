@@ -388,3 +388,20 @@ def test_train_sac_refuses_an_encoder_of_another_condition(uncertain_run, tmp_pa
     err = capsys.readouterr().err
     assert "condition 'uncertain'" in err and "condition 'paper'" in err and "--allow-condition-mismatch" in err
     assert len(err.strip().splitlines()) == 1 and not (tmp_path / "cli").exists()
+
+
+@pytest.mark.parametrize("use_skips", [True, False])
+def test_decoder_without_skips_predicts_from_the_code_alone(use_skips):
+    torch.manual_seed(0)
+    arch = ArchConfig(use_skips=use_skips)
+    enc, dec = ConvEncoder(3, arch), ConvDecoder(3, arch)
+    x = torch.rand(2, 3, 128, 128)
+    _, skips = enc(x)
+    z, a = torch.rand(2, 128 + 32), torch.rand(2, 32)  # z: the code with the action features (as FusionModel passes it)
+    out = dec(z, a, skips)
+    other = dec(z, a, [torch.rand_like(s) for s in skips])
+    assert out.shape == (2, 3, 128, 128)
+    # With skips the decoder reads the encoder's maps; without, only the 128-d code (and the action).
+    assert torch.equal(out, other) is (not use_skips)
+    with pytest.raises(ValueError, match="use_skips=1"):
+        ArchConfig(use_skips=1)

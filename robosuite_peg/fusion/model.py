@@ -55,6 +55,10 @@ class ArchConfig:
     """Whether the pose is an input of the encoder (the paper's network: yes). ``False``: the code is fused
     from RGB and depth alone (no pose encoder), while the pose decoder still predicts the next pose, so the
     code must read the peg's pose from the images (the ablation study's ``vision_ft`` state)."""
+    use_skips: bool = True
+    """Whether the image decoders get the encoder's 4 skip maps (the paper's network: yes). ``False`` feeds
+    them zeros of the same shapes: the next images must then be predicted from the 128-d code alone, so the
+    code has to carry what the images show (the hole's position), not only what changes between frames."""
 
     def __post_init__(self):
         if len(self.channels) != 6 or any(c < 1 for c in self.channels):
@@ -63,6 +67,8 @@ class ArchConfig:
             raise ValueError(f"image_size={self.image_size!r} must be a multiple of 64")
         if not isinstance(self.use_pose, bool):
             raise ValueError(f"use_pose={self.use_pose!r} must be True or False")
+        if not isinstance(self.use_skips, bool):
+            raise ValueError(f"use_skips={self.use_skips!r} must be True or False")
 
     @property
     def modalities(self) -> tuple[str, ...]:
@@ -110,6 +116,7 @@ class ConvDecoder(nn.Module):
 
     def __init__(self, out_channels: int, arch: ArchConfig):
         super().__init__()
+        self.use_skips = arch.use_skips
         c = arch.channels
         self.side = arch.image_size // 16
         self.base = c[3]
@@ -126,7 +133,7 @@ class ConvDecoder(nn.Module):
         h = self.fc(z).view(z.shape[0], self.base, self.side, self.side)
         for k, (deconv, skip) in enumerate(zip(self.deconvs, reversed(skips), strict=True)):
             a = action_features[:, :, None, None].expand(-1, -1, h.shape[2], h.shape[3])
-            h = deconv(torch.cat([h, skip, a], dim=1))
+            h = deconv(torch.cat([h, skip if self.use_skips else torch.zeros_like(skip), a], dim=1))
             if k < len(self.deconvs) - 1:
                 h = self.act(h)
         return torch.sigmoid(h)

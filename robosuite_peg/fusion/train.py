@@ -261,7 +261,7 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
         # Extending the run (more epochs, other patience, device or loader workers) is allowed.
         free = ("epochs", "patience", "device", "num_workers")
         same = {k: v for k, v in ckpt.get("resolved", {}).get("train", {}).items() if k not in free}
-        if same != {k: v for k, v in resolved["train"].items() if k not in free} or {"use_pose": True, **ckpt["arch"]} != resolved["arch"]:
+        if same != {k: v for k, v in resolved["train"].items() if k not in free} or {"use_pose": True, "use_skips": True, **ckpt["arch"]} != resolved["arch"]:
             raise ValueError(f"{last} was trained with other settings; resume with the same ones or use another --out")
         if ckpt.get("condition", data_condition) != data_condition:
             raise ValueError(f"{last} was trained on a dataset of condition {ckpt['condition']!r}, but {data_dir} is of "
