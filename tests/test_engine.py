@@ -177,8 +177,11 @@ CFG = CollectConfig(samples=120, seed=4, shard_size=30, episode_steps=10)
 """4 shards: 2 per node of the cluster, so a killed node is busy with one."""
 RAY_ENV = {"RAY_USAGE_STATS_ENABLED": "0", "RAY_AUTH_MODE": "disabled"}
 """No telemetry; no token (the nodes and the driver of the test share a machine and a temporary folder)."""
-# Node failure noticed within ~2 s instead of the default ~30 s.
-HEALTH = {"health_check_period_ms": 500, "health_check_timeout_ms": 1000, "health_check_failure_threshold": 3}
+# Node failure noticed within ~10 s instead of the default ~30 s (not faster: on a loaded 2-core machine a
+# tighter check declared the live worker node dead, and the kill point was never reached).
+HEALTH = {"health_check_period_ms": 1000, "health_check_timeout_ms": 5000, "health_check_failure_threshold": 5}
+KILL_POINT_TIMEOUT_S = 600
+"""How long the kill test waits for its trigger, and then for the collection to finish, s (generous: a busy CI box)."""
 
 
 def _free_port() -> int:
@@ -352,7 +355,7 @@ def test_killing_a_worker_node_mid_collection_loses_and_repeats_nothing(cluster,
     thread.start()
     try:
         # Deterministic trigger: the driver has a finished shard, and the worker node is running another one.
-        deadline = time.monotonic() + 180
+        deadline = time.monotonic() + KILL_POINT_TIMEOUT_S
         while not (list(out.glob("shard_*.h5")) and _busy_workers(cluster["worker_raylet"])):
             assert time.monotonic() < deadline and thread.is_alive(), f"no kill point reached: {result}"
             time.sleep(0.02)
@@ -364,7 +367,7 @@ def test_killing_a_worker_node_mid_collection_loses_and_repeats_nothing(cluster,
                 os.kill(pid, signal.SIGKILL)
             except ProcessLookupError:
                 pass
-        thread.join(timeout=180)
+        thread.join(timeout=KILL_POINT_TIMEOUT_S)
         assert not thread.is_alive(), "the collection did not finish after the node died"
     finally:
         thread.join()
