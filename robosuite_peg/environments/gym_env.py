@@ -36,6 +36,8 @@ GYM_IDS = {"paper": GYM_ID, "uncertain": "robosuite_peg/PegInHoleUncertain-v0", 
 RESET_OPTIONS = ("start_pos", "start_offset", "hole_pose")
 OBS_MODES = ("flat", "dict")
 DEFAULT_FLAT_KEYS = ("peg_pose", "ft")
+OBJECT_KEYS = ("hole_pos", "hole_yaw", "peg_to_target", "object-state")
+"""The task's privileged observation keys (``use_object_obs``)."""
 RENDER_SIZE = 256
 
 
@@ -61,6 +63,8 @@ class PegInHoleGymEnv(GymWrapper):
         if obs_mode == "flat":
             env_kwargs.setdefault("use_camera_obs", False)
         env_kwargs.setdefault("has_offscreen_renderer", env_kwargs.get("use_camera_obs", True) or render_mode is not None)
+        # The privileged object observables cost a little every step; build them only if a key asks for one.
+        env_kwargs.setdefault("use_object_obs", bool(set(keys or ()) & set(OBJECT_KEYS)))
         env = PegInHoleMultiShape(**env_kwargs)
         if keys is None:
             keys = list(DEFAULT_FLAT_KEYS)
