@@ -7,10 +7,14 @@ same env (``fusion``: an untrained encoder of the real architecture, camera on) 
 the update costs the same, and how often an update needs the newest transition, ``1 - (1 - 1/N)^256``,
 is that of a run ``N`` steps in; the quick preset's SAC run averages N ~ 20 000), taking turns in chunks of ``--steps / 3`` so that the machine's drift cancels:
 
-* **old**: ``SAC`` on a ``DummyVecEnv``: env, render, encoder, replay sampling and update in series;
-* **new**: :class:`robosuite_peg.rl.overlap.OverlapSAC` on a one-env ``SubprocVecEnv``: the env
-  (physics, render, encoder) runs in its own process while the learner samples and updates; the same
-  transitions and updates (``tests/test_rl.py``).
+* **old**: SB3's ``SAC`` on a ``DummyVecEnv``: env, render, encoder, replay sampling and update in series
+  (what ``train-sac`` ran before the throughput work);
+* **lean**: :class:`robosuite_peg.rl.overlap.LeanSAC` (``train-sac``'s default), still serial: the same
+  updates bit for bit, without the critics' weight gradients in the actor loss, with foreach Adam;
+* **new**: :class:`robosuite_peg.rl.overlap.OverlapSAC` (``train-sac --overlap``) on a one-env
+  ``SeededSubprocVecEnv``: the env (physics, render, encoder) runs in its own process while the learner
+  samples and updates, both busy-waiting on the pipe (one core each); the same transitions and updates
+  (``tests/test_rl.py``).
 
 Per component it prints milliseconds per env step: the env's work (measured inside the env's process:
 physics and controller, render, encoder), the learner's (replay sampling, gradient step, logging, the
@@ -41,13 +45,14 @@ from robosuite_peg.fusion.model import ArchConfig
 from robosuite_peg.fusion.preprocess import pose_stats
 from robosuite_peg.fusion.train import save_checkpoint
 from robosuite_peg.rl import SACConfig
-from robosuite_peg.rl.overlap import OverlapSAC, SeededSubprocVecEnv
+from robosuite_peg.rl.overlap import LeanSAC, OverlapSAC, SeededSubprocVecEnv
 from robosuite_peg.rl.train import build_env
 
 from _timing import Stopwatch
 
 WARMUP = 200
-PATHS = ("old", "new")
+PATHS = ("old", "lean", "new")
+ALGOS = {"old": SAC, "lean": LeanSAC, "new": OverlapSAC}
 
 
 class TimedEnv(gymnasium.Wrapper):
@@ -128,8 +133,8 @@ def main() -> None:
         models, watches, wall, done = {}, {}, dict.fromkeys(PATHS, 0.0), dict.fromkeys(PATHS, 0)
         for path in PATHS:
             factory = lambda: timed_env(cfg, ckpt)  # noqa: E731
-            env = DummyVecEnv([factory]) if path == "old" else SeededSubprocVecEnv([factory], start_method="forkserver")
-            algo = SAC if path == "old" else OverlapSAC
+            env = DummyVecEnv([factory]) if path != "new" else SeededSubprocVecEnv([factory], start_method="forkserver")
+            algo = ALGOS[path]
             model = algo("MlpPolicy", env, learning_rate=cfg.learning_rate, buffer_size=max(args.buffer, WARMUP) + 4 * args.steps, learning_starts=WARMUP,
                          batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma, train_freq=1, gradient_steps=1,
                          policy_kwargs={"net_arch": list(cfg.net_arch)}, seed=0, device="cpu", verbose=0)
@@ -162,24 +167,26 @@ def main() -> None:
             rows[path] = {k: (None if v is None else 1000.0 * v / n) for k, v in rows[path].items()}
         print(f"SAC training speed, state {args.state}, one torch thread per process, {done['old']} timed steps per path "
               f"(after {WARMUP} random, buffer {args.buffer}), ms per env step")
-        print(f"  {'component':28s} {'old (serial)':>13s} {'new (overlap)':>14s} {'new/old':>8s}")
+        print(f"  {'component':28s} {'old (SB3)':>10s} {'lean':>10s} {'new (overlap)':>14s} {'lean/old':>9s} {'new/old':>8s}")
+        fmt = lambda v, w: "–".rjust(w) if v is None else f"{v:{w}.2f}"  # noqa: E731
         for key in rows["old"]:
-            o, n = rows["old"][key], rows["new"][key]
-            ratio = f"{n / o:8.2f}" if (o and n is not None) else " " * 8
-            fmt = lambda v: "–".rjust(13) if v is None else f"{v:13.2f}"  # noqa: E731
-            print(f"  {key:28s} {fmt(o)} {fmt(n)} {ratio}")
+            o, le, n = rows["old"][key], rows["lean"][key], rows["new"][key]
+            ratios = [f"{x / o:{w}.2f}" if (o and x is not None) else " " * w for x, w in ((le, 9), (n, 8))]
+            print(f"  {key:28s} {fmt(o, 10)} {fmt(le, 10)} {fmt(n, 14)} {ratios[0]} {ratios[1]}")
         stats = models["new"].overlap_stats
         rate = {p: done[p] / wall[p] for p in PATHS}
-        print(f"  env steps/s: old {rate['old']:.1f}, new {rate['new']:.1f}; new / old {rate['new'] / rate['old']:.2f} "
+        print(f"  env steps/s: old {rate['old']:.1f}, lean {rate['lean']:.1f}, new {rate['new']:.1f}; "
+              f"lean / old {rate['lean'] / rate['old']:.2f}, new / old {rate['new'] / rate['old']:.2f} "
               f"(updates run during the env step: {stats['ahead']}, waited for it: {stats['waited']})")
         # What the overlap buys where the two processes get a core each (this machine is shared, so the
         # measured "new" pays for the other load): the serial path's components, env side beside learner side.
-        o = rows["old"]
+        o = rows["lean"]
         env_side = o["env (physics, controller)"] + o["render"] + o["encoder (batch 1)"]
         learner_side = o["replay sampling"] + o["gradient step"] + o["logging"]
         model_ms = max(env_side, learner_side) + rows["new"]["rest (act, store, IPC)"]
         print(f"  model, 2 idle cores: max(env side {env_side:.1f}, learner side {learner_side:.1f}) + rest "
-              f"{rows['new']['rest (act, store, IPC)']:.1f} = {model_ms:.1f} ms/step, new / old {o['wall'] / model_ms:.2f}")
+              f"{rows['new']['rest (act, store, IPC)']:.1f} = {model_ms:.1f} ms/step, "
+              f"new / old {rows['old']['wall'] / model_ms:.2f}")
         for m in models.values():
             m.env.close()
 

@@ -120,7 +120,7 @@ def _train_sac(args: argparse.Namespace) -> int:
 
     config = SACConfig(
         state=args.state, shape=args.shape, total_steps=args.steps, seed=args.seed, device=args.device,
-        n_envs=args.n_envs, overlap=args.overlap, train_freq=args.train_freq, gradient_steps=args.gradient_steps,
+        n_envs=args.n_envs, overlap=args.overlap, spin_wait=args.spin_wait, train_freq=args.train_freq, gradient_steps=args.gradient_steps,
         learning_rate=args.lr, batch_size=args.batch_size, gamma=args.gamma,
         learning_starts=args.learning_starts, reward_scale=args.reward_scale, lateral_shaping=args.lateral_shaping,
         success_bonus=args.success_bonus, force_penalty_weight=args.force_penalty_weight,
@@ -416,6 +416,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-envs", type=_positive_int, default=sac.n_envs, help="parallel envs (SubprocVecEnv when > 1)")
     p.add_argument("--overlap", action=argparse.BooleanOptionalAction, default=sac.overlap,
                    help="run each gradient step while the env steps in a subprocess (same learning, faster)")
+    p.add_argument("--spin-wait", action=argparse.BooleanOptionalAction, default=sac.spin_wait,
+                   help="busy-wait on the env processes' pipes (default: when there is a core per process)")
     p.add_argument("--train-freq", type=_positive_int, default=sac.train_freq,
                    help="env steps (per env) between updates; with --gradient-steps it sets the update-to-data ratio")
     p.add_argument("--gradient-steps", type=_positive_int, default=sac.gradient_steps,

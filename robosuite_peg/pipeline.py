@@ -38,6 +38,8 @@ PIPELINE_FORMAT = "robosuite_peg.pipeline"
 STAGES = ("collect", "fusion", "sac", "evaluate", "report")
 BASELINE_STATES = ("privileged", "pose_ft")
 """SAC baselines trained beside the fused state, by the same code."""
+REFERENCE_POLICIES = ("scripted", "random")
+"""The policies every pipeline run evaluates beside its SAC runs."""
 SAC_GPU_SHARE = 0.5
 """GPU share a SAC trial asks for on a Ray cluster with GPUs (its networks are small; two share a GPU)."""
 
@@ -57,6 +59,10 @@ class Preset:
     """SAC baseline states (the scripted and random policies are always evaluated)."""
     eval_episodes: int = 50
     """Episodes per scenario (paper: 50)."""
+    reference_eval_episodes: int | None = None
+    """Episodes per scenario of the two reference policies, scripted and random (``None``: ``eval_episodes``).
+    They learn nothing, and the random one runs every episode to the 200-step limit: at 50 episodes it was
+    the evaluation's largest share."""
     eval_seed: int = 0
     scenarios: tuple[str, ...] = SCENARIOS
     workers: int = 2
@@ -69,6 +75,9 @@ class Preset:
             raise ValueError(f"preset {self.name!r} collects under condition {self.collect.condition!r} "
                              f"{self.collect.task_kwargs} but trains SAC under {self.sac.condition!r} {self.sac.task_kwargs}; "
                              "use Preset.with_condition to set both")
+        ref = self.reference_eval_episodes
+        if ref is not None and (isinstance(ref, bool) or not isinstance(ref, int) or ref < 1):
+            raise ValueError(f"reference_eval_episodes={ref!r} must be None or an integer >= 1")
         # A misspelt state here would silently train with the default budget (e.g. from --set sac_steps.X=N).
         states = (self.sac.state, *self.baselines)
         for state, steps in self.sac_steps.items():
@@ -76,6 +85,12 @@ class Preset:
                 raise ValueError(f"sac_steps[{state!r}]: not a state this preset trains; valid states: {', '.join(states)}")
             if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
                 raise ValueError(f"sac_steps[{state!r}]={steps!r} must be an integer >= 1")
+
+    def episodes_of(self, policy: str) -> int:
+        """Evaluation episodes per scenario of ``policy`` (a name in ``results.json``)."""
+        if policy in REFERENCE_POLICIES and self.reference_eval_episodes is not None:
+            return self.reference_eval_episodes
+        return self.eval_episodes
 
     @property
     def condition(self) -> str:
@@ -113,6 +128,7 @@ PRESETS = {
                       checkpoint_freq=5_000),
         # The 12-d baselines learn faster and share the second core: 20K steps each.
         sac_steps={"privileged": 20_000, "pose_ft": 20_000},
+        reference_eval_episodes=10,
     ),
     "paper": Preset(
         name="paper",
@@ -222,8 +238,7 @@ def stage_sac(run: Path, preset: Preset, device: str, engine: Engine, progress: 
 def policies(run: Path, preset: Preset) -> dict[str, str]:
     """``{name in results.json: policy for evaluate}`` of a pipeline run."""
     out = {f"{state}_sac": str(run / "sac" / state) for state in ("fusion", *preset.baselines)}
-    out["scripted"] = "scripted"
-    out["random"] = "random"
+    out.update({name: name for name in REFERENCE_POLICIES})
     return out
 
 
@@ -232,7 +247,8 @@ def stage_evaluate(run: Path, preset: Preset, device: str, engine: Engine, progr
 
     results = {}
     for name, policy in policies(run, preset).items():
-        results[name] = evaluate(policy, scenarios=preset.scenarios, episodes=preset.eval_episodes, seed=preset.eval_seed,
+        episodes = preset.episodes_of(name)
+        results[name] = evaluate(policy, scenarios=preset.scenarios, episodes=episodes, seed=preset.eval_seed,
                                  out_dir=run / "eval" / name, device=device, shape=preset.sac.shape, engine=engine,
                                  progress=progress, name=name, condition=preset.condition, task_kwargs=preset.task_kwargs)
         merge_results(run / "results.json", {name: results[name]})

@@ -16,7 +16,7 @@ TINY = Preset(
     collect=CollectConfig(samples=40, seed=0, shard_size=20, episode_steps=20),
     fusion=TrainConfig(epochs=1, batch_size=16, max_batches=2),
     sac=SACConfig(total_steps=150, learning_starts=100, batch_size=32, eval_freq=0, checkpoint_freq=0, horizon=50),
-    eval_episodes=1, scenarios=("random", "triangle"), workers=1,
+    eval_episodes=2, reference_eval_episodes=1, scenarios=("random", "triangle"), workers=1,
 )
 
 
@@ -52,8 +52,9 @@ def test_pipeline_results_and_report(tiny_run):
     run = tiny_run[0]
     results = json.loads((run / "results.json").read_text())
     assert list(results) == ["fusion_sac", "privileged_sac", "pose_ft_sac", "scripted", "random"]
-    for per in results.values():
-        assert list(per) == ["random", "triangle"] and all(r["episodes"] == 1 for r in per.values())
+    for name, per in results.items():  # the scripted and random references: reference_eval_episodes
+        episodes = 1 if name in ("scripted", "random") else 2
+        assert list(per) == ["random", "triangle"] and all(r["episodes"] == episodes for r in per.values())
     assert results["scripted"]["random"]["success_rate"] == 1.0
     for state in ("fusion", "privileged", "pose_ft"):
         assert (run / "sac" / state / "policy.zip").exists()
@@ -61,6 +62,8 @@ def test_pipeline_results_and_report(tiny_run):
     assert "| **paper** (fused-state SAC) | 100 % | 84 % |" in report
     assert "scripted inserter" in report and "comparison.png" in report and (run / "comparison.png").exists()
     assert "robosuite-peg train-sac --state fusion --encoder" in report
+    assert "2 episodes per scenario (1 for the scripted and random references)" in report
+    assert "evaluate --policy random --scenario random triangle --episodes 1 " in report
 
 
 @pytest.mark.slow  # runs the tiny pipeline (module fixture, ~60-80 s)
@@ -69,7 +72,7 @@ def test_pipeline_refuses_another_preset_or_changed_settings(tiny_run, tmp_path)
     with pytest.raises(ValueError, match="is a run of preset 'tiny', not 'quick'"):
         run_pipeline(run, "quick", progress=False)
     with pytest.raises(ValueError, match="the preset changed"):
-        run_pipeline(run, replace(TINY, eval_episodes=2), progress=False)
+        run_pipeline(run, replace(TINY, eval_episodes=3), progress=False)
     (tmp_path / "other.txt").write_text("x")
     with pytest.raises(ValueError, match="not empty"):
         run_pipeline(tmp_path, TINY, progress=False)
@@ -128,3 +131,14 @@ def test_pipeline_under_a_condition_records_it_and_refuses_another(tmp_path):
         run_pipeline(run, preset, progress=False, device="cpu", condition="uncertain", task_kwargs={"clearance": 0.001})
     again = run_pipeline(run, preset, progress=False, device="cpu", stop_after="fusion", condition="uncertain")
     assert again["stages"]["fusion"] == state["stages"]["fusion"]  # resumed: the finished stages are skipped
+
+
+@pytest.mark.parametrize("value", [0, -3, 2.5, True, "10"])
+def test_preset_rejects_bad_reference_eval_episodes(value):
+    with pytest.raises(ValueError, match=rf"reference_eval_episodes={value!r} must be None or an integer >= 1"):
+        replace(TINY, reference_eval_episodes=value)
+
+
+def test_reference_policies_get_their_own_episode_count():
+    assert (TINY.episodes_of("random"), TINY.episodes_of("scripted"), TINY.episodes_of("fusion_sac")) == (1, 1, 2)
+    assert replace(TINY, reference_eval_episodes=None).episodes_of("random") == 2

@@ -736,3 +736,74 @@ def test_overlapped_collection_keeps_the_per_env_sequences_of_parallel_envs(tmp_
     assert a.observations.shape[1] == 2  # (step, env, ...): one sequence per env
     for name in ("observations", "actions", "rewards", "dones"):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+# ---------------------------------------------------------------------------------------- lean updates, spinning pipes (speed)
+
+
+class _NoiseEnv(gymnasium.Env):
+    """A 134-d env of seeded noise (the fused state's size): SAC updates without a simulator."""
+
+    observation_space = gymnasium.spaces.Box(-1, 1, (134,), np.float32)
+    action_space = gymnasium.spaces.Box(-1, 1, (3,), np.float32)
+
+    def reset(self, seed=None, options=None):
+        super().reset(seed=seed)
+        return self.np_random.standard_normal(134).astype(np.float32), {}
+
+    def step(self, action):
+        obs = self.np_random.standard_normal(134).astype(np.float32)
+        return obs, float(action @ obs[:3]), bool(self.np_random.random() < 0.02), False, {}
+
+
+def test_lean_sac_updates_equal_stock_sb3_bit_for_bit():
+    """LeanSAC (critics detached in the actor loss, foreach Adam) learns exactly what SB3's SAC learns."""
+    import torch
+    from stable_baselines3 import SAC
+
+    from robosuite_peg.rl.overlap import LeanSAC
+
+    models = {}
+    for algo in (SAC, LeanSAC):
+        torch.manual_seed(0)
+        model = algo("MlpPolicy", _NoiseEnv(), batch_size=64, learning_starts=50, buffer_size=1000, seed=0, device="cpu",
+                     policy_kwargs={"net_arch": [64, 64]})
+        model.learn(300)
+        models[algo] = model
+    stock, lean = models[SAC], models[LeanSAC]
+    assert lean.actor.optimizer.defaults["foreach"] is True and stock._n_updates == lean._n_updates == 250
+    a, b = stock.policy.state_dict(), lean.policy.state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    assert torch.equal(stock.log_ent_coef, lean.log_ent_coef)
+    # The critics still learn (their weights are detached only inside the actor loss).
+    assert lean.critic.qf0[0].weight.requires_grad
+
+
+def _noise_env():
+    return _NoiseEnv()
+
+
+def test_spinning_subprocess_env_gives_the_blocking_ones_transitions():
+    from robosuite_peg.rl.overlap import SeededSubprocVecEnv
+
+    out = {}
+    for spin in (0.0, 0.05):
+        env = SeededSubprocVecEnv([_noise_env, _noise_env], start_method="spawn", spin_s=spin)
+        try:
+            assert env.spin_s == spin
+            env.seed(5)
+            obs = [env.reset()]
+            for t in range(20):
+                obs.append(env.step(np.full((2, 3), 0.1 * (t % 5), np.float32))[0])
+        finally:
+            env.close()
+        out[spin] = np.stack(obs)
+    np.testing.assert_array_equal(out[0.0], out[0.05])
+
+
+@pytest.mark.parametrize("spin", [-1.0, 11.0, "fast"])
+def test_subprocess_env_rejects_a_bad_spin_time(spin):
+    from robosuite_peg.rl.overlap import SeededSubprocVecEnv
+
+    with pytest.raises(ValueError, match=r"spin_s=.* must be a number of seconds in \[0, 10\]"):
+        SeededSubprocVecEnv([_noise_env], spin_s=spin)

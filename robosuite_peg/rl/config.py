@@ -101,6 +101,11 @@ class SACConfig:
     (:mod:`robosuite_peg.rl.overlap`; the update whose batch needs the transition being collected waits
     for it), so the replay buffer, the updates and the policy equal the serial loop's step for step.
     The env (render and fusion encoder included) then runs in its own process beside the learner."""
+    spin_wait: bool | None = None
+    """Speed only: with ``overlap`` or ``n_envs > 1``, busy-wait on the pipes between the learner and the env
+    processes instead of blocking (:class:`robosuite_peg.rl.overlap.SpinConnection`; on a virtual machine a
+    blocked process loses its core, and the next env step ran 1.5-2x slower). ``None``: when there is a
+    CPU for each of those processes; ``False`` where other jobs share the cores (spinning takes their time)."""
     eval_freq: int = 5_000
     """Steps between SB3 ``EvalCallback`` evaluations (0: none)."""
     eval_episodes: int = 5
@@ -131,6 +136,8 @@ class SACConfig:
             raise ValueError(f"n_envs={self.n_envs} must lie in [1, {MAX_N_ENVS}] (one process per env)")
         if not isinstance(self.overlap, bool):
             raise ValueError(f"overlap={self.overlap!r} must be True or False")
+        if self.spin_wait is not None and not isinstance(self.spin_wait, bool):
+            raise ValueError(f"spin_wait={self.spin_wait!r} must be True, False or None (when there is a core per process)")
         if self.horizon > 1000:
             raise ValueError(f"horizon={self.horizon} must lie in [1, 1000] steps")
         if self.buffer_size is not None and (not isinstance(self.buffer_size, int) or self.buffer_size < self.batch_size):

@@ -15,17 +15,107 @@ Steps where a callback reads the model (a checkpoint, a periodic evaluation) or 
 not overlapped: the callback must see θ_t, as in the serial loop. What differs: the update's
 ``train/*`` logger values recorded before an episode-end log dump (TensorBoard may show the newest
 update's losses one dump earlier); nothing SAC learns from.
+
+Two more speed-ups, both exact (the parameters after N updates equal stock SB3's bit for bit,
+``tests/test_rl.py``): :class:`LeanSAC`, the base of :class:`OverlapSAC` and what ``train-sac`` trains with,
+skips the critics' weight gradients in the actor loss (SB3 computes and then discards them) and runs Adam's
+multi-tensor (``foreach``) step; and :class:`SeededSubprocVecEnv` busy-waits on its pipes when every
+process has a core of its own (``spin_s``): on a virtual machine a process that blocks gives its vCPU
+back to the host, and the env step that follows ran 1.5-2x slower (`benchmarks/sac_speed.py`).
 """
 
 from __future__ import annotations
 
+import multiprocessing as mp
+import os
+import time
+
 import numpy as np
+import torch
 from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback, EvalCallback
 from stable_baselines3.common.type_aliases import RolloutReturn, TrainFrequencyUnit
 from stable_baselines3.common.utils import should_collect_more_steps
-from stable_baselines3.common.vec_env import SubprocVecEnv
+from stable_baselines3.common.vec_env import SubprocVecEnv, VecEnv
+from stable_baselines3.common.vec_env.base_vec_env import CloudpickleWrapper
+from stable_baselines3.common.vec_env.subproc_vec_env import _worker
+
+SPIN_S = 0.2
+"""How long a process busy-waits on its pipe before it blocks (s): longer than an update or an env step,
+shorter than a checkpoint save or a periodic evaluation (the env then sleeps instead of spinning)."""
+
+
+def available_cpus() -> int:
+    """CPUs this process may run on (its affinity mask; ``os.cpu_count()`` where that is unknown)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+class SpinConnection:
+    """A ``multiprocessing`` connection whose ``recv`` polls for up to ``spin_s`` seconds before it blocks.
+
+    Blocking in ``recv`` idles the CPU, and on a virtual machine an idle vCPU is handed back to the host:
+    the next step then starts on a cold core. Polling keeps the core, at the price of burning it while
+    waiting, so it is only worth it with a core per process.
+    """
+
+    def __init__(self, conn, spin_s: float = SPIN_S):
+        self._conn, self.spin_s = conn, float(spin_s)
+
+    def recv(self):
+        conn = self._conn
+        if self.spin_s > 0 and not conn.poll(0):
+            end = time.perf_counter() + self.spin_s
+            while not conn.poll(0) and time.perf_counter() < end:
+                pass
+        return conn.recv()
+
+    def __getattr__(self, name):
+        return getattr(self._conn, name)
+
+
+def _spin_worker(remote, parent_remote, env_fn_wrapper, spin_s: float) -> None:
+    """SB3's ``SubprocVecEnv`` worker, waiting for commands with :class:`SpinConnection`."""
+    _worker(SpinConnection(remote, spin_s), parent_remote, env_fn_wrapper)
+
+
+class LeanSAC(SAC):
+    """SB3 ``SAC`` with two exact shortcuts in its update (same parameters, bit for bit).
+
+    * The actor loss ``Q(s, pi(s))`` back-propagates through the critics only to the action: SB3 builds
+      the graph with the critics' weights as leaves too, so autograd computes their gradients, which the
+      next critic update discards (its ``zero_grad`` comes first). Here the critics' forward pass for an
+      action that carries a gradient runs with their weights detached.
+    * Adam's ``foreach`` implementation (one multi-tensor kernel per step instead of a loop over the
+      parameters; PyTorch uses it by default on GPUs only).
+    """
+
+    def _setup_model(self) -> None:
+        optimizer_kwargs = self.policy_kwargs.setdefault("optimizer_kwargs", {})
+        optimizer_kwargs.setdefault("foreach", True)
+        super()._setup_model()
+        _detach_critic_in_actor_loss(self.critic)
+
+
+def _detach_critic_in_actor_loss(critic: torch.nn.Module) -> None:
+    forward = critic.forward
+    params = list(critic.parameters())
+
+    def lean_forward(obs, actions):
+        if not (torch.is_grad_enabled() and actions.requires_grad and params and params[0].requires_grad):
+            return forward(obs, actions)
+        for p in params:
+            p.requires_grad_(False)
+        try:
+            return forward(obs, actions)
+        finally:
+            for p in params:
+                p.requires_grad_(True)
+
+    critic.forward = lean_forward
 
 
 class SeededSubprocVecEnv(SubprocVecEnv):
@@ -37,6 +127,34 @@ class SeededSubprocVecEnv(SubprocVecEnv):
     the updates, equal to the in-process path's (``DummyVecEnv`` resets env 0 .. n-1 in order, so the
     last seeded env's seed wins).
     """
+
+    def __init__(self, env_fns, start_method: str | None = None, spin_s: float | None = None):
+        """``spin_s``: busy-wait on the pipes for up to this long (s) before blocking, in both the workers and
+        this process (:class:`SpinConnection`). ``None``: :data:`SPIN_S` when there is a CPU for each env
+        process and this one (:func:`available_cpus`), else 0 (block, SB3's behaviour)."""
+        if spin_s is None:
+            spin_s = SPIN_S if len(env_fns) + 1 <= available_cpus() else 0.0
+        if not isinstance(spin_s, (int, float)) or not 0.0 <= spin_s <= 10.0:
+            raise ValueError(f"spin_s={spin_s!r} must be a number of seconds in [0, 10]")
+        self.spin_s = float(spin_s)
+        if start_method is None:
+            start_method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+        # SB3's SubprocVecEnv.__init__ (2.x), with the spinning worker and connections.
+        self.waiting, self.closed = False, False
+        ctx = mp.get_context(start_method)
+        pipes = [ctx.Pipe() for _ in env_fns]
+        self.remotes = [SpinConnection(remote, self.spin_s) for remote, _ in pipes]
+        self.work_remotes = [work for _, work in pipes]
+        self.processes = []
+        for (remote, work_remote), env_fn in zip(pipes, env_fns, strict=True):
+            process = ctx.Process(target=_spin_worker, args=(work_remote, remote, CloudpickleWrapper(env_fn), self.spin_s),
+                                  daemon=True)
+            process.start()
+            self.processes.append(process)
+            work_remote.close()
+        self.remotes[0].send(("get_spaces", None))
+        observation_space, action_space = self.remotes[0].recv()
+        VecEnv.__init__(self, len(env_fns), observation_space, action_space)
 
     def reset(self):
         seeds = [s for s in self._seeds if s is not None]
@@ -62,7 +180,7 @@ def _reads_model(callback: BaseCallback, steps_after: int) -> bool:
     return True
 
 
-class OverlapSAC(SAC):
+class OverlapSAC(LeanSAC):
     """SB3 ``SAC`` whose update overlaps the last env step of each rollout (see the module docstring).
 
     Needs a ``SubprocVecEnv`` to overlap anything (with a ``DummyVecEnv`` ``step_async`` does no work

@@ -129,7 +129,10 @@ def write_report(run: str | Path, preset, state: dict) -> Path:
     lines += [f"| **total** (before this report) | **{total / 60:.1f} min** | |", ""]
 
     lines += ["## Success rate per scenario (95 % Wilson interval)", "",
-              f"{preset.eval_episodes} episodes per scenario, 200-step limit, seed {preset.eval_seed}; every policy "
+              f"{preset.eval_episodes} episodes per scenario"
+              + (f" ({preset.reference_eval_episodes} for the scripted and random references)"
+                 if getattr(preset, "reference_eval_episodes", None) not in (None, preset.eval_episodes) else "")
+              + f", 200-step limit, seed {preset.eval_seed}; every policy "
               "meets the same starts, frictions and sensor noise. `fixed`: one start repeated; `random`: random starts; "
               "shape columns: the square-trained policy on that shape with random starts.", ""]
     lines += ["| policy | " + " | ".join(scenarios) + " |", "|---|" + "---:|" * len(scenarios)]
@@ -235,7 +238,7 @@ def write_report(run: str | Path, preset, state: dict) -> Path:
     for name in results:
         pol = f"{run}/sac/{name[:-4]}" if name.endswith("_sac") else name
         lines.append(f"robosuite-peg evaluate --policy {pol} --scenario {' '.join(scenarios)} "
-                     f"--episodes {preset.eval_episodes} --seed {preset.eval_seed} --out {run}/eval/{name}{flags}")
+                     f"--episodes {preset.episodes_of(name)} --seed {preset.eval_seed} --out {run}/eval/{name}{flags}")
     lines += ["```", ""]
     missing = [s for s in PAPER_SCENARIOS if s not in scenarios]
     if missing:

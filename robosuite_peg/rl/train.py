@@ -42,7 +42,7 @@ RUN_VERSION = 1
 EPISODE_COLUMNS = ("episode", "timesteps", "env", "paper_reward", "steps", "final_depth_mm", "final_distance_mm",
                    "peak_force_n", "force_penalty", "outcome", "success")
 RESUMABLE_FIELDS = ("total_steps", "device", "eval_freq", "eval_episodes", "checkpoint_freq", "save_replay_buffer",
-                    "torch_threads", "overlap")
+                    "torch_threads", "overlap", "spin_wait")
 """Settings a resumed run may change (the rest must match the run being resumed)."""
 EVAL_SEED_OFFSET = 1_000_003
 """Seed offset of the periodic-evaluation env (its episodes never repeat the training episodes')."""
@@ -133,7 +133,7 @@ def make_vec_env(config: SACConfig, encoder: str | None, training: bool = True, 
     update runs beside)."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from robosuite_peg.rl.overlap import SeededSubprocVecEnv
+    from robosuite_peg.rl.overlap import SPIN_S, SeededSubprocVecEnv
 
     n = config.n_envs if n_envs is None else n_envs
     factory = functools.partial(_monitored_env, config, encoder, training)
@@ -142,7 +142,8 @@ def make_vec_env(config: SACConfig, encoder: str | None, training: bool = True, 
     if not subprocess:
         return DummyVecEnv([factory] * n)
     # forkserver: children do not inherit this process's GL contexts or torch thread pools.
-    return SeededSubprocVecEnv([factory] * n, start_method="forkserver")
+    spin_s = None if config.spin_wait is None else (SPIN_S if config.spin_wait else 0.0)
+    return SeededSubprocVecEnv([factory] * n, start_method="forkserver", spin_s=spin_s)
 
 
 # ---------------------------------------------------------------------------------------- callbacks
@@ -390,11 +391,10 @@ def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str
             checkpoint), ``run_dir`` already holds a run and ``resume`` is off, or ``resume`` is on and
             the saved run has other settings than ``config`` (beyond :data:`RESUMABLE_FIELDS`).
     """
-    from stable_baselines3 import SAC
     from stable_baselines3.common.callbacks import CallbackList, EvalCallback
 
     from robosuite_peg.fusion.checkpoint import check_condition, checkpoint_condition, read_checkpoint, resolve_device
-    from robosuite_peg.rl.overlap import OverlapSAC
+    from robosuite_peg.rl.overlap import LeanSAC, OverlapSAC
     from robosuite_peg.rl.states import ENCODER_KINDS, get_state
 
     config = config or SACConfig()
@@ -439,7 +439,7 @@ def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str
     enc = None if encoder is None else str(Path(encoder).resolve())
     env = make_vec_env(config, enc, training=True)
     eval_env = make_vec_env(replace(config, n_envs=1), enc, training=False, n_envs=1, subprocess=False) if config.eval_freq else None
-    algo = OverlapSAC if config.overlap else SAC
+    algo = OverlapSAC if config.overlap else LeanSAC  # LeanSAC: SB3's SAC, exactly, with a cheaper update
     state_path = ckpt_dir / "state.json"
     done_steps = 0
     try:
