@@ -124,6 +124,8 @@ PRESETS = {
         description="the README's main job: about an hour on a 2-core CPU",
         collect=CollectConfig(samples=3000, seed=0, shard_size=500),
         fusion=TrainConfig(epochs=10, batch_size=32, seed=0),
+        # Serial SAC runs (no overlap): two runs already hold the two cores, and overlapped runs sharing
+        # them took 1.2x longer (README, "Training throughput").
         sac=SACConfig(state="fusion", total_steps=40_000, seed=0, eval_freq=10_000, eval_episodes=5,
                       checkpoint_freq=5_000),
         # The 12-d baselines learn faster and share the second core: 20K steps each.

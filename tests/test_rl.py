@@ -801,7 +801,27 @@ def test_spinning_subprocess_env_gives_the_blocking_ones_transitions():
     np.testing.assert_array_equal(out[0.0], out[0.05])
 
 
-@pytest.mark.parametrize("spin", [-1.0, 11.0, "fast"])
+def test_adaptive_spinning_follows_the_machine_load(monkeypatch):
+    from robosuite_peg.rl import overlap
+
+    class Pipe:
+        def poll(self, timeout):
+            return False
+
+    conn = overlap.SpinConnection(Pipe(), spin_s=0.01, adaptive=True)
+    monkeypatch.setattr(overlap, "available_cpus", lambda: 2)
+    monkeypatch.setattr(overlap.os, "getloadavg", lambda: (2.3, 2.0, 2.0))
+    assert overlap.machine_has_room() and conn.spinning()
+    monkeypatch.setattr(overlap.os, "getloadavg", lambda: (3.1, 2.0, 2.0))  # a third job on two CPUs
+    assert not overlap.machine_has_room()
+    assert conn.spinning()  # checked once a second
+    conn._next_check = 0.0
+    assert not conn.spinning()
+    assert not overlap.SpinConnection(Pipe(), spin_s=0.0).spinning()
+    assert overlap.SpinConnection(Pipe(), spin_s=0.01).spinning()  # fixed spinning ignores the load
+
+
+@pytest.mark.parametrize("spin", [-1.0, 11.0, "fast", True])
 def test_subprocess_env_rejects_a_bad_spin_time(spin):
     from robosuite_peg.rl.overlap import SeededSubprocVecEnv
 

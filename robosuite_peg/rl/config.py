@@ -100,12 +100,15 @@ class SACConfig:
     """Speed only, same learning: run each gradient step while the env steps in a subprocess
     (:mod:`robosuite_peg.rl.overlap`; the update whose batch needs the transition being collected waits
     for it), so the replay buffer, the updates and the policy equal the serial loop's step for step.
-    The env (render and fusion encoder included) then runs in its own process beside the learner."""
+    The env (render and fusion encoder included) then runs in its own process beside the learner: worth it
+    with a free core for it (1.3-1.9x on two idle cores), not where other runs hold the cores (two runs on
+    two cores, both overlapped: 1.06-1.25x slower than serial, ``benchmarks`` in the README)."""
     spin_wait: bool | None = None
     """Speed only: with ``overlap`` or ``n_envs > 1``, busy-wait on the pipes between the learner and the env
     processes instead of blocking (:class:`robosuite_peg.rl.overlap.SpinConnection`; on a virtual machine a
-    blocked process loses its core, and the next env step ran 1.5-2x slower). ``None``: when there is a
-    CPU for each of those processes; ``False`` where other jobs share the cores (spinning takes their time)."""
+    blocked process loses its core, and the next env step ran 1.5-2x slower). ``None``: where there is a
+    CPU for each of those processes, and only while the machine's load average leaves room (a run sharing
+    the cores with other jobs blocks instead of taking their time); ``True``: always; ``False``: never."""
     eval_freq: int = 5_000
     """Steps between SB3 ``EvalCallback`` evaluations (0: none)."""
     eval_episodes: int = 5

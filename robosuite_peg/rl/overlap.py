@@ -19,9 +19,9 @@ update's losses one dump earlier); nothing SAC learns from.
 Two more speed-ups, both exact (the parameters after N updates equal stock SB3's bit for bit,
 ``tests/test_rl.py``): :class:`LeanSAC`, the base of :class:`OverlapSAC` and what ``train-sac`` trains with,
 skips the critics' weight gradients in the actor loss (SB3 computes and then discards them) and runs Adam's
-multi-tensor (``foreach``) step; and :class:`SeededSubprocVecEnv` busy-waits on its pipes when every
+multi-tensor (``foreach``) step; and :class:`SeededSubprocVecEnv` busy-waits on its pipes while every
 process has a core of its own (``spin_s``): on a virtual machine a process that blocks gives its vCPU
-back to the host, and the env step that follows ran 1.5-2x slower (`benchmarks/sac_speed.py`).
+back to the host, and the env step that follows ran 1.5-2x slower (``benchmarks/sac_speed.py``).
 """
 
 from __future__ import annotations
@@ -54,20 +54,43 @@ def available_cpus() -> int:
         return os.cpu_count() or 1
 
 
+def machine_has_room() -> bool:
+    """Whether the machine's 1-minute load average leaves this process a core (the spinning processes
+    count themselves: two spinning on two CPUs read ~2). ``False`` where the load is unknown."""
+    try:
+        return os.getloadavg()[0] <= available_cpus() + 0.5
+    except (AttributeError, OSError):
+        return False
+
+
 class SpinConnection:
     """A ``multiprocessing`` connection whose ``recv`` polls for up to ``spin_s`` seconds before it blocks.
 
     Blocking in ``recv`` idles the CPU, and on a virtual machine an idle vCPU is handed back to the host:
     the next step then starts on a cold core. Polling keeps the core, at the price of burning it while
-    waiting, so it is only worth it with a core per process.
+    waiting, so it is only worth it with a core per process. ``adaptive``: poll only while
+    :func:`machine_has_room` (checked once a second), so that a process sharing its cores with other jobs
+    (the pipeline's parallel SAC runs) blocks instead of taking their time, and spins once they are done.
     """
 
-    def __init__(self, conn, spin_s: float = SPIN_S):
-        self._conn, self.spin_s = conn, float(spin_s)
+    def __init__(self, conn, spin_s: float = SPIN_S, adaptive: bool = False):
+        self._conn, self.spin_s, self.adaptive = conn, float(spin_s), bool(adaptive)
+        self._next_check, self._room = 0.0, True
+
+    def spinning(self) -> bool:
+        """Whether the next ``recv`` may poll."""
+        if self.spin_s <= 0:
+            return False
+        if self.adaptive:
+            now = time.monotonic()
+            if now >= self._next_check:
+                self._next_check, self._room = now + 1.0, machine_has_room()
+            return self._room
+        return True
 
     def recv(self):
         conn = self._conn
-        if self.spin_s > 0 and not conn.poll(0):
+        if not conn.poll(0) and self.spinning():
             end = time.perf_counter() + self.spin_s
             while not conn.poll(0) and time.perf_counter() < end:
                 pass
@@ -77,9 +100,9 @@ class SpinConnection:
         return getattr(self._conn, name)
 
 
-def _spin_worker(remote, parent_remote, env_fn_wrapper, spin_s: float) -> None:
+def _spin_worker(remote, parent_remote, env_fn_wrapper, spin_s: float, adaptive: bool) -> None:
     """SB3's ``SubprocVecEnv`` worker, waiting for commands with :class:`SpinConnection`."""
-    _worker(SpinConnection(remote, spin_s), parent_remote, env_fn_wrapper)
+    _worker(SpinConnection(remote, spin_s, adaptive), parent_remote, env_fn_wrapper)
 
 
 class LeanSAC(SAC):
@@ -130,25 +153,27 @@ class SeededSubprocVecEnv(SubprocVecEnv):
 
     def __init__(self, env_fns, start_method: str | None = None, spin_s: float | None = None):
         """``spin_s``: busy-wait on the pipes for up to this long (s) before blocking, in both the workers and
-        this process (:class:`SpinConnection`). ``None``: :data:`SPIN_S` when there is a CPU for each env
-        process and this one (:func:`available_cpus`), else 0 (block, SB3's behaviour)."""
+        this process (:class:`SpinConnection`); 0: block (SB3's behaviour). ``None`` (adaptive): where there
+        is a CPU for each env process and this one (:func:`available_cpus`), :data:`SPIN_S` while the
+        machine's load leaves room (:func:`machine_has_room`); elsewhere 0."""
+        adaptive = spin_s is None
         if spin_s is None:
             spin_s = SPIN_S if len(env_fns) + 1 <= available_cpus() else 0.0
-        if not isinstance(spin_s, (int, float)) or not 0.0 <= spin_s <= 10.0:
+        if isinstance(spin_s, bool) or not isinstance(spin_s, (int, float)) or not 0.0 <= spin_s <= 10.0:
             raise ValueError(f"spin_s={spin_s!r} must be a number of seconds in [0, 10]")
-        self.spin_s = float(spin_s)
+        self.spin_s, self.adaptive_spin = float(spin_s), adaptive and spin_s > 0
         if start_method is None:
             start_method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
         # SB3's SubprocVecEnv.__init__ (2.x), with the spinning worker and connections.
         self.waiting, self.closed = False, False
         ctx = mp.get_context(start_method)
         pipes = [ctx.Pipe() for _ in env_fns]
-        self.remotes = [SpinConnection(remote, self.spin_s) for remote, _ in pipes]
+        self.remotes = [SpinConnection(remote, self.spin_s, self.adaptive_spin) for remote, _ in pipes]
         self.work_remotes = [work for _, work in pipes]
         self.processes = []
         for (remote, work_remote), env_fn in zip(pipes, env_fns, strict=True):
-            process = ctx.Process(target=_spin_worker, args=(work_remote, remote, CloudpickleWrapper(env_fn), self.spin_s),
-                                  daemon=True)
+            args = (work_remote, remote, CloudpickleWrapper(env_fn), self.spin_s, self.adaptive_spin)
+            process = ctx.Process(target=_spin_worker, args=args, daemon=True)
             process.start()
             self.processes.append(process)
             work_remote.close()
