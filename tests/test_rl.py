@@ -777,6 +777,14 @@ def test_lean_sac_updates_equal_stock_sb3_bit_for_bit():
     assert torch.equal(stock.log_ent_coef, lean.log_ent_coef)
     # The critics still learn (their weights are detached only inside the actor loss).
     assert lean.critic.qf0[0].weight.requires_grad
+    # A copy of the policy is a copy (the critic's forward reads its own weights).
+    import copy
+
+    twin = copy.deepcopy(lean.policy)
+    with torch.no_grad():
+        twin.critic.qf0[0].weight.add_(1.0)
+    obs, act = torch.ones(4, 134), torch.ones(4, 3, requires_grad=True)
+    assert not torch.equal(twin.critic(obs, act)[0], lean.critic(obs, act)[0])
 
 
 def _noise_env():

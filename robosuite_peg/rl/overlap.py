@@ -35,6 +35,7 @@ import torch
 from stable_baselines3 import SAC
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList, ConvertCallback, EvalCallback
+from stable_baselines3.common.policies import ContinuousCritic
 from stable_baselines3.common.type_aliases import RolloutReturn, TrainFrequencyUnit
 from stable_baselines3.common.utils import should_collect_more_steps
 from stable_baselines3.common.vec_env import SubprocVecEnv, VecEnv
@@ -120,25 +121,24 @@ class LeanSAC(SAC):
         optimizer_kwargs = self.policy_kwargs.setdefault("optimizer_kwargs", {})
         optimizer_kwargs.setdefault("foreach", True)
         super()._setup_model()
-        _detach_critic_in_actor_loss(self.critic)
+        if type(self.critic) is ContinuousCritic:
+            self.critic.__class__ = LeanCritic  # same module, same parameters: only ``forward`` differs
 
 
-def _detach_critic_in_actor_loss(critic: torch.nn.Module) -> None:
-    forward = critic.forward
-    params = list(critic.parameters())
+class LeanCritic(ContinuousCritic):
+    """SB3's ``ContinuousCritic`` whose weights take no gradient when the action carries one (the actor loss)."""
 
-    def lean_forward(obs, actions):
-        if not (torch.is_grad_enabled() and actions.requires_grad and params and params[0].requires_grad):
-            return forward(obs, actions)
+    def forward(self, obs, actions):
+        if not (torch.is_grad_enabled() and actions.requires_grad):
+            return super().forward(obs, actions)
+        params = [p for p in self.parameters() if p.requires_grad]
         for p in params:
             p.requires_grad_(False)
         try:
-            return forward(obs, actions)
+            return super().forward(obs, actions)
         finally:
             for p in params:
                 p.requires_grad_(True)
-
-    critic.forward = lean_forward
 
 
 class SeededSubprocVecEnv(SubprocVecEnv):
