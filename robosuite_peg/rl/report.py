@@ -131,7 +131,7 @@ def write_report(run: str | Path, preset, state: dict) -> Path:
     lines += ["## Success rate per scenario (95 % Wilson interval)", "",
               f"{preset.eval_episodes} episodes per scenario"
               + (f" ({preset.reference_eval_episodes} for the scripted and random references)"
-                 if getattr(preset, "reference_eval_episodes", None) not in (None, preset.eval_episodes) else "")
+                 if preset.episodes_of("random") != preset.eval_episodes else "")
               + f", 200-step limit, seed {preset.eval_seed}; every policy "
               "meets the same starts, frictions and sensor noise. `fixed`: one start repeated; `random`: random starts; "
               "shape columns: the square-trained policy on that shape with random starts.", ""]
