@@ -116,6 +116,12 @@ class SensorNoise:
         return wrench + rng.normal(0.0, 1.0, size=6) * sigma
 
 
+def _norm(v: np.ndarray) -> float:
+    """``float(np.linalg.norm(v))`` of a 1-D float array, bit for bit (numpy's own ``sqrt(v.dot(v))``), at a
+    tenth of its overhead: the controller and the env take several norms per simulation step."""
+    return math.sqrt(v.dot(v))
+
+
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """3-vector cross product (np.cross costs ~40 us a call; this runs every simulation step)."""
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])

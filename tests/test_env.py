@@ -196,6 +196,48 @@ def test_same_seed_same_episode():
     np.testing.assert_array_equal(runs[0][1], runs[1][1])
 
 
+def _contact_rollout(condition: str) -> np.ndarray:
+    """qpos, qvel, ctrl, reward and the F/T read-out of 70 steps: free motion, pushes on the block, an episode
+    end (horizon 40) and the reset after it."""
+    env = make_env(peg_shape="square", seed=5, horizon=40, condition=condition)
+    rng = np.random.default_rng(2)
+    env.reset()
+    rows = []
+    for _ in range(70):
+        a = rng.uniform(-1.0, 1.0, 3)
+        a[2] = -abs(a[2])  # downwards: the peg reaches the block within the episode
+        obs, r, done, info = env.step(a)
+        d = env.sim.data
+        rows.append(np.concatenate([d.qpos, d.qvel, d.ctrl, [r, info["peak_force_n"]], obs["ft"], obs["peg_pose"]]))
+        if done:
+            env.reset()
+    env.close()
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("condition", ["paper", "uncertain"])
+def test_inner_tick_equals_stock(monkeypatch, condition):
+    """The env's and the controller's per-substep shortcuts (inner-tick ``_pre_action``, slice-read gravity
+    compensation, ``minimum/maximum`` clip, ``sqrt(v.dot(v))`` norms) step the same physics, bit for bit,
+    as robosuite's and numpy's stock code, through contacts and a reset."""
+    from robosuite.controllers.parts.controller import Controller
+    from robosuite.environments.robot_env import RobotEnv
+
+    from robosuite_peg.controllers import admittance
+    from robosuite_peg.environments import peg_in_hole
+
+    fast = _contact_rollout(condition)
+    with monkeypatch.context() as m:
+        m.setattr(peg_in_hole.PegInHoleMultiShape, "_pre_action", RobotEnv._pre_action)
+        m.setattr(admittance.AdmittanceController, "torque_compensation", Controller.torque_compensation)
+        m.setattr(admittance.AdmittanceController, "clip_torques", Controller.clip_torques)
+        for module in (admittance, peg_in_hole):
+            m.setattr(module, "_norm", lambda v: float(np.linalg.norm(v)))
+        stock = _contact_rollout(condition)
+    assert fast.shape == stock.shape and np.abs(fast[:, -12:-6]).max() > 1.0  # contacts happened (F/T > 1 N)
+    np.testing.assert_array_equal(fast, stock)
+
+
 @pytest.mark.parametrize(
     "kwargs, match",
     [

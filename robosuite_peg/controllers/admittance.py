@@ -63,7 +63,7 @@ from robosuite.utils.control_utils import nullspace_torques, opspace_matrices
 from scipy.spatial.transform import Rotation
 
 from robosuite_peg.controllers.trajectory import MinJerkTrajectory
-from robosuite_peg.sensors import WrenchEstimator, _cross
+from robosuite_peg.sensors import WrenchEstimator, _cross, _norm
 
 PART_TYPE = "ADMITTANCE_POSITION"
 """Part-controller type name, as used in the ``"type"`` field of an arm's JSON config."""
@@ -425,7 +425,7 @@ class AdmittanceController(Controller):
             # Over the force limit: drop the part of the increment that pushes into the contact.
             n = self.limit_normal
             dpos = dpos - self.limit_hold * min(0.0, float(dpos @ n)) * n
-        cap = self._speed_cap(float(np.linalg.norm(self.filtered_force)), self.trajectory.pos)
+        cap = self._speed_cap(_norm(self.filtered_force), self.trajectory.pos)
         if cap < math.inf:
             # Under a speed limit: at most one step's travel at the cap, at constant speed, so that
             # full actions give one steady motion instead of a stop at every policy step.
@@ -433,7 +433,7 @@ class AdmittanceController(Controller):
             self.goal_pos = self._clip_to_limits(self.goal_pos + dpos)
             lead = self.goal_pos - start
             reach = cap * self.trajectory.duration
-            length = float(np.linalg.norm(lead))
+            length = _norm(lead)
             if length > reach:
                 self.goal_pos = start + lead * (reach / length)
             self.trajectory.set_ramp(self.goal_pos)
@@ -520,7 +520,7 @@ class AdmittanceController(Controller):
         it), the smaller one is taken for friction, which Coulomb bounds below the normal force for a
         friction coefficient below 1. ``"force"``: the measured force's direction, friction included.
         """
-        magnitude = float(np.linalg.norm(force))
+        magnitude = _norm(force)
         if magnitude <= 0.0:
             return np.zeros(3)
         if self.limit_retreat_direction == "force":
@@ -528,7 +528,7 @@ class AdmittanceController(Controller):
         axis = self.sim.data.site_xmat[self.wrench_estimator.site_id].reshape(3, 3)[:, 2]
         axial = float(force @ axis)
         across = force - axial * axis
-        across_norm = float(np.linalg.norm(across))
+        across_norm = _norm(across)
         if abs(axial) >= across_norm:
             return math.copysign(1.0, axial) * axis
         return across / across_norm
@@ -554,7 +554,7 @@ class AdmittanceController(Controller):
         self.filtered_force += alpha * (force - self.filtered_force)
         force = self.filtered_force
         self.last_force_world = force.copy()
-        magnitude = float(np.linalg.norm(force))
+        magnitude = _norm(force)
         # Soft limit: across the band [force_limit_band, 1] x force_limit the advance into the contact is
         # scaled from full down to none (``hold`` 0 -> 1); a hard switch at the limit (band 1) toggled
         # every 2 ms tick, and a switch with hysteresis still cycled once per policy step.
@@ -585,13 +585,13 @@ class AdmittanceController(Controller):
             # Speed limit: cut this tick's advance to cap * dt and drop the rest of it from the segment
             # (and the set-point), so nothing queues up behind the limit.
             advance = x_d - x_prev
-            length = float(np.linalg.norm(advance))
+            length = _norm(advance)
             if length > cap * dt:
                 excess = advance * (1.0 - cap * dt / length)
                 self.goal_pos = self.goal_pos - excess
                 self.trajectory.shift(-excess)
                 x_d = x_d - excess
-                speed = float(np.linalg.norm(v_d))
+                speed = _norm(v_d)
                 if speed > cap:
                     v_d = v_d * (cap / speed)
                 a_d = np.zeros(3)
@@ -628,7 +628,7 @@ class AdmittanceController(Controller):
         # Bounding the tracking error bounds the force the inner loop can push with (about
         # lambda * kp * max_tracking_error), so a jammed peg cannot wind the arm up.
         err = x_r - self.ref_pos
-        norm = float(np.linalg.norm(err))
+        norm = _norm(err)
         if norm > self.max_tracking_error:
             err *= self.max_tracking_error / norm
         acc_pos = a_r + self.kp * err + self.kd * (v_r - self.ref_pos_vel)
@@ -644,6 +644,20 @@ class AdmittanceController(Controller):
         self.torques = self.clip_torques(torques)
         super().run_controller()
         return self.torques
+
+    @property
+    def torque_compensation(self) -> np.ndarray:
+        """Gravity and Coriolis compensation (robosuite's ``qfrc_bias[qvel_index]``), read through the
+        cached joint slice of :meth:`update`."""
+        cache = getattr(self, "_update_cache", None)
+        if cache is None or cache[0] is not self.sim.data._data:
+            return super().torque_compensation
+        return cache[0].qfrc_bias[cache[5]]
+
+    def clip_torques(self, torques: np.ndarray) -> np.ndarray:
+        """robosuite's ``np.clip`` to the actuator limits, as ``minimum(maximum(.))`` (the same values, NaN
+        included; np.clip's dispatch costs a few microseconds a tick)."""
+        return np.minimum(np.maximum(torques, self.actuator_min), self.actuator_max)
 
     @property
     def reference_pos(self) -> np.ndarray:

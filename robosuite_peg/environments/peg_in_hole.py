@@ -89,7 +89,7 @@ from robosuite_peg.models import shapes
 from robosuite_peg.models.arenas import HOLE_XY, PegInHoleArena, block_body_name
 from robosuite_peg.models.objects import FT_HOUSING_LENGTH_M, HIDDEN_GROUP, build_tool
 from robosuite_peg.models.physics import configure_arm, configure_contacts
-from robosuite_peg.sensors import SensorNoise, WrenchEstimator
+from robosuite_peg.sensors import SensorNoise, WrenchEstimator, _norm
 
 TARGET_DEPTH_M = 0.030
 """Depth of the target point below the hole entry, m (the paper's ``+30`` in ``h``)."""
@@ -641,6 +641,43 @@ class PegInHoleMultiShape(ManipulationEnv):
         robot_geoms = [m.geom_name2id(n) for n in self.robots[0].robot_model.contact_geoms]
         m.geom_rgba[robot_geoms] = ROBOT_PROXY_RGBA
 
+    def _inner_tick_plan(self):
+        """What :meth:`_pre_action` needs on the substeps between policy steps, or ``None`` (stock path).
+
+        robosuite's ``RobotEnv._pre_action`` + ``FixedBaseRobot.control`` recompute the action dimension
+        three times (each a concatenation over the controller's parts), look the actuators' control
+        ranges up and update the controllers' origins twice per MuJoCo step; here the ranges are read
+        once per policy step. Only one stock fixed-base robot qualifies; anything else keeps robosuite's code.
+        """
+        from robosuite.robots.fixed_base_robot import FixedBaseRobot
+
+        robot = self.robots[0]
+        if len(self.robots) != 1 or type(robot).control is not FixedBaseRobot.control:
+            return None
+        ctrlrange = self.sim.model.actuator_ctrlrange
+        ranges = {part: (idx, ctrlrange[idx, 0], ctrlrange[idx, 1])
+                  for part, idx in robot._ref_actuators_indexes_dict.items()}
+        return robot.composite_controller, robot._enabled_parts, ranges
+
+    def _pre_action(self, action, policy_step=False):
+        # Between policy steps: the same as FixedBaseRobot.control(action, policy_step=False) for the one
+        # arm (its set-point is only touched on a policy step), without the per-substep overhead. The
+        # first ``update_state`` of the stock path is repeated by ``run_controller`` before anything reads
+        # it, so it is dropped. Bit for bit the stock path: tests/test_env.py::test_inner_tick_equals_stock.
+        # The plan is made on each policy step: robosuite rebuilds the composite controller at every reset.
+        if policy_step:
+            super()._pre_action(action, policy_step)
+            self._inner_tick = self._inner_tick_plan()
+            return
+        plan = getattr(self, "_inner_tick", None)
+        if plan is None:
+            return super()._pre_action(action, policy_step)
+        composite, enabled, ranges = plan
+        ctrl = self.sim.data.ctrl
+        for part, applied in composite.run_controller(enabled).items():
+            idx, low, high = ranges[part]
+            ctrl[idx] = np.minimum(np.maximum(applied, low), high)  # np.clip's values
+
     # ------------------------------------------------------------------ observables
     def _setup_observables(self):
         observables = super()._setup_observables()
@@ -1032,7 +1069,7 @@ class PegInHoleMultiShape(ManipulationEnv):
         self._wrench = self.wrench_estimator.wrench()
         self._episode["wrench_sum"] = self._episode.get("wrench_sum", 0.0) + self._wrench
         self._episode["n_sub"] = self._episode.get("n_sub", 0) + 1
-        magnitude = float(np.linalg.norm(self._wrench[:3]))
+        magnitude = _norm(self._wrench[:3])
         self._episode["peak"] = max(self._episode.get("peak", 0.0), magnitude)
         self._episode["force_sum"] = self._episode.get("force_sum", 0.0) + magnitude
         above = self._episode.get("above")
