@@ -1,5 +1,5 @@
-"""Steps/s of PegInHoleMultiShape (no camera, RGB-D camera, each condition), stock Lift-UR5e, raw mj_step,
-shape-switch reset.
+"""Steps/s of PegInHoleMultiShape (no camera, RGB-D camera, each condition, robosuite's stock per-substep
+code), stock Lift-UR5e, raw mj_step, shape-switch reset.
 
 Run: ``python benchmarks/env_speed.py [--steps 600 --chunk 20]``. All figures come from one run; the
 three envs take turns every ``--chunk`` steps so that the shared machine's drifting speed cancels in
@@ -10,6 +10,7 @@ the ratios, which are what to compare across machines.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import time
 
 import robosuite_peg  # noqa: F401  (first: it picks the GL backend and llvmpipe threading)
@@ -18,12 +19,16 @@ import mujoco
 import numpy as np
 import robosuite
 
+from robosuite_peg.environments.peg_in_hole import stock_substep_code
+
 
 class Stepper:
-    """Steps one env with its own seeded random set-point increments and accumulates the wall time."""
+    """Steps one env with its own seeded random set-point increments and accumulates the wall time
+    (``context``: entered around each chunk, e.g. :func:`stock_substep_code`)."""
 
-    def __init__(self, env):
+    def __init__(self, env, context=contextlib.nullcontext):
         self.env = env
+        self.context = context
         self.rng = np.random.default_rng(0)
         self.seconds = 0.0
         self.steps = 0
@@ -31,12 +36,13 @@ class Stepper:
 
     def run(self, steps: int) -> None:
         actions = self.rng.uniform(-0.3, 0.3, size=(steps, self.env.action_dim))
-        t = time.perf_counter()
-        for a in actions:
-            _, _, done, _ = self.env.step(a)
-            if done:
-                self.env.reset()
-        self.seconds += time.perf_counter() - t
+        with self.context():
+            t = time.perf_counter()
+            for a in actions:
+                _, _, done, _ = self.env.step(a)
+                if done:
+                    self.env.reset()
+            self.seconds += time.perf_counter() - t
         self.steps += steps
 
     @property
@@ -57,7 +63,11 @@ def main() -> None:
     lift = robosuite.make("Lift", use_camera_obs=False, has_offscreen_renderer=False, **common)
     # The envs take turns in short chunks, so a drift of this shared machine's speed (which is large
     # over seconds) hits all three alike and cancels in the ratios.
-    steppers = {"task": Stepper(task), "cam": Stepper(task_cam), "lift": Stepper(lift)}
+    # The same task stepping robosuite's stock per-substep code (the same physics bit for bit, same seed):
+    # what the task's inner-tick shortcuts buy.
+    task_stock = robosuite.make("PegInHoleMultiShape", use_camera_obs=False, has_offscreen_renderer=False, **common)
+    steppers = {"task": Stepper(task), "cam": Stepper(task_cam), "lift": Stepper(lift),
+                "stock": Stepper(task_stock, stock_substep_code)}
     # The other conditions (moving hole, tight chamfered fits, in-hand error; tight: 4-D action), no camera.
     for condition in ("uncertain", "tight"):
         env = robosuite.make("PegInHoleMultiShape", condition=condition, use_camera_obs=False,
@@ -87,6 +97,7 @@ def main() -> None:
     print(f"Lift UR5e (stock), same Hz: {r_lift:8.1f} steps/s")
     print(f"raw mj_step of task model: {r_mj:8.0f} steps/s (= {r_mj / 50:.0f} env steps/s at 50 substeps)")
     print(f"ratio task / Lift        : {r_task / r_lift:6.2f}  (target >= 1.0)")
+    print(f"ratio task / task with robosuite's stock substep code: {r_task / steppers['stock'].rate:6.2f}")
     print(f"ratio camera / no camera : {r_cam / r_task:6.2f}  (target >= 0.75)")
     print(f"reset switching shape   : {reset_ms:6.1f} ms median (target <= 20 ms)")
     for condition in ("uncertain", "tight"):

@@ -7,10 +7,13 @@ same env (``fusion``: an untrained encoder of the real architecture, camera on) 
 the update costs the same, and how often an update needs the newest transition, ``1 - (1 - 1/N)^256``,
 is that of a run ``N`` steps in; the quick preset's SAC run averages N ~ 20 000), taking turns in chunks of ``--steps / 3`` so that the machine's drift cancels:
 
-* **old**: SB3's ``SAC`` on a ``DummyVecEnv``: env, render, encoder, replay sampling and update in series
-  (what ``train-sac`` ran before the throughput work);
+* **old**: SB3's ``SAC`` on a ``DummyVecEnv``: env, render, encoder, replay sampling and update in series,
+  the env stepping with robosuite's stock per-substep code
+  (:func:`robosuite_peg.environments.peg_in_hole.stock_substep_code`, the same physics bit for bit): what
+  ``train-sac`` ran before the throughput work;
 * **lean**: :class:`robosuite_peg.rl.overlap.LeanSAC` (``train-sac``'s default), still serial: the same
-  updates bit for bit, without the critics' weight gradients in the actor loss, with foreach Adam;
+  updates bit for bit, without the critics' weight gradients in the actor loss, with foreach Adam, and the
+  env's per-substep shortcuts;
 * **new**: :class:`robosuite_peg.rl.overlap.OverlapSAC` (``train-sac --overlap``) on a one-env
   ``SeededSubprocVecEnv``: the env (physics, render, encoder) runs in its own process while the learner
   samples and updates, both busy-waiting on the pipe (one core each); the same transitions and updates
@@ -29,6 +32,7 @@ from __future__ import annotations
 import robosuite_peg  # noqa: F401
 
 import argparse
+import contextlib
 import tempfile
 import time
 from pathlib import Path
@@ -40,6 +44,7 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
+from robosuite_peg.environments.peg_in_hole import stock_substep_code
 from robosuite_peg.fusion import FusionModel
 from robosuite_peg.fusion.model import ArchConfig
 from robosuite_peg.fusion.preprocess import pose_stats
@@ -102,6 +107,11 @@ def _timed_train(self, *args, **kwargs):
     return _TRAIN_WATCHES[id(self)].wrap(_sac_train)(self, *args, **kwargs)
 
 
+def substep_code(path: str):
+    """The old path's env runs robosuite's stock per-substep code (in this process: "new" steps in its own)."""
+    return stock_substep_code() if path == "old" else contextlib.nullcontext()
+
+
 def prefill(buf, n: int) -> None:
     """Fill ``buf`` up to ``n`` transitions with copies of those it holds (timings only)."""
     have = buf.pos
@@ -139,16 +149,18 @@ def main() -> None:
                          batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma, train_freq=1, gradient_steps=1,
                          policy_kwargs={"net_arch": list(cfg.net_arch)}, seed=0, device="cpu", verbose=0)
             _TRAIN_WATCHES[id(model)] = Stopwatch()
-            model.learn(WARMUP + 1, reset_num_timesteps=True)  # random warm-up (+1 update), not timed
+            with substep_code(path):
+                model.learn(WARMUP + 1, reset_num_timesteps=True)  # random warm-up (+1 update), not timed
             prefill(model.replay_buffer, args.buffer)
             models[path], watches[path] = model, learner_watches(model)
             _TRAIN_WATCHES[id(model)].reset()
             env.env_method("reset_timings")
         while min(done.values()) < args.steps:
             for path in PATHS:
-                t = time.perf_counter()
-                models[path].learn(chunk, reset_num_timesteps=False)
-                wall[path] += time.perf_counter() - t
+                with substep_code(path):
+                    t = time.perf_counter()
+                    models[path].learn(chunk, reset_num_timesteps=False)
+                    wall[path] += time.perf_counter() - t
                 done[path] += chunk
         rows = {}
         for path in PATHS:
@@ -167,7 +179,7 @@ def main() -> None:
             rows[path] = {k: (None if v is None else 1000.0 * v / n) for k, v in rows[path].items()}
         print(f"SAC training speed, state {args.state}, one torch thread per process, {done['old']} timed steps per path "
               f"(after {WARMUP} random, buffer {args.buffer}), ms per env step")
-        print(f"  {'component':28s} {'old (SB3)':>10s} {'lean':>10s} {'new (overlap)':>14s} {'lean/old':>9s} {'new/old':>8s}")
+        print(f"  {'component':28s} {'old':>10s} {'lean':>10s} {'new (overlap)':>14s} {'lean/old':>9s} {'new/old':>8s}")
         fmt = lambda v, w: "–".rjust(w) if v is None else f"{v:{w}.2f}"  # noqa: E731
         for key in rows["old"]:
             o, le, n = rows["old"][key], rows["lean"][key], rows["new"][key]

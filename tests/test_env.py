@@ -216,24 +216,22 @@ def _contact_rollout(condition: str) -> np.ndarray:
 
 
 @pytest.mark.parametrize("condition", ["paper", "uncertain"])
-def test_inner_tick_equals_stock(monkeypatch, condition):
+def test_inner_tick_equals_stock(condition):
     """The env's and the controller's per-substep shortcuts (inner-tick ``_pre_action``, slice-read gravity
-    compensation, ``minimum/maximum`` clip, ``sqrt(v.dot(v))`` norms) step the same physics, bit for bit,
-    as robosuite's and numpy's stock code, through contacts and a reset."""
-    from robosuite.controllers.parts.controller import Controller
+    compensation, ``minimum/maximum`` clip, float orientation error, ``sqrt(v.dot(v))`` norms) step the same
+    physics, bit for bit, as robosuite's and numpy's stock code, through contacts and a reset."""
     from robosuite.environments.robot_env import RobotEnv
+    from robosuite.utils import control_utils
 
     from robosuite_peg.controllers import admittance
     from robosuite_peg.environments import peg_in_hole
 
     fast = _contact_rollout(condition)
-    with monkeypatch.context() as m:
-        m.setattr(peg_in_hole.PegInHoleMultiShape, "_pre_action", RobotEnv._pre_action)
-        m.setattr(admittance.AdmittanceController, "torque_compensation", Controller.torque_compensation)
-        m.setattr(admittance.AdmittanceController, "clip_torques", Controller.clip_torques)
-        for module in (admittance, peg_in_hole):
-            m.setattr(module, "_norm", lambda v: float(np.linalg.norm(v)))
+    with peg_in_hole.stock_substep_code():
+        assert peg_in_hole.PegInHoleMultiShape._pre_action is RobotEnv._pre_action
+        assert admittance.orientation_error is control_utils.orientation_error
         stock = _contact_rollout(condition)
+    assert peg_in_hole.PegInHoleMultiShape._pre_action is not RobotEnv._pre_action  # restored
     assert fast.shape == stock.shape and np.abs(fast[:, -12:-6]).max() > 1.0  # contacts happened (F/T > 1 N)
     np.testing.assert_array_equal(fast, stock)
 

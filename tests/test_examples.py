@@ -53,6 +53,7 @@ def test_env_speed_benchmark(tmp_path):
     proc = _run("benchmarks/env_speed.py", "--steps", "40", "--chunk", "20", cwd=tmp_path)
     assert _number(r"ratio camera / no camera :\s+([\d.]+)", proc.stdout) > 0
     assert _number(r"reset switching shape\s+:\s+([\d.]+) ms", proc.stdout) > 0
+    assert _number(r"stock substep code:\s+([\d.]+)", proc.stdout) > 0
 
 
 def test_controller_speed_benchmark(tmp_path):

@@ -63,7 +63,7 @@ from robosuite.utils.control_utils import nullspace_torques, opspace_matrices
 from scipy.spatial.transform import Rotation
 
 from robosuite_peg.controllers.trajectory import MinJerkTrajectory
-from robosuite_peg.sensors import WrenchEstimator, _cross, _norm
+from robosuite_peg.sensors import WrenchEstimator, _norm
 
 PART_TYPE = "ADMITTANCE_POSITION"
 """Part-controller type name, as used in the ``"type"`` field of an arm's JSON config."""
@@ -140,10 +140,16 @@ def _bounded(name: str, value, low: float, high: float, unit: str, low_open: boo
 
 
 def orientation_error(desired: np.ndarray, current: np.ndarray) -> np.ndarray:
-    """robosuite's ``control_utils.orientation_error`` (same formula) without np.cross's overhead."""
-    return 0.5 * (
-        _cross(current[:, 0], desired[:, 0]) + _cross(current[:, 1], desired[:, 1]) + _cross(current[:, 2], desired[:, 2])
-    )
+    """robosuite's ``control_utils.orientation_error``, ``0.5 (c1 x d1 + c2 x d2 + c3 x d3)`` over the columns, in
+    Python floats (the same operations in the same order as numpy's, so the same bits; a tenth of the cost of
+    nine small-array operations, at the simulation rate)."""
+    (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = current.tolist()
+    (d00, d01, d02), (d10, d11, d12), (d20, d21, d22) = desired.tolist()
+    # Column j of a matrix m is (m0j, m1j, m2j); x of the cross product of columns a, b is a1 b2 - a2 b1.
+    ex = ((c10 * d20 - c20 * d10) + (c11 * d21 - c21 * d11)) + (c12 * d22 - c22 * d12)
+    ey = ((c20 * d00 - c00 * d20) + (c21 * d01 - c01 * d21)) + (c22 * d02 - c02 * d22)
+    ez = ((c00 * d10 - c10 * d00) + (c01 * d11 - c11 * d01)) + (c02 * d12 - c12 * d02)
+    return np.array([0.5 * ex, 0.5 * ey, 0.5 * ez])
 
 
 def validate_config(config: dict) -> None:
@@ -486,8 +492,11 @@ class AdmittanceController(Controller):
             idx = np.asarray(self.qvel_index)
             contiguous = idx.size > 0 and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size))
             sel = slice(int(idx[0]), int(idx[0]) + idx.size) if contiguous else idx
+            qidx = np.asarray(self.qpos_index)
+            qpos_sel = (slice(int(qidx[0]), int(qidx[0]) + qidx.size)
+                        if qidx.size > 0 and np.array_equal(qidx, np.arange(qidx[0], qidx[0] + qidx.size)) else qidx)
             cache = (d, self.sim.model.site_name2id(self.ref_name), np.zeros((3, nv)), np.zeros((3, nv)),
-                     np.zeros((nv, nv)), sel, np.asarray(self.qpos_index))
+                     np.zeros((nv, nv)), sel, qpos_sel)
             self._update_cache = cache
         _, sid, jacp, jacr, full_m, sel, qpos_idx = cache
         mujoco.mj_jacSite(m, d, jacp, jacr, sid)
@@ -499,7 +508,7 @@ class AdmittanceController(Controller):
         self.J_ori[:, :] = jacr[:, sel]
         self.J_full[:3] = self.J_pos
         self.J_full[3:] = self.J_ori
-        self.joint_pos = d.qpos[qpos_idx]
+        self.joint_pos = d.qpos[qpos_idx].copy() if isinstance(qpos_idx, slice) else d.qpos[qpos_idx]
         self.joint_vel = np.array(d.qvel[sel])
         mujoco.mj_fullM(m, full_m, d.qM)
         self.mass_matrix = full_m[sel, sel].copy() if isinstance(sel, slice) else full_m[np.ix_(sel, sel)]

@@ -70,8 +70,10 @@ does (robosuite's action-playback loop replays bit-exactly).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import sys
 import xml.etree.ElementTree as ET
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -1235,3 +1237,40 @@ class PegInHoleMultiShape(ManipulationEnv):
         """Randomised quantities of the current episode."""
         return OrderedDict(peg_shape=self._peg_shape, start_pos=self.start_pos.copy(), friction=self._episode_friction,
                            hole_pose=self.hole_pose, peg_offset_xy=self._in_hand.xy, peg_tilt=self._in_hand.tilt)
+
+
+@contextlib.contextmanager
+def stock_substep_code():
+    """Run robosuite's and numpy's stock per-substep code in place of the task's shortcuts, inside the block.
+
+    The shortcuts (:meth:`PegInHoleMultiShape._pre_action` between policy steps, the controller's sliced
+    gravity compensation, ``minimum/maximum`` torque clip, float orientation error and ``sqrt(v.dot(v))``
+    norms) step the same physics bit for bit (``tests/test_env.py::test_inner_tick_equals_stock``), ~20 %
+    faster. This is the reference for that test and the old path of ``benchmarks/sac_speed.py``. It patches
+    classes and modules, so it applies to every env of the process while the block runs.
+    """
+    from robosuite.controllers.parts.controller import Controller
+    from robosuite.environments.robot_env import RobotEnv
+    from robosuite.utils import control_utils
+
+    from robosuite_peg.controllers import admittance
+
+    def numpy_norm(v):
+        return float(np.linalg.norm(v))
+
+    patches = [
+        (PegInHoleMultiShape, "_pre_action", RobotEnv._pre_action),
+        (admittance.AdmittanceController, "torque_compensation", Controller.torque_compensation),
+        (admittance.AdmittanceController, "clip_torques", Controller.clip_torques),
+        (admittance, "orientation_error", control_utils.orientation_error),
+        (admittance, "_norm", numpy_norm),
+        (sys.modules[__name__], "_norm", numpy_norm),
+    ]
+    saved = [(owner, name, owner.__dict__[name]) for owner, name, _ in patches]
+    try:
+        for owner, name, value in patches:
+            setattr(owner, name, value)
+        yield
+    finally:
+        for owner, name, value in saved:
+            setattr(owner, name, value)
