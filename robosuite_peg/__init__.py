@@ -2,7 +2,8 @@
 
 ``import robosuite_peg`` registers the ``PegInHoleMultiShape`` task with robosuite, the
 ``ADMITTANCE`` composite controller, and the Gymnasium ids ``robosuite_peg/PegInHole-v0`` (the paper's
-task), ``robosuite_peg/PegInHoleUncertain-v0`` and ``robosuite_peg/PegInHoleTight-v0``.
+task), ``robosuite_peg/PegInHoleUncertain-v0``, ``robosuite_peg/PegInHoleTight-v0``, ``robosuite_peg/PegInHoleMovingHole-v0``
+and ``robosuite_peg/PegInHoleTightFit-v0``.
 """
 
 import logging

@@ -73,6 +73,32 @@ def test_paper_condition_keeps_todays_task():
     env.close()
 
 
+def test_moving_hole_and_tight_fit_split_uncertain():
+    """The two single-uncertainty conditions are ``uncertain``'s halves: each takes its own share of
+    ``uncertain``'s values and the paper's for the rest, so a study can tell what the eyes and the touch buy."""
+    eyes = ("hole_pose_range",)
+    touch = ("clearance", "chamfer_m", "peg_offset_range", "sensor_noise")
+    paper, unc = CONDITIONS["paper"], CONDITIONS["uncertain"]
+    for name, own in (("moving_hole", eyes), ("tight_fit", touch)):
+        cond = CONDITIONS[name]
+        assert set(cond) == set(unc)
+        assert {k: cond[k] for k in own} == {k: unc[k] for k in own}, name
+        assert {k: cond[k] for k in cond if k not in own} == {k: paper[k] for k in cond if k not in own}, name
+    moving = make_env(condition="moving_hole", seed=4)
+    holes = []
+    for _ in range(3):
+        moving.reset()
+        holes.append(moving.hole_pose[:2].copy())
+    assert moving.clearance == 0.002 and np.ptp(np.array(holes), axis=0).max() > 1e-3  # the hole moves
+    moving.close()
+    fit = make_env(condition="tight_fit", seed=4)
+    fit.reset()
+    assert fit.clearance == 0.0005 and fit.chamfer_m == 0.001
+    np.testing.assert_allclose(fit.hole_pose, [HOLE_XY[0], HOLE_XY[1], 0.0])  # the hole stays
+    fit.close()
+    assert set(GYM_IDS) == set(CONDITIONS)
+
+
 def test_explicit_kwargs_override_the_condition():
     env = make_env(condition="uncertain", clearance=0.001, hole_pose_range=None)
     assert env.clearance == 0.001 and env.hole_pose_range is None

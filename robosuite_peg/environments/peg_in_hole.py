@@ -13,7 +13,8 @@ Conditions (``condition=``, :data:`CONDITIONS`; explicit kwargs override a condi
     ``"paper"`` (default): the paper's task below, the hole fixed, a 2 mm square-edged fit.
     ``"uncertain"``: hole x, y +-20 mm per episode, 0.5 mm clearance with a 1 mm chamfer, in-hand
     offset +-1 mm, F/T noise 0.5 N / 0.02 N m. ``"tight"``: ``uncertain`` plus hole yaw +-5 deg with the
-    4-D action, 0.2 mm clearance, in-hand tilt +-0.2 deg.
+    4-D action, 0.2 mm clearance, in-hand tilt +-0.2 deg. ``"moving_hole"`` and ``"tight_fit"``: the two
+    halves of ``uncertain`` alone (the moving hole; the fit, in-hand offset and F/T noise).
 
 Randomizations (all drawn from ``env.rng`` at reset; hole pose, in-hand error and start through the
 one placement seam :class:`~robosuite_peg.environments.placement.PlacementSampler`):
@@ -175,6 +176,10 @@ CONDITIONS: dict[str, dict] = {
     "tight": dict(hole_pose_range={"xy": 0.02, "yaw": math.radians(5.0)}, clearance=0.0002, chamfer_m=0.001,
                   peg_offset_range={"xy": 0.001, "tilt": math.radians(0.2)},
                   sensor_noise={"ft": REAL_WRIST_FT_NOISE}, action_space="xyz_yaw"),
+    "moving_hole": dict(hole_pose_range={"xy": 0.02, "yaw": 0.0}, clearance=shapes.CLEARANCE_M, chamfer_m=0.0,
+                        peg_offset_range=None, sensor_noise="default", action_space="xyz"),
+    "tight_fit": dict(hole_pose_range=None, clearance=0.0005, chamfer_m=0.001, peg_offset_range={"xy": 0.001, "tilt": 0.0},
+                      sensor_noise={"ft": REAL_WRIST_FT_NOISE}, action_space="xyz"),
 }
 """Named task conditions (``condition=``): the values of the kwargs each sets. Explicit kwargs override them.
 
@@ -187,6 +192,10 @@ CONDITIONS: dict[str, dict] = {
   by theta jams in a hole of clearance c once it is ``c / sin(theta)`` deep, 11 mm for 1 deg at
   0.2 mm, so the 30 mm success depth is geometrically out of reach without wrist compliance; at
   0.2 deg it is 57 mm.)
+* ``moving_hole``: ``uncertain``'s hole pose alone (+-20 mm in x and y), the paper's fit, sensors and peg:
+  what the eyes buy, with nothing for touch to do beyond the paper's task.
+* ``tight_fit``: ``uncertain``'s fit, in-hand offset and F/T noise alone, the hole fixed where the paper
+  has it: what touch buys, with nothing for the eyes to find.
 """
 
 
@@ -209,7 +218,7 @@ stage's noise switch), ``horizon``, ``seed``, ``action_scale_m`` (the fusion net
 
 
 def validate_condition(condition: str) -> str:
-    """Return ``condition`` if the task defines it (``paper``, ``uncertain``, ``tight``), else raise ``ValueError``."""
+    """Return ``condition`` if the task defines it (a key of :data:`CONDITIONS`), else raise ``ValueError``."""
     if not isinstance(condition, str) or condition not in CONDITIONS:
         raise ValueError(f"condition={condition!r}; valid conditions are {list(CONDITIONS)}")
     return condition
