@@ -451,12 +451,15 @@ def _encoder_unit(data: str, out: str, config: TrainConfig, kind: str, condition
 
 
 def _outcomes(summary_dir: Path, scenario: str) -> dict:
+    from robosuite_peg.environments.peg_in_hole import OUTCOMES
+
     saved = json.loads((summary_dir / scenario / "episodes.json").read_text())
     recs = saved["records"]
     k = sum(bool(r["success"]) for r in recs)
     lo, hi = wilson_interval(k, len(recs))
     peaks = sorted(r["peak_force_n"] for r in recs)
-    return {"success_rate": k / len(recs), "episodes": len(recs), "success_ci95": [lo, hi],
+    counts = {c: sum(r["outcome"] == c for r in recs) for c in OUTCOMES}
+    return {"success_rate": k / len(recs), "episodes": len(recs), "success_ci95": [lo, hi], "outcome_counts": counts,
             "outcomes": [int(bool(r["success"])) for r in recs], "episode_seeds": [int(r["seed"]) for r in recs],
             "peak_force_n_median": peaks[len(peaks) // 2], "steps": [int(r["steps"]) for r in recs]}
 
@@ -627,6 +630,13 @@ def _load_results(run: Path, config: StudyConfig) -> dict:
     return out
 
 
+def _inserted_rate(outcomes: dict) -> float | None:
+    """Share of the episodes that ended in the hole but not a success (jammed short of the depth, or pressing
+    too hard); ``None`` for a trial finished before outcome classes were recorded."""
+    counts = outcomes.get("outcome_counts")
+    return None if counts is None else counts.get("inserted", 0) / outcomes["episodes"]
+
+
 def _check_paired(a: dict, b: dict, what: str) -> None:
     if a["episode_seeds"] != b["episode_seeds"]:
         raise ValueError(f"{what}: the episodes are not paired (different episode seeds)")
@@ -645,9 +655,12 @@ def aggregate(run: str | Path, config: StudyConfig) -> dict:
             rs = {seed: results[(cond, st, seed)] for seed in config.seeds}
             seeds = {str(seed): {k: r["scenarios"][head][k] for k in ("success_rate", "episodes", "success_ci95",
                                                                        "peak_force_n_median")}
-                     | {"train_timesteps": r["train"]["timesteps"]} for seed, r in rs.items()}
+                     | {"train_timesteps": r["train"]["timesteps"], "inserted_rate": _inserted_rate(r["scenarios"][head])}
+                     for seed, r in rs.items()}
             main = seed_mean_ci({seed: r["scenarios"][head]["outcomes"] for seed, r in rs.items()}, **boot)
+            inserted = [v["inserted_rate"] for v in seeds.values()]
             entry = {"seeds": seeds, "success_mean": main["mean"], "success_ci95": main["ci95"],
+                     "inserted_mean": None if None in inserted else sum(inserted) / len(inserted),
                      "success_std_over_seeds": main["std_over_seeds"], "scenario": head, "scenarios": {}, "probes": {}}
             for sc in config.scenarios:
                 m = seed_mean_ci({seed: r["scenarios"][sc]["outcomes"] for seed, r in rs.items()}, **boot)
@@ -728,17 +741,21 @@ def write_study_report(run: str | Path, config: StudyConfig, study: dict, state:
     lines += ["", f"Estimate before the run: {format_estimate(config, estimate(config))}.", ""]
     for cond, per in study["conditions"].items():
         lines += [f"## Condition `{cond}`", "", f"Success on `{head}` (mean over {len(config.seeds)} seeds, 95 % interval):", "",
-                  f"| state | success | per seed (Wilson 95 %) | {ref} minus state | p (McNemar) |", "|---|---:|---|---:|---:|"]
+                  f"| state | success | per seed (Wilson 95 %) | {ref} minus state | p (McNemar) | in the hole, no success |",
+                  "|---|---:|---|---:|---:|---:|"]
         if cond == "paper" and head in paper:
-            lines.append(f"| paper's fused-state SAC (1 seed, 50 episodes) | {_pct(paper[head])} | - | - | - |")
+            lines.append(f"| paper's fused-state SAC (1 seed, 50 episodes) | {_pct(paper[head])} | - | - | - | - |")
         for st, e in per.items():
             seeds = ", ".join(f"{s}: {_pct(v['success_rate'])} {_ci(v['success_ci95'])}" for s, v in e["seeds"].items())
             c = study["comparisons"][cond].get(st)
             diff = "-" if c is None else f"{100 * c['diff']:+.0f} pp {_ci(c['ci95'])}"
             pv = "-" if c is None else f"{c['p_value']:.3g}"
+            stuck = "-" if e.get("inserted_mean") is None else _pct(e["inserted_mean"])
             lines.append(f"| {policy_label(st + '_sac')} (`{st}`) | {_pct(e['success_mean'])} {_ci(e['success_ci95'])} | "
-                         f"{seeds} | {diff} | {pv} |")
-        lines += ["", f"![success {cond}](success_{cond}.png)", ""]
+                         f"{seeds} | {diff} | {pv} | {stuck} |")
+        lines += ["", "*In the hole, no success*: episodes that ended inserted (more than 1 mm deep) but short of "
+                  "the 30 mm or above the 2 N success force, mean over seeds (a jammed or pressing peg: what touch "
+                  "has to solve).", "", f"![success {cond}](success_{cond}.png)", ""]
         if len(config.scenarios) > 1:
             lines += ["| state | " + " | ".join(config.scenarios) + " |", "|---|" + "---:|" * len(config.scenarios)]
             for st, e in per.items():

@@ -90,6 +90,8 @@ def test_study_json_layout_and_report(tiny_study):
         for s in e["seeds"].values():
             assert s["episodes"] == 2 and 0 <= s["success_rate"] <= 1 and len(s["success_ci95"]) == 2
             assert s["train_timesteps"] == 120  # equal budgets
+            assert 0 <= s["inserted_rate"] <= 1 - s["success_rate"]
+        assert e["inserted_mean"] == pytest.approx(sum(s["inserted_rate"] for s in e["seeds"].values()) / 2)
         lo, hi = e["success_ci95"]
         assert lo <= e["success_mean"] <= hi
         assert e["success_mean"] == pytest.approx(sum(s["success_rate"] for s in e["seeds"].values()) / 2)
@@ -104,12 +106,16 @@ def test_study_json_layout_and_report(tiny_study):
     results = [json.loads((trial_dir(out, "paper", s, k) / "result.json").read_text())
                for s in ("fusion", "pose_ft") for k in (0, 1)]
     assert len({tuple(r["scenarios"]["random"]["episode_seeds"]) for r in results}) == 1
+    for r in results:  # the outcome classes of the episodes, counted
+        sc = r["scenarios"]["random"]
+        assert sum(sc["outcome_counts"].values()) == sc["episodes"] and sc["outcome_counts"]["success"] == sum(sc["outcomes"])
     probe_eps = json.loads((trial_dir(out, "paper", "pose_ft", 0) / "eval" / "probe-hole_15mm" / "random" /
                             "episodes.json").read_text())
     assert probe_eps["probe"] == {"hole_offset_m": [0.015, 0.0]}
     assert probe_eps["records"][0]["hole_pose"][0] == pytest.approx(-0.06 + 0.015)
     report = (out / "study.md").read_text()
     assert "# Ablation study `smoke`" in report and "McNemar" in report and "(`pose_ft`)" in report
+    assert "in the hole, no success |" in report
     assert "paper's fused-state SAC (1 seed, 50 episodes) | 100 %" in report
     assert (out / "success_paper.png").stat().st_size > 1000 and (out / "robustness.png").stat().st_size > 1000
 
