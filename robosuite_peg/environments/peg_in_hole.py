@@ -1254,9 +1254,10 @@ def stock_substep_code():
 
     The shortcuts (:meth:`PegInHoleMultiShape._pre_action` between policy steps, the controller's sliced
     gravity compensation, ``minimum/maximum`` torque clip, float orientation error and ``sqrt(v.dot(v))``
-    norms) step the same physics bit for bit (``tests/test_env.py::test_inner_tick_equals_stock``), ~20 %
-    faster. This is the reference for that test and the old path of ``benchmarks/sac_speed.py``. It patches
-    classes and modules, so it applies to every env of the process while the block runs.
+    norms) step the same physics bit for bit (``tests/test_env.py::test_inner_tick_equals_stock``); the task
+    steps 1.31x faster with them (``benchmarks/env_speed.py``). This is the reference for that test and the
+    old path of ``benchmarks/sac_speed.py``. It patches classes and modules, so it applies to every env of the
+    process while the block runs.
     """
     from robosuite.controllers.parts.controller import Controller
     from robosuite.environments.robot_env import RobotEnv
