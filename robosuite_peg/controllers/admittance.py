@@ -139,6 +139,14 @@ def _bounded(name: str, value, low: float, high: float, unit: str, low_open: boo
     return v
 
 
+def _as_slice(index):
+    """A contiguous index list as a ``slice`` (a view, no fancy-indexing copy), else the index array."""
+    idx = np.asarray(index)
+    if idx.size > 0 and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size)):
+        return slice(int(idx[0]), int(idx[0]) + idx.size)
+    return idx
+
+
 def orientation_error(desired: np.ndarray, current: np.ndarray) -> np.ndarray:
     """robosuite's ``control_utils.orientation_error``, ``0.5 (c1 x d1 + c2 x d2 + c3 x d3)`` over the columns, in
     Python floats (the same operations in the same order as numpy's, so the same bits; a tenth of the cost of
@@ -489,12 +497,7 @@ class AdmittanceController(Controller):
         cache = getattr(self, "_update_cache", None)
         if cache is None or cache[0] is not d:
             nv = m.nv
-            idx = np.asarray(self.qvel_index)
-            contiguous = idx.size > 0 and np.array_equal(idx, np.arange(idx[0], idx[0] + idx.size))
-            sel = slice(int(idx[0]), int(idx[0]) + idx.size) if contiguous else idx
-            qidx = np.asarray(self.qpos_index)
-            qpos_sel = (slice(int(qidx[0]), int(qidx[0]) + qidx.size)
-                        if qidx.size > 0 and np.array_equal(qidx, np.arange(qidx[0], qidx[0] + qidx.size)) else qidx)
+            sel, qpos_sel = _as_slice(self.qvel_index), _as_slice(self.qpos_index)
             cache = (d, self.sim.model.site_name2id(self.ref_name), np.zeros((3, nv)), np.zeros((3, nv)),
                      np.zeros((nv, nv)), sel, qpos_sel)
             self._update_cache = cache
