@@ -447,3 +447,70 @@ def test_legacy_overrides_restore_the_old_failure():
         env.close()
     assert res.drift_mm[-1] > 10.0
     assert res.chatter() > 0.5
+
+
+def _push_then_pull(env, push_steps: int = 40, pull_steps: int = 20) -> tuple[float, float, int | None]:
+    """Push down on the block top for ``push_steps``, then command full up: (mean force of the last 10
+    push steps N, the reference's lead below the tool mm, pull steps until the tip rose 1 mm)."""
+    from robosuite_peg.controllers.experiments import top_push
+
+    res = top_push(env, steps=push_steps)
+    ctrl = env.controller
+    lead_mm = float((ctrl.ref_pos - ctrl.trajectory.pos)[2]) * 1e3
+    z0 = env.peg_tip_pos[2]
+    for k in range(pull_steps):
+        env.step(np.array([0.0, 0.0, 1.0]))
+        if env.peg_tip_pos[2] - z0 > 1e-3:
+            return float(res.mean_n[-10:].mean()), lead_mm, k + 1
+    return float(res.mean_n[-10:].mean()), lead_mm, None
+
+
+def test_reference_lead_bounds_the_windup_of_a_blocked_tool():
+    """A blocked tool winds the reference up to the set-point box (55 mm below the block top here) and
+    needs >= 10 steps of full reverse action to move; with the 20 mm leash the lead stays within the leash
+    plus one slow-zone step (3 mm), the push settles near K * lead (200 N/m * 23 mm = 4.6 N) and one step
+    of reverse action lifts the tool."""
+    from robosuite_peg.controllers.experiments import make_push_env
+
+    results = {}
+    for lead in (None, 0.02):
+        env = make_push_env("admittance", reference_lead_m=lead)
+        try:
+            results[lead] = _push_then_pull(env)
+        finally:
+            env.close()
+    force, lead_mm, lift = results[None]
+    assert lead_mm > 40.0 and (lift is None or lift >= 10), results
+    force, lead_mm, lift = results[0.02]
+    assert lead_mm <= 20.0 + 3.0 + 0.5, results
+    assert 3.0 <= force <= 6.0, results
+    assert lift is not None and lift <= 2, results
+
+
+def test_reference_lead_changes_nothing_in_free_space():
+    """Free motion never lags the reference by the leash: the same states bit for bit with and without it."""
+    from robosuite_peg.controllers.experiments import make_push_env
+
+    actions = np.random.default_rng(0).uniform(-1.0, 1.0, size=(12, 3))
+    states = []
+    for lead in (None, 0.02):
+        env = make_push_env("admittance", reference_lead_m=lead)
+        try:
+            env.reset()
+            env.place_tip(np.array([-0.06, 0.0, 0.98]))
+            for a in actions:
+                env.step(a)
+            states.append(env.sim.get_state().flatten())
+            assert not env.in_contact
+        finally:
+            env.close()
+    np.testing.assert_array_equal(states[0], states[1])
+
+
+@pytest.mark.parametrize("value", [0.0, -0.01, float("nan"), "far"])
+def test_bad_reference_lead_names_the_value_and_range(value):
+    with pytest.raises(ValueError, match=r"max_reference_lead=.*\(0.0, inf\]"):
+        load_admittance_config(robot="UR5e", max_reference_lead=value)
+    with pytest.raises(ValueError, match=r"reference_lead_m=.*\(0, 0.1\] m"):
+        robosuite.make("PegInHoleMultiShape", robots="UR5e", reference_lead_m=value, use_camera_obs=False,
+                       has_offscreen_renderer=False)

@@ -355,8 +355,11 @@ def privileged_run(tmp_path_factory):
 def test_sac_run_writes_its_files(privileged_run):
     run, metrics = privileged_run
     for name in ("policy.zip", "config.json", "metrics.json", "train_episodes.csv", "checkpoints/model.zip",
-                 "checkpoints/replay_buffer.pkl", "checkpoints/state.json", "eval/evaluations.npz", "best/best_model.zip"):
+                 "checkpoints/replay_buffer.pkl", "checkpoints/state.json", "eval/evaluations.npz", "best/best_model.zip",
+                 "best/best.json"):
         assert (run / name).exists(), name
+    best = json.loads((run / "best" / "best.json").read_text())
+    assert set(best) == {"timesteps", "success_rate", "mean_reward"} and best["timesteps"] == 200  # eval_freq 200
     assert any((run / "tb").rglob("events.out.tfevents.*"))
     assert metrics["timesteps"] == 240 and metrics["gradient_updates"] == 140
     episodes = read_episodes(run / "train_episodes.csv")
@@ -835,3 +838,48 @@ def test_subprocess_env_rejects_a_bad_spin_time(spin):
 
     with pytest.raises(ValueError, match=r"spin_s=.* must be a number of seconds in \[0, 10\]"):
         SeededSubprocVecEnv([_noise_env], spin_s=spin)
+
+
+def test_best_model_is_chosen_by_success_rate_then_reward(tmp_path, monkeypatch):
+    """SB3 keeps the highest mean reward, which prefers a peg jammed in the hole (it earns every step) over a
+    success; the run's callback keeps the highest success rate, ties broken by reward, and resumes from
+    best.json."""
+    import stable_baselines3.common.callbacks as sb3_callbacks
+    from stable_baselines3 import SAC as StockSAC
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from robosuite_peg.rl.train import SuccessEvalCallback
+
+    gym_env = DummyVecEnv([lambda: gymnasium.make("Pendulum-v1")])
+    model = StockSAC("MlpPolicy", gym_env, policy_kwargs={"net_arch": [8]}, seed=0, device="cpu")
+    model.set_logger(configure(None, []))
+    saved = []
+    monkeypatch.setattr(model, "save", lambda path: saved.append(model.num_timesteps))
+    # (mean reward, successes of 5 episodes) per evaluation
+    evaluations = iter([(100.0, 0), (50.0, 2), (200.0, 2), (4500.0, 1), (-400.0, 2)])
+
+    def fake_evaluate(model, env, n_eval_episodes, callback, **kwargs):
+        reward, successes = next(evaluations)
+        for i in range(n_eval_episodes):
+            callback({"info": {"is_success": i < successes}, "done": True}, {})
+        return [reward] * n_eval_episodes, [1] * n_eval_episodes
+
+    monkeypatch.setattr(sb3_callbacks, "evaluate_policy", fake_evaluate)
+
+    def run(n_evals: int) -> SuccessEvalCallback:
+        cb = SuccessEvalCallback(gym_env, best_model_save_path=tmp_path / "best", n_eval_episodes=5, eval_freq=1,
+                                 verbose=0)
+        cb.init_callback(model)
+        for _ in range(n_evals):
+            model.num_timesteps += 100
+            cb.on_step()
+        return cb
+
+    cb = run(4)
+    assert cb.best_key == (0.4, 200.0)
+    assert json.loads((tmp_path / "best" / "best.json").read_text()) == {"timesteps": 300, "success_rate": 0.4,
+                                                                        "mean_reward": 200.0}
+    assert saved == [100, 200, 300]  # not the 4500-reward evaluation at 1 success of 5
+    cb = run(1)  # resumed: 0.4 at -400 does not beat 0.4 at 200 from best.json
+    assert cb.best_key == (0.4, 200.0) and saved == [100, 200, 300]

@@ -99,7 +99,7 @@ PARAMETERS = {
     "force_limit_band", "limit_retreat_direction", "max_tracking_error", "force_cutoff_hz",
     "limit_retreat_speed", "contact_speed_limit", "contact_force_threshold", "slow_zone_height",
     "slow_zone_speed", "position_limits", "control_mode", "ft_site", "ft_force_sensor", "ft_torque_sensor",
-    "use_admittance",
+    "use_admittance", "max_reference_lead",
 }
 """The controller's own configuration keys (see :class:`AdmittanceController`)."""
 
@@ -182,6 +182,8 @@ def validate_config(config: dict) -> None:
     for key in ("contact_speed_limit", "slow_zone_speed"):
         if key in config:
             _optional_speed(key, config[key])
+    if config.get("max_reference_lead") is not None:
+        _bounded("max_reference_lead", config["max_reference_lead"], 0.0, math.inf, "m (None: off)", low_open=True)
     if "contact_force_threshold" in config:
         _bounded("contact_force_threshold", config["contact_force_threshold"], 0.0, math.inf, "N")
     if "slow_zone_height" in config:
@@ -252,6 +254,14 @@ class AdmittanceController(Controller):
             (default 10).
         position_limits: optional [[lo xyz], [hi xyz]] box (world frame, m) for the set-point.
         control_mode: ``"position"`` (3-d action), ``"position_yaw"`` (4-d) or ``"pose"`` (6-d).
+        max_reference_lead: anti-windup leash, m, > 0, or ``None`` (default: off, the paper's
+            controller): at each policy step, before the action is added, the reference (the
+            trajectory's position) is pulled back to at most this far ahead of the tool. Without it a
+            blocked tool (a peg pressed into a hole's wall) lets the reference run on at the slow zone's
+            3 mm per step up to the set-point box (0.11 m): the F/T reading saturates at ~10 N long
+            before, so the policy cannot see the wind-up, and undoing it takes as many steps as it took
+            to build. With it the lead, hence the pushing force (~``K * (lead + one step)``), stays
+            bounded and visible. See :meth:`set_reference_lead`.
         ft_site, ft_force_sensor, ft_torque_sensor: the F/T sensor; default robosuite's gripper
             ``ft_frame`` / ``force_ee`` / ``torque_ee`` next to ``ref_name``.
         use_admittance: set False for pure minimum-jerk position control (for comparison).
@@ -291,6 +301,7 @@ class AdmittanceController(Controller):
         ft_force_sensor=None,
         ft_torque_sensor=None,
         use_admittance=True,
+        max_reference_lead=None,
         policy_freq=10,
         lite_physics=True,
         **kwargs,
@@ -342,6 +353,8 @@ class AdmittanceController(Controller):
         """World height (m) below which the slow zone's speed cap applies, or ``None`` (see :meth:`set_slow_zone`)."""
         self._slow_zone_cap = 0.0
         self.use_admittance = bool(use_admittance)
+        self.max_reference_lead = None if max_reference_lead is None else float(max_reference_lead)
+        """Anti-windup leash (m) or ``None`` (see :meth:`set_reference_lead`)."""
         self.position_limits = None if position_limits is None else np.array(position_limits, dtype=float)
         self.control_freq = policy_freq
         n_ticks = max(1, int(round((1.0 / policy_freq) / self.model_timestep)))
@@ -420,10 +433,26 @@ class AdmittanceController(Controller):
         self.slow_zone_top = z + height
         self._slow_zone_cap = speed
 
+    def set_reference_lead(self, lead_m: float | None) -> None:
+        """Set the anti-windup leash (``max_reference_lead``, m > 0; ``None`` turns it off). Call it after
+        every reset: robosuite's ``Robot.reset`` builds new part controllers, which start from the config."""
+        if lead_m is not None:
+            lead_m = _bounded("lead_m", lead_m, 0.0, math.inf, "m (None: off)", low_open=True)
+        self.max_reference_lead = lead_m
+
     def set_goal(self, action: np.ndarray) -> None:
         """Move the set-point by the scaled ``action`` (base frame) and start a minimum-jerk segment (a
         constant-speed ramp when a speed limit applies)."""
         self.update()
+        if self.max_reference_lead is not None:
+            # Anti-windup: a reference further ahead of the tool than the leash is pulled back to it
+            # (the set-point with it) before the increment is added.
+            lead = self.trajectory.pos - self.ref_pos
+            length = _norm(lead)
+            if length > self.max_reference_lead:
+                shift = lead * (self.max_reference_lead / length - 1.0)
+                self.goal_pos = self.goal_pos + shift
+                self.trajectory.shift(shift)
         delta = self.scale_action(np.asarray(action, dtype=float))
         rot = self._base_rotation()
         dpos = rot @ delta[:3]

@@ -209,7 +209,8 @@ def resolve_condition(condition: str, **explicit) -> dict:
 
 
 TASK_KWARGS = ("clearance", "chamfer_m", "hole_pose_range", "peg_offset_range", "action_space", "action_scale_rad",
-               "peg_size", "peg_length", "hole_depth", "initial_offset_range", "friction_range", "reward_weight")
+               "peg_size", "peg_length", "hole_depth", "initial_offset_range", "friction_range", "reward_weight",
+               "reference_lead_m")
 """Task kwargs a run may set explicitly on top of its condition (``task_kwargs``, CLI ``--task-kwargs``).
 
 The others are each stage's own: ``peg_shape`` (the run's shape, the scenarios), ``sensor_noise`` (the
@@ -312,6 +313,8 @@ class PegInHoleMultiShape(ManipulationEnv):
         reward_weight: ``v`` in the reward, > 0 (default 1).
         reward_scale: optional factor on the reward (default ``None``: the paper's units).
         action_scale_m: set-point increment at full action, m, in (0, 0.02] (default 0.01).
+        reference_lead_m: the admittance controller's anti-windup leash (``max_reference_lead``), m, in
+            (0, 0.1], or ``None`` (default: the controller's setting, off in the packaged config).
         controller_configs: default: the packaged admittance controller
             (:func:`robosuite_peg.controllers.load_admittance_config`).
         hard_reset: default ``False``: all shapes live in one model, so a reset needs no rebuild.
@@ -346,6 +349,7 @@ class PegInHoleMultiShape(ManipulationEnv):
         reward_weight=1.0,
         reward_scale=None,
         action_scale_m=ACTION_SCALE_M,
+        reference_lead_m=None,
         success_force="end",
         use_object_obs=True,
         reward_shaping=True,
@@ -418,6 +422,10 @@ class PegInHoleMultiShape(ManipulationEnv):
             raise ValueError(f"reward_scale={reward_scale!r} must be None or finite and > 0")
         if not np.isfinite(action_scale_m) or not 0.0 < action_scale_m <= 0.02:
             raise ValueError(f"action_scale_m={action_scale_m!r} must lie in (0, 0.02] m")
+        if reference_lead_m is not None and (isinstance(reference_lead_m, bool) or not isinstance(reference_lead_m, (int, float))
+                                             or not np.isfinite(reference_lead_m) or not 0.0 < reference_lead_m <= 0.1):
+            raise ValueError(f"reference_lead_m={reference_lead_m!r} must be None (off) or a number in (0, 0.1] m")
+        self.reference_lead_m = None if reference_lead_m is None else float(reference_lead_m)
         self.shape_choices = choices
         self.peg_size = float(peg_size)
         self.clearance = float(clearance)
@@ -1040,6 +1048,10 @@ class PegInHoleMultiShape(ManipulationEnv):
             # The block top is the highest surface the peg can reach (a cell knows its fixture's height,
             # not where the hole is): the controller caps the approach speed near it and inside the hole.
             ctrl.set_slow_zone(self.hole_entry_pos[2])
+        if self.reference_lead_m is not None and hasattr(ctrl, "set_reference_lead"):
+            # Anti-windup leash (the controller's ``max_reference_lead``): a blocked peg cannot wind the
+            # reference up beyond it. None leaves the controller's own setting (off by default).
+            ctrl.set_reference_lead(self.reference_lead_m)
         self._wrench = self.wrench_estimator.wrench()
         self._episode = {"outcome": 0, "step": 0, "touched": False, "peak": 0.0, "sim_error": None,
                          "wrench_sum": np.zeros(6), "n_sub": 0, "force_sum": 0.0,

@@ -6,7 +6,8 @@
   ``task_kwargs`` included), and the fusion encoder it used (absolute path and SHA-256, checked again
   when the policy is loaded, and ``encoder_condition``, the condition of its dataset);
 * ``policy.zip``: the final SB3 model (``SAC.load``); ``best/best_model.zip``: the best periodic
-  evaluation (SB3's ``EvalCallback``), ``eval/evaluations.npz`` its history;
+  evaluation by success rate, ties broken by mean reward (:class:`SuccessEvalCallback`; ``best/best.json``
+  says which), ``eval/evaluations.npz`` the evaluations' history (SB3's ``EvalCallback`` format);
 * ``checkpoints/``: the latest model, replay buffer and step count, what ``resume=True`` continues from;
 * ``train_episodes.csv``: one row per training episode (the paper's reward, steps, final insertion
   depth, peak force, the episode's sum of the force penalty, outcome): the data of the paper's Fig. 6,
@@ -21,6 +22,7 @@ import functools
 import hashlib
 import json
 import logging
+import math
 import os
 import sys
 import time
@@ -30,7 +32,7 @@ from pathlib import Path
 import gymnasium
 import numpy as np
 import torch
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import BaseCallback, EvalCallback
 
 from robosuite_peg.rl.config import SACConfig
 from robosuite_peg.rl.states import make_state_env
@@ -248,6 +250,43 @@ class TqdmProgress(BaseCallback):
             self.bar.close()
 
 
+class SuccessEvalCallback(EvalCallback):
+    """SB3's ``EvalCallback`` whose best model is the evaluation with the highest success rate, ties broken by
+    the mean reward (SB3 keeps the highest mean reward alone).
+
+    Why: the paper's reward pays every step a peg spends in the hole (``2 h`` per step), so a policy that
+    jams 20 mm deep for all 200 steps earns more (e.g. +4 500) than one that succeeds in 40 steps (-400 to
+    -1 000: the approach costs ~-200 per step), and SB3's criterion keeps jammers. ``best/best.json``
+    records the chosen evaluation (timesteps, success rate, mean reward) and is read back on resume, so a
+    resumed run keeps comparing against the best so far.
+    """
+
+    def __init__(self, eval_env, best_model_save_path: str | Path | None = None, **kwargs):
+        super().__init__(eval_env, best_model_save_path=None, **kwargs)
+        self.best_dir = None if best_model_save_path is None else Path(best_model_save_path)
+        self.best_key = (-math.inf, -math.inf)
+        record = None if self.best_dir is None else self.best_dir / "best.json"
+        if record is not None and record.exists():
+            best = json.loads(record.read_text())
+            self.best_key = (float(best["success_rate"]), float(best["mean_reward"]))
+
+    def _on_step(self) -> bool:
+        evaluates = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
+        keep_going = super()._on_step()
+        if evaluates:
+            success = float(np.mean(self._is_success_buffer)) if self._is_success_buffer else 0.0
+            key = (success, float(self.last_mean_reward))
+            if key > self.best_key:
+                self.best_key = key
+                if self.best_dir is not None:
+                    self.best_dir.mkdir(parents=True, exist_ok=True)
+                    self.model.save(self.best_dir / "best_model")
+                    record = {"timesteps": int(self.num_timesteps), "success_rate": success,
+                              "mean_reward": float(self.last_mean_reward)}
+                    (self.best_dir / "best.json").write_text(json.dumps(record) + "\n")
+        return keep_going
+
+
 class LatestCheckpoint(BaseCallback):
     """Every ``freq`` steps: model, replay buffer and step count into ``checkpoints/`` (atomically, latest only)."""
 
@@ -391,7 +430,7 @@ def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str
             checkpoint), ``run_dir`` already holds a run and ``resume`` is off, or ``resume`` is on and
             the saved run has other settings than ``config`` (beyond :data:`RESUMABLE_FIELDS`).
     """
-    from stable_baselines3.common.callbacks import CallbackList, EvalCallback
+    from stable_baselines3.common.callbacks import CallbackList
 
     from robosuite_peg.fusion.checkpoint import check_condition, checkpoint_condition, read_checkpoint, resolve_device
     from robosuite_peg.rl.overlap import LeanSAC, OverlapSAC
@@ -472,7 +511,7 @@ def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str
             if config.checkpoint_freq:
                 callbacks.append(LatestCheckpoint(ckpt_dir, config.checkpoint_freq, config.save_replay_buffer, log))
             if eval_env is not None:
-                callbacks.append(EvalCallback(eval_env, n_eval_episodes=config.eval_episodes,
+                callbacks.append(SuccessEvalCallback(eval_env, n_eval_episodes=config.eval_episodes,
                                               eval_freq=max(config.eval_freq // config.n_envs, 1),
                                               log_path=str(run / "eval"), best_model_save_path=str(run / "best"),
                                               deterministic=True, verbose=0))
