@@ -151,7 +151,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     results = evaluate(args.policy, scenarios=args.scenario, episodes=args.episodes, seed=args.seed, out_dir=args.out,
                        workers=args.workers, device=args.device, shape=args.shape, video_episodes=args.video_episodes,
                        progress=not args.quiet, success_force=args.success_force, condition=args.condition,
-                       task_kwargs=_task_kwargs(args), engine=args.engine, ray_address=args.ray_address)
+                       task_kwargs=_task_kwargs(args), engine=args.engine, ray_address=args.ray_address,
+                       stochastic=args.stochastic, checkpoint=args.checkpoint)
     first = next(iter(results.values()))
     trained = first["train_condition"]
     print(f"condition {first['condition']}" + (f", task kwargs {first['task_kwargs']}" if first["task_kwargs"] else "")
@@ -462,6 +463,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="episode chunks run at once (>= 1; default 1 on the local engine, the cluster's CPUs on Ray)")
     p.add_argument("--device", choices=("auto", "cpu", "cuda"), default="auto")
     p.add_argument("--video-episodes", type=int, default=3, help="episodes of the first scenario in rollouts.mp4 and rollouts.gif")
+    p.add_argument("--checkpoint", choices=("final", "best"), default="final",
+                   help="a SAC run's final policy.zip, or best/best_model.zip (the periodic evaluation with the highest "
+                        "success rate; results named <state>_sac_best)")
+    p.add_argument("--stochastic", action="store_true",
+                   help="a SAC policy samples its actions as in training (seeded per episode) instead of the mean "
+                        "action; results named <state>_sac_stochastic")
     _add_task_args(p, None, "the policy's training condition, paper for the baselines; another one is a "
                             "generalisation probe, written to RUN/eval-CONDITION")
     _add_engine_args(p)

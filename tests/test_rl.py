@@ -431,6 +431,49 @@ def test_trained_policy_evaluates_with_the_protocol(privileged_run, tmp_path):
             ("square" if sc == "fixed" else "hexagon")
 
 
+@pytest.mark.slow  # uses the trained privileged SAC run (module fixture, ~9 s)
+def test_stochastic_evaluation_is_seeded_per_episode(privileged_run, tmp_path):
+    """Sampled actions: the same episodes give the same records (seeded by the episode's seed), unlike the
+    mean action's; named apart in results.json; refused for the baselines."""
+    run, _ = privileged_run
+    kwargs = dict(scenarios=("random",), episodes=2, seed=3, video_episodes=0)
+
+    def records(out):
+        rows = json.loads((out / "random" / "episodes.json").read_text())["records"]
+        return [(r["seed"], r["cumulative_reward"], r["final_distance_mm"]) for r in rows]
+
+    evaluate(run, out_dir=tmp_path / "s1", stochastic=True, **kwargs)
+    evaluate(run, out_dir=tmp_path / "s2", stochastic=True, **kwargs)
+    evaluate(run, out_dir=tmp_path / "mean", **kwargs)
+    sampled, mean = records(tmp_path / "s1"), records(tmp_path / "mean")
+    assert records(tmp_path / "s2") == sampled  # seeded per episode
+    assert [r[0] for r in sampled] == [r[0] for r in mean] and sampled != mean  # same episodes, other actions
+    evaluate(run, out_dir=tmp_path / "s1", **kwargs)  # beside the sampled ones, under its own name
+    data = json.loads((tmp_path / "s1" / "results.json").read_text())
+    assert sorted(data) == ["privileged_sac", "privileged_sac_stochastic"]
+    assert data["privileged_sac_stochastic"]["random"]["actions"] == "stochastic"
+    assert "actions" not in data["privileged_sac"]["random"]
+    with pytest.raises(ValueError, match="stochastic actions and checkpoints are for SAC runs"):
+        evaluate("scripted", out_dir=tmp_path / "c", stochastic=True, **kwargs)
+
+
+@pytest.mark.slow  # uses the trained privileged SAC run (module fixture, ~9 s)
+def test_best_checkpoint_evaluates_under_its_own_name(privileged_run, tmp_path):
+    run, _ = privileged_run
+    kwargs = dict(scenarios=("fixed",), episodes=1, seed=0, video_episodes=0)
+    res = evaluate(run, out_dir=tmp_path / "e", checkpoint="best", **kwargs)
+    data = json.loads((tmp_path / "e" / "results.json").read_text())
+    assert list(data) == ["privileged_sac_best"] and res["fixed"]["checkpoint"] == "best"
+    bare = tmp_path / "bare"
+    shutil.copytree(run, bare, ignore=shutil.ignore_patterns("best", "checkpoints", "tb"))
+    with pytest.raises(ValueError, match="has no best/best_model.zip.*eval_freq 0"):
+        evaluate(bare, out_dir=tmp_path / "f", checkpoint="best", **kwargs)
+    with pytest.raises(ValueError, match=r"checkpoint='last'; valid checkpoints are \['final', 'best'\]"):
+        evaluate(run, out_dir=tmp_path / "g", checkpoint="last", **kwargs)
+    with pytest.raises(ValueError, match="stochastic actions and checkpoints are for SAC runs"):
+        evaluate("random", out_dir=tmp_path / "h", checkpoint="best", **kwargs)
+
+
 @pytest.mark.slow  # full evaluations or SAC runs (5-55 s)
 def test_fusion_sac_smoke_and_encoder_checks(fusion_run, tmp_path):
     fusion_dir, _ = fusion_run

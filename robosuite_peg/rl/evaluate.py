@@ -126,6 +126,9 @@ def scenario_shape(scenario: str, train_shape: str) -> str:
 
 # ---------------------------------------------------------------------------------------- policies
 
+CHECKPOINTS = {"final": "policy.zip", "best": "best/best_model.zip"}
+"""The models of a SAC run an evaluation can load: the final one, or the best periodic evaluation's."""
+
 
 @dataclass(frozen=True)
 class PolicySpec:
@@ -139,6 +142,12 @@ class PolicySpec:
     """Task condition of the evaluation episodes."""
     task_kwargs: dict = field(default_factory=dict)
     """Explicit task kwargs of the evaluation episodes (on top of ``condition``)."""
+    checkpoint: str = "final"
+    """Which model of a SAC run: ``"final"`` (``RUN/policy.zip``) or ``"best"`` (``RUN/best/best_model.zip``, the
+    periodic evaluation with the highest success rate, ties broken by reward; needs ``eval_freq`` > 0)."""
+    stochastic: bool = False
+    """A SAC policy samples its actions (seeded per episode: the same episodes give the same actions) instead
+    of acting with the mean action."""
     probe: dict = field(default_factory=dict)
     """A robustness probe's episode settings (the ablation study's): ``sensor_noise`` (an env kwarg beside
     the task kwargs) and ``hole_offset_m`` (``(dx, dy)`` m: every episode's hole at that offset from the
@@ -146,8 +155,10 @@ class PolicySpec:
 
     def open(self) -> Agent:
         if self.policy in BASELINE_POLICIES:
+            if self.stochastic or self.checkpoint != "final":
+                raise ValueError(f"stochastic actions and checkpoints are for SAC runs; {self.policy!r} has neither")
             return BaselineAgent(self.policy, self.shape or "square")
-        return SACAgent(self.policy, self.device)
+        return SACAgent(self.policy, self.device, stochastic=self.stochastic, checkpoint=self.checkpoint)
 
 
 class Agent:
@@ -181,33 +192,48 @@ class Agent:
 
 
 class SACAgent(Agent):
-    """A trained SAC run (``RUN/policy.zip`` + ``RUN/config.json``), acting deterministically."""
+    """A trained SAC run (``RUN/policy.zip`` + ``RUN/config.json``), acting with its mean action, or with
+    ``stochastic`` sampling its actions as in training (torch's generator seeded with each episode's seed)."""
 
-    def __init__(self, run_dir: str | Path, device: str = "auto"):
+    def __init__(self, run_dir: str | Path, device: str = "auto", stochastic: bool = False, checkpoint: str = "final"):
         from stable_baselines3 import SAC
 
         from robosuite_peg.fusion.checkpoint import resolve_device
         from robosuite_peg.rl.train import check_encoder, read_run_config
 
         run = Path(run_dir)
+        if checkpoint not in CHECKPOINTS:
+            raise ValueError(f"checkpoint={checkpoint!r}; valid checkpoints are {list(CHECKPOINTS)}")
         record = read_run_config(run)
         if not (run / "policy.zip").is_file():
             raise ValueError(f"{run} has no policy.zip (training did not finish; resume it with robosuite-peg train-sac --resume)")
+        path = run / CHECKPOINTS[checkpoint]
+        if not path.is_file():
+            raise ValueError(f"{run} has no {CHECKPOINTS[checkpoint]}: the run made no periodic evaluation (eval_freq 0), "
+                             "so it has no best model; evaluate checkpoint 'final'")
         self.config = record["config"]
         self.encoder = check_encoder(record, run)
         self.condition, self.task_kwargs = self.config.condition, dict(self.config.task_kwargs)
         self.allow_condition_mismatch = self.config.allow_condition_mismatch
         self.device = str(resolve_device(device))
         try:
-            self.model = SAC.load(run / "policy.zip", device=self.device)
+            self.model = SAC.load(path, device=self.device)
         except Exception as exc:  # noqa: BLE001  (SB3/zipfile/torch raise many types for a bad file)
-            raise ValueError(f"{run / 'policy.zip'} is not a loadable SB3 SAC model ({type(exc).__name__}: {exc})") from exc
+            raise ValueError(f"{path} is not a loadable SB3 SAC model ({type(exc).__name__}: {exc})") from exc
         self.state, self.shape = self.config.state, self.config.shape
-        self.name = f"{self.state}_sac"
+        self.stochastic = bool(stochastic)
+        self.checkpoint = checkpoint
+        self.name = f"{self.state}_sac" + ("_best" if checkpoint == "best" else "") + ("_stochastic" if self.stochastic else "")
         self.run = run
 
+    def reset(self, seed: int) -> None:
+        if self.stochastic:
+            import torch
+
+            torch.manual_seed(seed)
+
     def act(self, obs, task):
-        return self.model.predict(obs, deterministic=True)[0]
+        return self.model.predict(obs, deterministic=not self.stochastic)[0]
 
 
 class BaselineAgent(Agent):
@@ -461,7 +487,8 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
              workers: int | None = None, device: str = "auto", shape: str | None = None, video_episodes: int = 3,
              progress: bool = False, name: str | None = None, success_force: str = DEFAULT_SUCCESS_FORCE,
              condition: str | None = None, task_kwargs: dict | None = None, engine: str | Engine = "local",
-             ray_address: str | None = None, chunk_episodes: int | None = None, probe: dict | None = None) -> dict:
+             ray_address: str | None = None, chunk_episodes: int | None = None, probe: dict | None = None,
+             stochastic: bool = False, checkpoint: str = "final") -> dict:
     """Evaluate ``policy`` (a SAC run dir, ``"scripted"`` or ``"random"``) on ``scenarios``.
 
     Args:
@@ -475,6 +502,10 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
             are the same on any engine, with any workers and any ``chunk_episodes``.
         chunk_episodes: episodes per unit of work (default: :func:`episode_chunks`).
         probe: a robustness probe's settings (:attr:`PolicySpec.probe`), recorded in each summary as ``probe``.
+        stochastic: a SAC policy samples its actions (:attr:`PolicySpec.stochastic`; its results are named
+            ``<state>_sac_stochastic`` and record ``"actions": "stochastic"``); default: the mean action.
+        checkpoint: ``"final"`` (default) or ``"best"`` (:attr:`PolicySpec.checkpoint`; results named
+            ``<state>_sac_best``, recording ``"checkpoint": "best"``).
         progress: a progress bar over all the episodes, and a line per finished scenario.
 
     Writes into ``out_dir`` (default ``RUN/eval`` for a SAC run, ``RUN/eval-<condition>`` under another
@@ -495,14 +526,15 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
         raise ValueError(f"workers={workers!r} must be an integer >= 1")
     if chunk_episodes is not None:
         episode_chunks(1, 1, 1, chunk_episodes)  # validated before any worker starts
-    spec = PolicySpec(str(policy), device, shape)
+    spec = PolicySpec(str(policy), device, shape, checkpoint=checkpoint, stochastic=bool(stochastic))
     agent = spec.open()  # validates the policy (and its encoder) before any worker starts
     cond, kwargs = resolve_task(agent, condition, task_kwargs)
     # Absolute: a Ray worker's working directory is not the driver's.
     spec = replace(spec, condition=cond, task_kwargs=kwargs, probe=dict(probe or {}),
                    policy=str(agent.run.resolve()) if isinstance(agent, SACAgent) else spec.policy)
     task = {"condition": cond, "task_kwargs": kwargs, "train_condition": agent.condition,
-            **({"probe": json.loads(json.dumps(probe))} if probe else {})}
+            **({"probe": json.loads(json.dumps(probe))} if probe else {}), **({"actions": "stochastic"} if stochastic else {}),
+            **({"checkpoint": checkpoint} if checkpoint != "final" else {})}
     name = name or agent.name
     if out_dir is None:
         if isinstance(agent, SACAgent):

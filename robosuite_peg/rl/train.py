@@ -255,8 +255,9 @@ class SuccessEvalCallback(EvalCallback):
     the mean reward (SB3 keeps the highest mean reward alone).
 
     Why: the paper's reward pays every step a peg spends in the hole (``2 h`` per step), so a policy that
-    jams 20 mm deep for all 200 steps earns more (e.g. +4 500) than one that succeeds in 40 steps (-400 to
-    -1 000: the approach costs ~-200 per step), and SB3's criterion keeps jammers. ``best/best.json``
+    jams 20 mm deep for all 200 steps earns more (e.g. +4 500) than one that succeeds in 40-60 steps (-1 000
+    to +600 in a privileged ``moving_hole`` run: the approach costs -260 to -140 per step), and SB3's criterion
+    keeps jammers. ``best/best.json``
     records the chosen evaluation (timesteps, success rate, mean reward) and is read back on resume, so a
     resumed run keeps comparing against the best so far.
     """
