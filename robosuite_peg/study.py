@@ -155,6 +155,10 @@ class StudyConfig:
     """Episodes per probe and seed (random starts on the training shape)."""
     eval_seed: int = 0
     """Seed of the evaluation episodes: the same episodes for every state and training seed (paired)."""
+    checkpoint: str = "final"
+    """The model each trial evaluates: ``"final"`` (the policy after the last step) or ``"best"`` (the periodic
+    evaluation with the highest success rate, ties broken by reward; needs ``sac.eval_freq`` > 0). Why
+    ``"best"``: 30K-step SAC runs under a moving hole peaked and then collapsed (README, Ablation study)."""
     workers: int = 2
     """Trials (and shards) run at once on the local engine."""
     n_boot: int = N_BOOTSTRAP
@@ -180,6 +184,11 @@ class StudyConfig:
             raise ValueError(f"study probes={self.probes!r} must be a list without repeats")
         for p in self.probes:
             validate_probe(p)
+        if self.checkpoint not in ("final", "best"):
+            raise ValueError(f"study checkpoint={self.checkpoint!r}; valid checkpoints are ['final', 'best']")
+        if self.checkpoint == "best" and self.sac.eval_freq <= 0:
+            raise ValueError(f"study checkpoint='best' needs periodic evaluations to choose from: sac.eval_freq="
+                             f"{self.sac.eval_freq} must be > 0")
         for name in ("eval_episodes", "probe_episodes", "workers", "n_boot"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -208,7 +217,7 @@ class StudyConfig:
 # 30K steps: at 10K (50 episodes) the fused-state policy had no success at all under ``paper`` (0/10 for each of
 # seeds 0 and 1, no training success; measured 2026-12-15), and the pipeline's 40K-step fused run had its first
 # success at episode 73. At this budget the quick study exceeds 2 h on 2 cores at today's SAC rate (--estimate).
-_QUICK_SAC = SACConfig(total_steps=30_000, learning_starts=1_000, eval_freq=0, checkpoint_freq=5_000)
+_QUICK_SAC = SACConfig(total_steps=30_000, learning_starts=1_000, eval_freq=5_000, eval_episodes=5, checkpoint_freq=5_000)
 PRESETS: dict[str, StudyConfig] = {
     "smoke": StudyConfig(
         name="smoke", description="a few minutes: every stage once at toy sizes (timings for the estimates)",
@@ -224,7 +233,7 @@ PRESETS: dict[str, StudyConfig] = {
         fusion=TrainConfig(epochs=5, batch_size=32, seed=0),
         sac=_QUICK_SAC,
         eval_episodes=10, probes=("hole_5mm", "hole_15mm", "clearance_1mm", "clearance_0.2mm", "ft_noise_x4", "far_start"),
-        probe_episodes=4, workers=2,
+        probe_episodes=4, workers=2, checkpoint="best",
     ),
     "full": StudyConfig(
         name="full", description="every state, 5 seeds, the paper's budgets and 50 episodes: for a cluster or a GPU",
@@ -315,8 +324,10 @@ def estimate(config: StudyConfig, timings: dict | None = None, workers: int | No
     for _, state, _ in config.trials():
         k = _kind(state)
         calls = 1 + len(config.probes)  # one evaluation per trial for the protocol, one per probe
+        periodic = (config.sac.total_steps // config.sac.eval_freq) * config.sac.eval_episodes if config.sac.eval_freq > 0 else 0
         costs.append(t["trial_overhead_s"][k] + config.sac.total_steps * t["sac_s_per_step"][k]
-                     + episodes * t["eval_steps_per_episode"] * t["eval_s_per_step"][k] + calls * t["eval_call_overhead_s"])
+                     + (episodes + periodic) * t["eval_steps_per_episode"] * t["eval_s_per_step"][k]
+                     + calls * t["eval_call_overhead_s"])
     slots = [0.0] * w
     for c in sorted(costs, reverse=True):
         slots[slots.index(min(slots))] += c
@@ -466,7 +477,7 @@ def _outcomes(summary_dir: Path, scenario: str) -> dict:
 
 def run_trial(out: str, key: str, config_sha: str, sac: dict, encoder: str | None, scenarios: tuple[str, ...],
               episodes: int, probes: list[tuple[str, dict, dict]], probe_episodes: int, eval_seed: int,
-              device: str) -> dict:
+              device: str, checkpoint: str = "final") -> dict:
     """One trial (a unit of the engine): SAC, the protocol, the probes; ``result.json`` written last, atomically.
 
     A trial whose ``result.json`` exists with the same key and study settings returns it unchanged.
@@ -487,7 +498,7 @@ def run_trial(out: str, key: str, config_sha: str, sac: dict, encoder: str | Non
     t0 = time.perf_counter()
     name = f"{cfg.state}_sac"
     common = dict(seed=eval_seed, workers=1, device=device, video_episodes=0, progress=False, name=name,
-                  condition=cfg.condition, engine="local")
+                  condition=cfg.condition, engine="local", checkpoint=checkpoint)
     evaluate(run, scenarios=scenarios, episodes=episodes, out_dir=folder / "eval" / "main", task_kwargs={}, **common)
     result_scenarios = {sc: _outcomes(folder / "eval" / "main", sc) for sc in scenarios}
     result_probes = {}
@@ -596,7 +607,7 @@ def run_study(out_dir: str | Path, config: str | StudyConfig = "quick", progress
             probes = [(p, *PROBES[p].settings(cond)) for p in config.probes]
             tasks.append(Task(run_trial, (str(folder.resolve()), key, sha, config.sac_config(cond, st, seed).to_dict(), enc,
                                           config.scenarios, config.eval_episodes, probes, config.probe_episodes,
-                                          config.eval_seed, device),
+                                          config.eval_seed, device, config.checkpoint),
                               key=key, resources=trial_resources(eng, device, 1, SAC_GPU_SHARE)))
         if progress and tasks:
             print(f"[study] {len(tasks)} trials to run ({len(config.trials()) - len(tasks)} finished earlier)", flush=True)
@@ -727,7 +738,10 @@ def write_study_report(run: str | Path, config: StudyConfig, study: dict, state:
              f"{config.sac.total_steps} SAC steps. Evaluation per seed: {config.eval_episodes} episodes per scenario "
              f"({', '.join(config.scenarios)}; the headline is `{head}`), {config.probe_episodes} per probe"
              + (" (fewer than the paper's 50: this preset's budget)" if config.eval_episodes < 50 else "")
-             + f"; the same episode seeds (evaluation seed {config.eval_seed}) for every state and training seed.", "",
+             + f"; the same episode seeds (evaluation seed {config.eval_seed}) for every state and training seed. "
+             + ("Each trial's evaluated policy is its final one." if config.checkpoint == "final" else
+                f"Each trial's evaluated policy is its best periodic evaluation by success rate ({config.sac.eval_episodes} "
+                f"episodes every {config.sac.eval_freq} steps, other episode seeds than the ones reported)."), "",
              "Statistics: per seed, the success rate with its 95 % Wilson interval; across seeds, the mean of the "
              "per-seed rates with a 95 % two-level bootstrap interval (seeds, then episodes); "
              f"`{ref}` minus each other state on the same episodes, with a paired bootstrap 95 % interval and the exact "

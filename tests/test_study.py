@@ -27,7 +27,8 @@ TINY = {
     "seeds": [0, 1],
     "collect": {"samples": 60, "shard_size": 60, "episode_steps": 15},
     "fusion": {"epochs": 1, "batch_size": 16, "max_batches": 2},
-    "sac": {"total_steps": 120, "learning_starts": 60, "batch_size": 32, "horizon": 40},
+    "sac": {"total_steps": 120, "learning_starts": 60, "batch_size": 32, "horizon": 40, "eval_freq": 60, "eval_episodes": 1},
+    "checkpoint": "best",
     "eval_episodes": 2,
     "probes": ["hole_15mm"],
     "probe_episodes": 1,
@@ -112,6 +113,12 @@ def test_study_json_layout_and_report(tiny_study):
     probe_eps = json.loads((trial_dir(out, "paper", "pose_ft", 0) / "eval" / "probe-hole_15mm" / "random" /
                             "episodes.json").read_text())
     assert probe_eps["probe"] == {"hole_offset_m": [0.015, 0.0]}
+    # checkpoint "best": each trial evaluated its best periodic evaluation (best/best.json names it)
+    trial = trial_dir(out, "paper", "pose_ft", 0)
+    assert json.loads((trial / "sac" / "best" / "best.json").read_text())["timesteps"] in (60, 120)
+    main = json.loads((trial / "eval" / "main" / "results.json").read_text())
+    assert main["pose_ft_sac"]["random"]["checkpoint"] == "best"
+    assert "best periodic evaluation by success rate" in (out / "study.md").read_text()
     assert probe_eps["records"][0]["hole_pose"][0] == pytest.approx(-0.06 + 0.015)
     report = (out / "study.md").read_text()
     assert "# Ablation study `smoke`" in report and "McNemar" in report and "(`pose_ft`)" in report
@@ -144,6 +151,8 @@ def test_study_refuses_another_study_directory(tiny_study, tmp_path):
     (["seeds=[0, 0]"], r"seeds=\[0, 0\] repeats a value"),
     (["eval_episodes=0"], r"eval_episodes=0 must be an integer >= 1"),
     (["bogus=1"], r"unknown key 'bogus'; valid keys"),
+    (["checkpoint=\"last\""], r"study checkpoint='last'; valid checkpoints are \['final', 'best'\]"),
+    (["checkpoint=\"best\"", "sac.eval_freq=0"], r"checkpoint='best' needs periodic evaluations.*eval_freq=0 must be > 0"),
 ])
 def test_study_config_bad_fields_name_the_valid_values(sets, match):
     with pytest.raises(ValueError, match=match):
