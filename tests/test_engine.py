@@ -227,8 +227,41 @@ def _busy_workers(raylet: int) -> list[int]:
     return [pid for pid, (ppid, cmd) in _processes().items() if ppid == raylet and cmd.startswith("ray::_execute")]
 
 
+def _h5_digest(path: Path) -> str:
+    """SHA-256 of an HDF5 file's contents: every group and dataset by name, its attributes, and each dataset's
+    dtype, shape, chunking, filters and raw bytes (variable-length elements one by one).
+
+    Not of the file's bytes: the contents of the same shard are bit-identical from every engine, but HDF5's
+    layout of them is not always: once in a fresh-clone test run under load (2026-12-15) an embedded-Ray shard
+    was 6 bytes longer than the local engine's with every array and attribute bit for bit equal."""
+    import h5py
+    import numpy as np
+
+    h = hashlib.sha256()
+
+    def add(name, obj):
+        h.update(f"{name}|{type(obj).__name__}|".encode())
+        for key in sorted(obj.attrs):
+            h.update(f"{key}={np.asarray(obj.attrs[key]).tobytes()!r}|".encode())
+        if isinstance(obj, h5py.Dataset):
+            h.update(f"{obj.dtype.str}|{obj.shape}|{obj.chunks}|{obj.compression}|{obj.shuffle}|".encode())
+            data = obj[()]
+            if data.dtype == object:
+                for item in data:
+                    h.update(np.asarray(item).tobytes())
+            else:
+                h.update(np.ascontiguousarray(data).tobytes())
+
+    with h5py.File(path, "r") as f:
+        add("/", f)
+        f.visititems(add)
+    return h.hexdigest()
+
+
 def _digests(root: Path) -> dict[str, str]:
-    return {f.name: hashlib.sha256(f.read_bytes()).hexdigest() for f in sorted(root.iterdir()) if f.name != "summary.json"}
+    """Per file of a dataset directory: the SHA-256 of its bytes (``manifest.json``), of its contents (shards)."""
+    return {f.name: _h5_digest(f) if f.suffix == ".h5" else hashlib.sha256(f.read_bytes()).hexdigest()
+            for f in sorted(root.iterdir()) if f.name != "summary.json"}
 
 
 @pytest.fixture(scope="module")
@@ -284,7 +317,7 @@ def test_cluster_collection_is_byte_identical_to_local(cluster, reference, tmp_p
         assert engine.cluster_resources()["CPU"] == 2  # both nodes joined
         summary = collect(tmp_path / "ds", CFG, engine=engine, progress=False)  # default on a cluster: shard_store driver
     assert summary["samples"] == CFG.samples
-    assert _digests(tmp_path / "ds") == _digests(reference)  # every shard and the manifest, byte for byte
+    assert _digests(tmp_path / "ds") == _digests(reference)  # every shard's contents and the manifest, bit for bit
     assert len(_digests(reference)) == 5
 
 
