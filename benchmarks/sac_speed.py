@@ -50,7 +50,7 @@ from robosuite_peg.fusion.model import ArchConfig
 from robosuite_peg.fusion.preprocess import pose_stats
 from robosuite_peg.fusion.train import save_checkpoint
 from robosuite_peg.rl import SACConfig
-from robosuite_peg.rl.overlap import LeanSAC, OverlapSAC, SeededSubprocVecEnv
+from robosuite_peg.rl.overlap import SPIN_S, LeanSAC, OverlapSAC, SeededSubprocVecEnv
 from robosuite_peg.rl.train import build_env
 
 from _timing import Stopwatch
@@ -58,6 +58,7 @@ from _timing import Stopwatch
 WARMUP = 200
 PATHS = ("old", "lean", "new")
 ALGOS = {"old": SAC, "lean": LeanSAC, "new": OverlapSAC}
+SPIN = {"adaptive": None, "on": SPIN_S, "off": 0.0}
 
 
 class TimedEnv(gymnasium.Wrapper):
@@ -65,7 +66,7 @@ class TimedEnv(gymnasium.Wrapper):
 
     def __init__(self, env: gymnasium.Env):
         super().__init__(env)
-        self.watches = {k: Stopwatch() for k in ("step", "render", "encoder")}
+        self.watches = {k: Stopwatch() for k in ("step", "render", "encoder", "reset")}
         task = env.unwrapped.robosuite_env
         if hasattr(task, "_render_camera"):
             task._render_camera = self.watches["render"].wrap(task._render_camera)
@@ -74,14 +75,32 @@ class TimedEnv(gymnasium.Wrapper):
             if type(layer).__name__ == "FusionObservation":
                 layer.observation = self.watches["encoder"].wrap(layer.observation)
             layer = layer.env
+        self.inside_reset = {"render": 0.0, "encoder": 0.0}
         self.step = self.watches["step"].wrap(self.step)
+        self._reset = self.watches["reset"].wrap(self.reset)
+        self.reset = self._timed_reset
+
+    def _timed_reset(self, **kwargs):
+        # A reset renders and encodes too: its share is counted in "reset", not in "render"/"encoder".
+        before = [self.watches[k].total for k in ("render", "encoder")]
+        try:
+            return self._reset(**kwargs)
+        finally:
+            for k, t in zip(("render", "encoder"), before, strict=True):
+                w = self.watches[k]
+                self.inside_reset[k] += w.total - t
 
     def timings(self) -> dict:
-        return {k: w.total for k, w in self.watches.items()}
+        """Seconds in ``step`` and ``reset`` (whole calls) and in rendering and encoding during steps."""
+        out = {k: w.total for k, w in self.watches.items()}
+        for k, t in self.inside_reset.items():
+            out[k] -= t
+        return out
 
     def reset_timings(self) -> None:
         for w in self.watches.values():
             w.reset()
+        self.inside_reset = {"render": 0.0, "encoder": 0.0}
 
 
 def timed_env(config: SACConfig, encoder: str | None) -> gymnasium.Env:
@@ -112,6 +131,19 @@ def substep_code(path: str):
     return stock_substep_code() if path == "old" else contextlib.nullcontext()
 
 
+def cpu_ticks() -> np.ndarray:
+    """The machine's (busy + idle, stolen) CPU ticks so far (``/proc/stat``; zeros where it does not exist).
+
+    Steal is the time the host ran something else while this VM's vCPUs had work: the share this
+    benchmark cannot control, printed per path."""
+    try:
+        with open("/proc/stat") as f:
+            fields = [int(x) for x in f.readline().split()[1:9]]
+    except (OSError, ValueError):
+        return np.zeros(2)
+    return np.array([sum(fields), fields[7]], dtype=float)
+
+
 def prefill(buf, n: int) -> None:
     """Fill ``buf`` up to ``n`` transitions with copies of those it holds (timings only)."""
     have = buf.pos
@@ -129,6 +161,8 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=600, help="timed env steps per path")
     parser.add_argument("--buffer", type=int, default=10_000, help="replay buffer fill when timing starts")
     parser.add_argument("--state", default="fusion", choices=("fusion", "privileged", "pose_ft"))
+    parser.add_argument("--spin", default="adaptive", choices=tuple(SPIN),
+                        help="the new path's pipes: busy-wait while the load leaves room (train-sac's default), always, never")
     args = parser.parse_args()
     torch.set_num_threads(1)
     torch.manual_seed(0)
@@ -141,9 +175,11 @@ def main() -> None:
             save_checkpoint(ckpt, FusionModel(ArchConfig()), pose_stats(torch.randn(16, 6)), 0.01)
         cfg = SACConfig(state=args.state, total_steps=10**6, learning_starts=WARMUP, seed=0, device="cpu")
         models, watches, wall, done = {}, {}, dict.fromkeys(PATHS, 0.0), dict.fromkeys(PATHS, 0)
+        cpu = {p: np.zeros(2) for p in PATHS}
         for path in PATHS:
             factory = lambda: timed_env(cfg, ckpt)  # noqa: E731
-            env = DummyVecEnv([factory]) if path != "new" else SeededSubprocVecEnv([factory], start_method="forkserver")
+            env = (DummyVecEnv([factory]) if path != "new"
+                   else SeededSubprocVecEnv([factory], start_method="forkserver", spin_s=SPIN[args.spin]))
             algo = ALGOS[path]
             model = algo("MlpPolicy", env, learning_rate=cfg.learning_rate, buffer_size=max(args.buffer, WARMUP) + 4 * args.steps, learning_starts=WARMUP,
                          batch_size=cfg.batch_size, tau=cfg.tau, gamma=cfg.gamma, train_freq=1, gradient_steps=1,
@@ -158,9 +194,10 @@ def main() -> None:
         while min(done.values()) < args.steps:
             for path in PATHS:
                 with substep_code(path):
-                    t = time.perf_counter()
+                    t, cpu0 = time.perf_counter(), cpu_ticks()
                     models[path].learn(chunk, reset_num_timesteps=False)
                     wall[path] += time.perf_counter() - t
+                    cpu[path] += cpu_ticks() - cpu0
                 done[path] += chunk
         rows = {}
         for path in PATHS:
@@ -171,9 +208,12 @@ def main() -> None:
             wait = sw["wait"].total
             rows[path] = {
                 "env (physics, controller)": env_t["step"] - env_t["render"] - env_t["encoder"],
-                "render": env_t["render"], "encoder (batch 1)": env_t["encoder"], **learner,
+                "render": env_t["render"], "encoder (batch 1)": env_t["encoder"],
+                "episode resets": env_t["reset"], **learner,
                 "learner waits for env": wait if path == "new" else None,
-                "rest (act, store, IPC)": wall[path] - sum(learner.values()) - (wait if path == "new" else env_t["step"]),
+                "env process idle": wall[path] - env_t["step"] - env_t["reset"] if path == "new" else None,
+                "rest (act, store, IPC)": wall[path] - sum(learner.values())
+                                          - (wait if path == "new" else env_t["step"] + env_t["reset"]),
                 "wall": wall[path],
             }
             rows[path] = {k: (None if v is None else 1000.0 * v / n) for k, v in rows[path].items()}
@@ -185,6 +225,9 @@ def main() -> None:
             o, le, n = rows["old"][key], rows["lean"][key], rows["new"][key]
             ratios = [f"{x / o:{w}.2f}" if (o and x is not None) else " " * w for x, w in ((le, 9), (n, 8))]
             print(f"  {key:28s} {fmt(o, 10)} {fmt(le, 10)} {fmt(n, 14)} {ratios[0]} {ratios[1]}")
+        steal = {p: 100.0 * cpu[p][1] / cpu[p][0] if cpu[p][0] else float("nan") for p in PATHS}
+        print(f"  CPU time stolen by the host while each path ran: old {steal['old']:.0f} %, lean {steal['lean']:.0f} %, "
+              f"new {steal['new']:.0f} %")
         stats = models["new"].overlap_stats
         rate = {p: done[p] / wall[p] for p in PATHS}
         print(f"  env steps/s: old {rate['old']:.1f}, lean {rate['lean']:.1f}, new {rate['new']:.1f}; "
@@ -193,7 +236,7 @@ def main() -> None:
         # What the overlap buys where the two processes get a core each (this machine is shared, so the
         # measured "new" pays for the other load): the serial path's components, env side beside learner side.
         o = rows["lean"]
-        env_side = o["env (physics, controller)"] + o["render"] + o["encoder (batch 1)"]
+        env_side = o["env (physics, controller)"] + o["render"] + o["encoder (batch 1)"] + o["episode resets"]
         learner_side = o["replay sampling"] + o["gradient step"] + o["logging"]
         model_ms = max(env_side, learner_side) + rows["new"]["rest (act, store, IPC)"]
         print(f"  model, 2 idle cores: max(env side {env_side:.1f}, learner side {learner_side:.1f}) + rest "

@@ -236,6 +236,39 @@ def test_inner_tick_equals_stock(condition):
     np.testing.assert_array_equal(fast, stock)
 
 
+def _modified_observables_rollout() -> list:
+    """Observations of 12 steps with observables off robosuite's defaults: a 50 Hz F/T, a pose sampled
+    20 ms late (seeded random delays), a disabled joint-velocity observable."""
+    env = make_env(peg_shape="square", seed=3, horizon=100)
+    env.modify_observable("ft", "sampling_rate", 50)
+    rng = np.random.default_rng(7)
+    env.modify_observable("peg_pose", "delayer", lambda: float(rng.uniform(0.0, 0.03)))
+    env.modify_observable("robot0_joint_vel", "enabled", False)
+    env.reset()
+    out = []
+    for a in np.random.default_rng(1).uniform(-1.0, 1.0, (12, 3)):
+        obs, *_ = env.step(a)
+        out.append({k: np.array(v) for k, v in obs.items()})
+    env.close()
+    return out
+
+
+def test_observable_fast_path_equals_stock_with_modified_observables():
+    """The inline substep path of ``_tick_observables`` samples exactly when robosuite's ``Observable.update``
+    would, for other sampling rates, delays and disabled observables too."""
+    from robosuite_peg.environments import peg_in_hole
+
+    fast = _modified_observables_rollout()
+    with peg_in_hole.stock_substep_code():
+        stock = _modified_observables_rollout()
+    assert "robot0_joint_vel" not in fast[0] and len(fast) == len(stock) == 12
+    assert not np.array_equal(fast[3]["ft"], fast[4]["ft"])  # the F/T moved while the pose was delayed
+    for f, s in zip(fast, stock, strict=True):
+        assert f.keys() == s.keys()
+        for k in f:
+            np.testing.assert_array_equal(f[k], s[k], err_msg=k)
+
+
 @pytest.mark.parametrize(
     "kwargs, match",
     [

@@ -1100,7 +1100,28 @@ class PegInHoleMultiShape(ManipulationEnv):
             above += magnitude > FORCE_THRESHOLDS_N
         if not self._episode.get("touched", True) and self._tool_in_contact():
             self._episode["touched"] = True
-        super()._update_observables(force)
+        self._tick_observables(force)
+
+    def _tick_observables(self, force=False):
+        """robosuite's ``MujocoEnv._update_observables`` (``Observable.update`` for each observable), with the
+        substeps on which an observable neither samples nor restarts its period done inline.
+
+        Each observable samples once per control period (at its last substep); on the other 49 substeps
+        ``Observable.update`` only adds the timestep to its timer, and a Python call for each of ~13
+        observables per MuJoCo step cost more than the F/T estimate. Here that case is the same addition
+        (same float, same attribute) without the call; every other case, and any observable of another
+        class, runs robosuite's ``update``. Bit for bit the stock path (``tests/test_env.py``).
+        """
+        dt, cache = self.model_timestep, self._obs_cache
+        for observable in self._observables.values():
+            if type(observable) is Observable and not force:
+                if not observable._enabled:
+                    continue
+                t = observable._time_since_last_sample + dt
+                if observable._sampled and not t >= observable._sampling_timestep:
+                    observable._time_since_last_sample = t
+                    continue
+            observable.update(timestep=dt, obs_cache=cache, force=force)
 
     @property
     def in_contact(self) -> bool:
@@ -1272,6 +1293,7 @@ def stock_substep_code():
     process while the block runs.
     """
     from robosuite.controllers.parts.controller import Controller
+    from robosuite.environments.base import MujocoEnv
     from robosuite.environments.robot_env import RobotEnv
     from robosuite.utils import control_utils
 
@@ -1282,6 +1304,7 @@ def stock_substep_code():
 
     patches = [
         (PegInHoleMultiShape, "_pre_action", RobotEnv._pre_action),
+        (PegInHoleMultiShape, "_tick_observables", MujocoEnv._update_observables),
         (admittance.AdmittanceController, "torque_compensation", Controller.torque_compensation),
         (admittance.AdmittanceController, "clip_torques", Controller.clip_torques),
         (admittance, "orientation_error", control_utils.orientation_error),
