@@ -1,6 +1,6 @@
 """Fused-state SAC training speed: where a step's time goes, old (serial) path vs new (overlapped) path, one run.
 
-Run: ``python benchmarks/sac_speed.py [--steps 600] [--state fusion]``. Both paths train SB3 SAC with
+Run: ``python benchmarks/sac_speed.py [--steps 600] [--state fusion] [--spin adaptive|on|off]``. Both paths train SB3 SAC with
 the project's settings (batch 256, 1 gradient step per env step, one torch thread per process) on the
 same env (``fusion``: an untrained encoder of the real architecture, camera on) after 200 random steps
 (not timed) and with the replay buffer filled to ``--buffer`` transitions (copies of those random ones:
@@ -20,8 +20,10 @@ is that of a run ``N`` steps in; the quick preset's SAC run averages N ~ 20 000)
   (``tests/test_rl.py``).
 
 Per component it prints milliseconds per env step: the env's work (measured inside the env's process:
-physics and controller, render, encoder), the learner's (replay sampling, gradient step, logging, the
-rest: acting, storing, IPC) and, for the new path, how long the learner waited for the env. The last
+physics and controller, render, encoder, episode resets), the learner's (replay sampling, gradient step,
+logging, the rest: acting, storing, IPC) and, for the new path, how long the learner waited for the env and
+how long the env process waited for the learner, and the share of CPU time the host stole while each path
+ran (``/proc/stat``). ``--spin on|off`` forces the new path's pipes to busy-wait or block. The last
 lines are the training-speed ratio new / old as measured, and as the components predict it on two idle
 cores (the env side beside the learner side), which a shared machine cannot show.
 """
