@@ -926,3 +926,27 @@ def test_best_model_is_chosen_by_success_rate_then_reward(tmp_path, monkeypatch)
     assert saved == [100, 200, 300]  # not the 4500-reward evaluation at 1 success of 5
     cb = run(1)  # resumed: 0.4 at -400 does not beat 0.4 at 200 from best.json
     assert cb.best_key == (0.4, 200.0) and saved == [100, 200, 300]
+
+
+def test_success_eval_callback_does_not_warn_about_the_overlapped_training_env():
+    """With ``--overlap`` training steps a SubprocVecEnv and the periodic evaluation a DummyVecEnv on purpose:
+    SB3's ``EvalCallback`` warns about the mismatch, the run's callback does not."""
+    import warnings
+
+    from stable_baselines3 import SAC as StockSAC
+    from stable_baselines3.common.callbacks import EvalCallback
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from robosuite_peg.rl.train import SuccessEvalCallback
+
+    class OtherVecEnv(DummyVecEnv):
+        pass
+
+    model = StockSAC("MlpPolicy", DummyVecEnv([lambda: gymnasium.make("Pendulum-v1")]), policy_kwargs={"net_arch": [8]},
+                     seed=0, device="cpu")
+    for cls, expect in ((EvalCallback, 1), (SuccessEvalCallback, 0)):
+        cb = cls(OtherVecEnv([lambda: gymnasium.make("Pendulum-v1")]), eval_freq=10, n_eval_episodes=1, verbose=0)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            cb.init_callback(model)
+        assert sum("not of the same type" in str(w.message) for w in caught) == expect, cls.__name__

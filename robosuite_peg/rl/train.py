@@ -26,6 +26,7 @@ import math
 import os
 import sys
 import time
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -270,6 +271,13 @@ class SuccessEvalCallback(EvalCallback):
         if record is not None and record.exists():
             best = json.loads(record.read_text())
             self.best_key = (float(best["success_rate"]), float(best["mean_reward"]))
+
+    def _init_callback(self) -> None:
+        # SB3 warns when the training and evaluation VecEnvs differ in type; with ``--overlap`` the training env
+        # is a SubprocVecEnv and the evaluation runs in this process on purpose (a DummyVecEnv).
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Training and eval env are not of the same type")
+            super()._init_callback()
 
     def _on_step(self) -> bool:
         evaluates = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
