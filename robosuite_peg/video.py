@@ -7,6 +7,7 @@ the evaluation also writes a GIF for ``report.md`` to show inline.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -50,7 +51,8 @@ def write_video(path: str | Path, frames: Sequence[np.ndarray], fps: float = 10.
         raise ValueError(f"fps={fps} must be > 0")
     images = _as_frames(frames)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)  # atomic: a reader never sees half a file
+    # Atomic (a reader never sees half a file), and per process (two writers of one path do not collide).
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp{path.suffix}")
     if suffix == ".gif":
         import imageio.v2 as imageio
 

@@ -448,8 +448,18 @@ def test_stochastic_evaluation_is_seeded_per_episode(privileged_run, tmp_path):
     sampled, mean = records(tmp_path / "s1"), records(tmp_path / "mean")
     assert records(tmp_path / "s2") == sampled  # seeded per episode
     assert [r[0] for r in sampled] == [r[0] for r in mean] and sampled != mean  # same episodes, other actions
-    evaluate(run, out_dir=tmp_path / "s1", **kwargs)  # beside the sampled ones, under its own name
-    data = json.loads((tmp_path / "s1" / "results.json").read_text())
+    # The mean action's records would overwrite the sampled ones' in that folder: refused, nothing lost.
+    with pytest.raises(ValueError, match=r"random/episodes.json holds the episodes of 'privileged_sac_stochastic'"):
+        evaluate(run, out_dir=tmp_path / "s1", **kwargs)
+    assert records(tmp_path / "s1") == sampled
+    # Without out_dir each result name has a folder of its own in the run (a copy here: the fixture is shared).
+    copy = tmp_path / "run"
+    shutil.copytree(run, copy, ignore=shutil.ignore_patterns("eval*", "tb"))
+    evaluate(copy, stochastic=True, **kwargs)
+    evaluate(copy, **kwargs)
+    assert records(copy / "eval-stochastic") == sampled and records(copy / "eval") == mean
+    data = {**json.loads((copy / "eval" / "results.json").read_text()),
+            **json.loads((copy / "eval-stochastic" / "results.json").read_text())}
     assert sorted(data) == ["privileged_sac", "privileged_sac_stochastic"]
     assert data["privileged_sac_stochastic"]["random"]["actions"] == "stochastic"
     assert "actions" not in data["privileged_sac"]["random"]
@@ -464,6 +474,11 @@ def test_best_checkpoint_evaluates_under_its_own_name(privileged_run, tmp_path):
     res = evaluate(run, out_dir=tmp_path / "e", checkpoint="best", **kwargs)
     data = json.loads((tmp_path / "e" / "results.json").read_text())
     assert list(data) == ["privileged_sac_best"] and res["fixed"]["checkpoint"] == "best"
+    from robosuite_peg.rl.evaluate import default_eval_dir
+
+    assert [default_eval_dir("paper", "paper", c, st) for c, st in (("final", False), ("best", False), ("best", True))] \
+        == ["eval", "eval-best", "eval-best-stochastic"]
+    assert default_eval_dir("uncertain", "paper") == "eval-uncertain"
     bare = tmp_path / "bare"
     shutil.copytree(run, bare, ignore=shutil.ignore_patterns("best", "checkpoints", "tb"))
     with pytest.raises(ValueError, match="has no best/best_model.zip.*eval_freq 0"):

@@ -38,6 +38,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 import time
 import zlib
 from dataclasses import dataclass, field, replace
@@ -508,8 +509,10 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
             ``<state>_sac_best``, recording ``"checkpoint": "best"``).
         progress: a progress bar over all the episodes, and a line per finished scenario.
 
-    Writes into ``out_dir`` (default ``RUN/eval`` for a SAC run, ``RUN/eval-<condition>`` under another
-    condition than its training one): ``<scenario>/episodes.json`` and
+    Writes into ``out_dir`` (default for a SAC run: :func:`default_eval_dir`, ``RUN/eval``, ``RUN/eval-<condition>``
+    under another condition than its training one, ``RUN/eval-best`` / ``RUN/eval-stochastic`` for the best
+    checkpoint / sampled actions; a folder whose scenario already holds another policy's episodes is refused):
+    ``<scenario>/episodes.json`` and
     ``<scenario>/episodes.png`` (Figs. 7, 9-12 style), ``ft_trace.png`` (Fig. 8, first episode of the
     first scenario), ``rollouts.mp4`` and ``rollouts.gif`` (the first ``video_episodes`` episodes of the first scenario),
     ``peak_forces.png`` (per-episode peak force per scenario against the 50 N line), and
@@ -538,7 +541,7 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
     name = name or agent.name
     if out_dir is None:
         if isinstance(agent, SACAgent):
-            out_dir = agent.run / ("eval" if cond == agent.condition else f"eval-{cond}")
+            out_dir = agent.run / default_eval_dir(cond, agent.condition, checkpoint, stochastic)
         else:
             raise ValueError(f"--policy {policy} needs --out (where to write its results)")
     out = Path(out_dir)
@@ -552,6 +555,11 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
             records[sc] = saved
         else:
             todo.append(sc)
+    for sc in todo:  # one policy's records per folder: refuse to overwrite another's
+        other = _policy_of(out / sc / "episodes.json")
+        if other is not None and other != name:
+            raise ValueError(f"{out / sc / 'episodes.json'} holds the episodes of {other!r}; evaluating {name!r} there "
+                             f"would overwrite them: give it another --out (out_dir)")
     first = scenarios[0]
     from robosuite_peg.engine import open_engine
 
@@ -598,6 +606,23 @@ def _scenarios_as_they_finish(results, chunks: dict[str, int]):
                        "wall_s": sum(r["wall_s"] for r in ordered)}
 
 
+def default_eval_dir(condition: str, train_condition: str, checkpoint: str = "final", stochastic: bool = False) -> str:
+    """The folder of a SAC run that an evaluation writes into without ``out_dir``: ``eval``, then
+    ``-<condition>`` under another condition than the training one, ``-best`` for the best checkpoint and
+    ``-stochastic`` for sampled actions (each result name in a folder of its own, so none overwrites another's
+    episodes)."""
+    return ("eval" + ("" if condition == train_condition else f"-{condition}") + ("-best" if checkpoint == "best" else "")
+            + ("-stochastic" if stochastic else ""))
+
+
+def _policy_of(path: Path) -> str | None:
+    """The policy name an ``episodes.json`` was written for (``None``: no readable file)."""
+    try:
+        return json.loads(path.read_text()).get("policy")
+    except (OSError, ValueError, AttributeError):
+        return None
+
+
 def _finished(path: Path, name: str, seed: int, episodes: int, success_force: str, task: dict) -> list[dict] | None:
     """The records of a finished scenario run with these settings (``None``: run it)."""
     if not path.exists():
@@ -624,7 +649,7 @@ def _collect_outputs(outputs, out: Path, name: str, seed: int, success_force: st
         records[sc] = res["records"]
         payload = {"policy": name, "scenario": sc, "seed": seed, "success_force": success_force, **task,
                    "wall_s": round(res["wall_s"], 2), "records": res["records"]}
-        tmp = folder / "episodes.json.tmp"
+        tmp = folder / f"episodes.json.{os.getpid()}.tmp"  # per process: two evaluations may share a folder
         tmp.write_text(json.dumps(payload, indent=1) + "\n")
         tmp.replace(folder / "episodes.json")
         plot_episodes(res["records"], folder / "episodes.png", f"{name} on {sc}")
