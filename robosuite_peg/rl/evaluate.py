@@ -224,7 +224,7 @@ class SACAgent(Agent):
         self.state, self.shape = self.config.state, self.config.shape
         self.stochastic = bool(stochastic)
         self.checkpoint = checkpoint
-        self.name = f"{self.state}_sac" + ("_best" if checkpoint == "best" else "") + ("_stochastic" if self.stochastic else "")
+        self.name = f"{self.state}_sac" + variant_suffix(checkpoint, self.stochastic, "_")
         self.run = run
 
     def reset(self, seed: int) -> None:
@@ -550,16 +550,16 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
 
     records, todo = {}, []
     for sc in scenarios:
-        saved = _finished(out / sc / "episodes.json", name, seed, episodes, success_force, task)
-        if saved is not None:
-            records[sc] = saved
+        path = out / sc / "episodes.json"
+        saved = _read_episodes(path)
+        if saved.get("policy", name) != name:  # one policy's records per folder: refuse to overwrite another's
+            raise ValueError(f"{path} holds the episodes of {saved['policy']!r}; evaluating {name!r} there "
+                             f"would overwrite them: give it another --out (out_dir)")
+        done = _finished(saved, name, seed, episodes, success_force, task)
+        if done is not None:
+            records[sc] = done
         else:
             todo.append(sc)
-    for sc in todo:  # one policy's records per folder: refuse to overwrite another's
-        other = _policy_of(out / sc / "episodes.json")
-        if other is not None and other != name:
-            raise ValueError(f"{out / sc / 'episodes.json'} holds the episodes of {other!r}; evaluating {name!r} there "
-                             f"would overwrite them: give it another --out (out_dir)")
     first = scenarios[0]
     from robosuite_peg.engine import open_engine
 
@@ -611,23 +611,23 @@ def default_eval_dir(condition: str, train_condition: str, checkpoint: str = "fi
     ``-<condition>`` under another condition than the training one, ``-best`` for the best checkpoint and
     ``-stochastic`` for sampled actions (each result name in a folder of its own, so none overwrites another's
     episodes)."""
-    return ("eval" + ("" if condition == train_condition else f"-{condition}") + ("-best" if checkpoint == "best" else "")
-            + ("-stochastic" if stochastic else ""))
+    return "eval" + ("" if condition == train_condition else f"-{condition}") + variant_suffix(checkpoint, stochastic, "-")
 
 
-def _policy_of(path: Path) -> str | None:
-    """The policy name an ``episodes.json`` was written for (``None``: no readable file)."""
-    try:
-        return json.loads(path.read_text()).get("policy")
-    except (OSError, ValueError, AttributeError):
+def variant_suffix(checkpoint: str, stochastic: bool, sep: str) -> str:
+    """What a result name (``sep`` ``_``) and its default folder (``-``) add for the best checkpoint and sampled actions."""
+    return (f"{sep}best" if checkpoint == "best" else "") + (f"{sep}stochastic" if stochastic else "")
+
+
+def _read_episodes(path: Path) -> dict:
+    """A scenario's ``episodes.json`` (``{}`` where there is none)."""
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
+def _finished(saved: dict, name: str, seed: int, episodes: int, success_force: str, task: dict) -> list[dict] | None:
+    """The records of a finished scenario run with these settings (``None``: run it), from its ``episodes.json``."""
+    if not saved:
         return None
-
-
-def _finished(path: Path, name: str, seed: int, episodes: int, success_force: str, task: dict) -> list[dict] | None:
-    """The records of a finished scenario run with these settings (``None``: run it)."""
-    if not path.exists():
-        return None
-    saved = json.loads(path.read_text())
     records = saved.get("records", [])
     same = (saved.get("policy") == name and saved.get("seed") == seed and len(records) == episodes
             and saved.get("success_force", DEFAULT_SUCCESS_FORCE) == success_force
