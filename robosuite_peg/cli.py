@@ -97,7 +97,7 @@ def _train_fusion(args: argparse.Namespace) -> int:
 
     config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, device=args.device, seed=args.seed,
                          patience=args.patience, num_workers=args.num_workers, rgb_weight=args.rgb_weight,
-                         depth_weight=args.depth_weight, pose_weight=args.pose_weight)
+                         depth_weight=args.depth_weight, pose_weight=args.pose_weight, hole_weight=args.hole_weight)
     metrics = train_fusion(args.data, args.out, config, resume=args.resume, progress=not args.quiet,
                            condition=args.condition, task_kwargs=_task_kwargs(args))
     t, p = metrics["test"], metrics["probe"]
@@ -394,6 +394,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rgb-weight", type=float, default=fus.rgb_weight, help="weight of the RGB loss in the total")
     p.add_argument("--depth-weight", type=float, default=fus.depth_weight, help="weight of the depth loss in the total")
     p.add_argument("--pose-weight", type=float, default=fus.pose_weight, help="weight of the pose loss in the total")
+    p.add_argument("--hole-weight", type=float, default=fus.hole_weight,
+                   help="weight of an auxiliary loss: a linear head predicts the hole's (x, y) from the code "
+                        "(0: the paper's network; needs a dataset whose hole moves)")
     _add_task_args(p, None, "the dataset's, recorded in fusion.pt; given, the dataset must have it")
     p.add_argument("--resume", action="store_true", help="continue from RUN/last.pt")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -316,6 +316,77 @@ def test_uncertain_run_writes_the_hole_probe_and_its_condition(uncertain_run):
         train_fusion(data, run.parent / "other", TrainConfig(epochs=1), condition="tight", progress=False)
 
 
+def test_hole_head_standardises_its_target_and_inverts_it():
+    from robosuite_peg.fusion.train import HoleHead, TrainConfig
+
+    head = HoleHead([0.55, -0.01], [0.011, 0.012])
+    code = torch.randn(5, 128, generator=torch.Generator().manual_seed(0))
+    hole = torch.cat([head.predict_m(code), torch.zeros(5, 1)], dim=1).detach()  # (x, y, yaw)
+    with torch.no_grad():
+        assert float(head.loss(code, hole)) == pytest.approx(0.0, abs=1e-10)
+        shifted = hole + torch.tensor([0.011, 0.0, 0.0])  # one training-split std off in x: MSE 1 / 2
+        assert float(head.loss(code, shifted)) == pytest.approx(0.5, rel=1e-5)
+    for bad in (-1.0, float("nan"), float("inf"), True):
+        with pytest.raises(ValueError, match="hole_weight=.*finite number >= 0"):
+            TrainConfig(hole_weight=bad)
+
+
+@pytest.mark.slow  # a tiny fusion run with the auxiliary hole loss (~10 s)
+def test_hole_loss_trains_a_head_resumes_exactly_and_keeps_the_plain_init(uncertain_run, tmp_path):
+    from robosuite_peg.fusion import TrainConfig, train_fusion
+
+    data, _, _ = uncertain_run
+
+    def config(epochs, hole_weight=1.0):
+        return TrainConfig(epochs=epochs, batch_size=16, max_batches=3, seed=0, hole_weight=hole_weight)
+
+    full = train_fusion(data, tmp_path / "full", config(2), progress=False)
+    for h in full["history"]:
+        for split in ("train", "test"):
+            t = h[split]
+            assert t["total"] == pytest.approx(t["rgb"] + t["depth"] + t["pose"] + t["hole"], rel=1e-5)
+    ckpt = read_checkpoint(tmp_path / "full" / "fusion.pt")
+    hole = torch.as_tensor(np.stack([np.asarray(s["hole_pose"]) for s in _samples(data, "train")]))[:, :2].double()
+    assert torch.allclose(ckpt["hole_head"]["mean"].double(), hole.mean(0), atol=1e-6)  # the training split's
+    # Without the loss, the same seed gives the same network at epoch 0 (the head is built after it).
+    plain = train_fusion(data, tmp_path / "plain", config(1, 0.0), progress=False)
+    assert "hole" not in plain["history"][0]["test"]
+    for k in ("rgb", "depth", "pose"):
+        assert plain["history"][0]["test"][k] == pytest.approx(full["history"][0]["test"][k], rel=1e-6)
+    # Resume continues like the uninterrupted run, head included; another hole weight is refused.
+    train_fusion(data, tmp_path / "r", config(1), progress=False)
+    # The hole loss trains the encoder too: after the same batches its weights differ from the plain run's.
+    hole_enc, plain_enc = (read_checkpoint(tmp_path / r / "last.pt")["model"] for r in ("r", "plain"))
+    conv = "encoder.encoders.rgb.convs.0.0.weight"
+    assert not torch.equal(hole_enc[conv], plain_enc[conv])
+    assert "hole_head" in read_checkpoint(tmp_path / "r" / "last.pt")
+    resumed = train_fusion(data, tmp_path / "r", config(2), resume=True, progress=False)
+    for a, b in zip(resumed["history"], full["history"], strict=True):
+        assert a["test"]["hole"] == pytest.approx(b["test"]["hole"], rel=1e-4)
+    with pytest.raises(ValueError, match="other settings"):
+        train_fusion(data, tmp_path / "r", config(3, 0.5), resume=True, progress=False)
+
+
+def _samples(data, split):
+    from robosuite_peg.data import load_dataset
+
+    ds = load_dataset(data, split)
+    return [{"hole_pose": v} for v in ds.labels()["hole_pose"]]
+
+
+@pytest.mark.slow  # uses the paper dataset fixture (~6 s)
+def test_hole_loss_needs_a_dataset_whose_hole_moves(small_dataset, tmp_path, capsys):
+    from robosuite_peg.cli import main
+    from robosuite_peg.fusion import TrainConfig, train_fusion
+
+    with pytest.raises(ValueError, match=r"hole's x, y std is \[0\.0, 0\.0\] mm.*--hole-weight 0"):
+        train_fusion(small_dataset, tmp_path / "r", TrainConfig(epochs=1, hole_weight=1.0), progress=False)
+    assert not (tmp_path / "r" / "last.pt").exists()
+    assert main(["train-fusion", "--data", str(small_dataset), "--out", str(tmp_path / "r2"), "--hole-weight", "-2",
+                 "--quiet"]) == 2
+    assert "hole_weight=-2.0" in capsys.readouterr().err
+
+
 class _TaskEnv(gymnasium.Env):
     """A dict-observation env that tells its task condition as the real one does (``unwrapped.robosuite_env``)."""
 

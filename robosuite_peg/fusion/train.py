@@ -48,12 +48,14 @@ from robosuite_peg.fusion.checkpoint import (  # noqa: F401  (re-exported: the o
     resolve_device,
     save_checkpoint,
 )
-from robosuite_peg.fusion.model import ARCH_VERSION, ArchConfig, FusionModel, fusion_losses
+from robosuite_peg.fusion.model import ARCH_VERSION, CODE_DIM, ArchConfig, FusionModel, fusion_losses
 from robosuite_peg.fusion.preprocess import PREPROCESS_VERSION, pose_stats, preprocess
 
 logger = logging.getLogger(__name__)
 
 LOSS_KEYS = ("total", "rgb", "depth", "pose")
+HOLE_LOSS_KEY = "hole"
+"""The auxiliary hole loss's key in the losses and the history (only when ``TrainConfig.hole_weight > 0``)."""
 HOLE_STATIC_STD_M = 1e-6
 """Below this std (m) of the hole's x or y in a split, the hole does not move there: no hole probe."""
 
@@ -86,6 +88,12 @@ class TrainConfig:
     """Weight of the pose loss in the total."""
     max_batches: int | None = None
     """Cap on training batches per epoch (``None``: the whole split); for smoke tests."""
+    hole_weight: float = 0.0
+    """Weight of an auxiliary, supervised hole loss (``0``: the paper's self-supervised network). ``> 0`` trains a
+    linear head from the 128-d code to the hole's world (x, y) (the dataset's ``hole_pose``, standardised with
+    the training split) jointly with the decoders, MSE in those units: the code must then carry where the hole
+    is, linearly, which the next-frame losses alone teach it only coarsely (a departure from the paper, for
+    conditions whose hole moves; needs a dataset in which it does)."""
 
     def __post_init__(self):
         for name in ("epochs", "batch_size", "patience"):
@@ -96,9 +104,10 @@ class TrainConfig:
             raise ValueError(f"lr={self.lr!r} must be > 0")
         if self.device not in ("auto", "cpu", "cuda"):
             raise ValueError(f"device={self.device!r}; valid devices are ['auto', 'cpu', 'cuda']")
-        for name in ("rgb_weight", "depth_weight", "pose_weight", "weight_decay"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"{name}={getattr(self, name)!r} must be >= 0")
+        for name in ("rgb_weight", "depth_weight", "pose_weight", "weight_decay", "hole_weight"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name}={value!r} must be a finite number >= 0")
 
     @property
     def weights(self) -> dict[str, float]:
@@ -108,22 +117,69 @@ class TrainConfig:
 # ---------------------------------------------------------------------------------------- training
 
 
+class HoleHead(torch.nn.Module):
+    """The auxiliary hole loss's linear head (:attr:`TrainConfig.hole_weight`): 128-d code -> the hole's world
+    (x, y), standardised with the training split's ``mean`` and ``std`` (m; buffers, saved with the head)."""
+
+    def __init__(self, mean, std):
+        super().__init__()
+        self.linear = torch.nn.Linear(CODE_DIM, 2)
+        self.register_buffer("mean", torch.as_tensor(mean, dtype=torch.float32))
+        self.register_buffer("std", torch.as_tensor(std, dtype=torch.float32))
+
+    def loss(self, code: torch.Tensor, hole_pose: torch.Tensor) -> torch.Tensor:
+        """MSE, in training-split standard deviations, of the predicted hole (x, y) against ``hole_pose[:, :2]``."""
+        target = (hole_pose[:, :2].float() - self.mean) / self.std
+        return torch.mean((self.linear(code) - target) ** 2)
+
+    def predict_m(self, code: torch.Tensor) -> torch.Tensor:
+        """The hole's world (x, y), m."""
+        return self.linear(code) * self.std + self.mean
+
+
+def hole_head_for(train_set, data_dir) -> HoleHead:
+    """A :class:`HoleHead` standardised on ``train_set``'s hole positions.
+
+    Raises:
+        ValueError: the hole does not move in the training split (the ``paper`` condition): nothing to learn.
+    """
+    hole = np.asarray(train_set.labels()["hole_pose"], dtype=float)[:, :2]
+    std = hole.std(0) if len(hole) else np.zeros(2)
+    if np.any(std < HOLE_STATIC_STD_M):
+        raise ValueError(f"hole_weight > 0 needs a dataset whose hole moves, but in {data_dir}'s training split the "
+                         f"hole's x, y std is {(1000 * std).round(4).tolist()} mm; collect one under a condition "
+                         "with a moving hole (e.g. --condition moving_hole) or use --hole-weight 0")
+    return HoleHead(hole.mean(0), std)
+
+
 def _batches(loader, device, stats, scale):
     for batch in loader:
         raw = {k: v.to(device, non_blocking=True) for k, v in batch.items()}
         yield raw, preprocess(raw, stats, scale)
 
 
+def _losses(model: FusionModel, raw, x, weights, head: HoleHead | None, hole_weight: float) -> dict[str, torch.Tensor]:
+    """:func:`fusion_losses`, plus the auxiliary hole loss (added to ``total`` with ``hole_weight``) with a head."""
+    out = model(x)
+    losses = fusion_losses(out, x, weights)
+    if head is not None:
+        losses[HOLE_LOSS_KEY] = head.loss(out["code"], raw["hole_pose"])
+        losses["total"] = losses["total"] + hole_weight * losses[HOLE_LOSS_KEY]
+    return losses
+
+
 @torch.no_grad()
-def evaluate(model: FusionModel, loader, device, stats, scale, weights) -> dict[str, float]:
-    """Mean losses over ``loader`` (sample-weighted)."""
+def evaluate(model: FusionModel, loader, device, stats, scale, weights, head: HoleHead | None = None,
+             hole_weight: float = 0.0) -> dict[str, float]:
+    """Mean losses over ``loader`` (sample-weighted); with a ``head``, the hole loss too."""
     model.eval()
-    sums = dict.fromkeys(LOSS_KEYS, 0.0)
+    keys = LOSS_KEYS + ((HOLE_LOSS_KEY,) if head is not None else ())
+    sums = dict.fromkeys(keys, 0.0)
     n = 0
-    for _, x in _batches(loader, device, stats, scale):
-        losses = fusion_losses(model(x), x, weights)
+    for raw, x in _batches(loader, device, stats, scale):
+        losses = _losses(model, raw, x, weights, head, hole_weight)
         b = x["rgb"].shape[0]
-        for k in LOSS_KEYS:
+        for k in keys:
             sums[k] += float(losses[k]) * b
         n += b
     return {k: v / max(n, 1) for k, v in sums.items()}
@@ -253,23 +309,34 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
     last = run / "last.pt"
     torch.manual_seed(config.seed)
     model = FusionModel(arch).to(device)
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    # Built after the model, so that the model's initial weights do not depend on the hole loss.
+    head = hole_head_for(train_set, data_dir).to(device) if config.hole_weight > 0 else None
+
+    def params():
+        return [*model.parameters(), *(head.parameters() if head is not None else ())]
+
+    optimizer = torch.optim.Adam(params(), lr=config.lr, weight_decay=config.weight_decay)
     history: list[dict] = []
     best, best_epoch, start_epoch = math.inf, -1, 0
+    best_head = None  # the hole head of the best epoch (with the hole loss)
     if resume and last.exists():
         ckpt = read_checkpoint(last)
         # Extending the run (more epochs, other patience, device or loader workers) is allowed.
         free = ("epochs", "patience", "device", "num_workers")
-        same = {k: v for k, v in ckpt.get("resolved", {}).get("train", {}).items() if k not in free}
+        # A run from before the hole loss existed was one without it.
+        same = {k: v for k, v in {"hole_weight": 0.0, **ckpt.get("resolved", {}).get("train", {})}.items() if k not in free}
         if same != {k: v for k, v in resolved["train"].items() if k not in free} or {"use_pose": True, "use_skips": True, **ckpt["arch"]} != resolved["arch"]:
             raise ValueError(f"{last} was trained with other settings; resume with the same ones or use another --out")
         if ckpt.get("condition", data_condition) != data_condition:
             raise ValueError(f"{last} was trained on a dataset of condition {ckpt['condition']!r}, but {data_dir} is of "
                              f"condition {data_condition!r}; use another --out")
         model = build_model(ckpt).to(device)
-        optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+        if head is not None:
+            head.load_state_dict(ckpt["hole_head"])
+        optimizer = torch.optim.Adam(params(), lr=config.lr, weight_decay=config.weight_decay)
         optimizer.load_state_dict(ckpt["optimizer"])
         history, best, best_epoch = ckpt["history"], ckpt["best"], ckpt["best_epoch"]
+        best_head = ckpt.get("best_hole_head")
         start_epoch = len(history)
         stats = ckpt["stats"]
         rng_state = ckpt.get("shuffle_rng")
@@ -280,7 +347,7 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
             best_model.load_state_dict(ckpt["best_model"])
             save_checkpoint(run / "fusion.pt", best_model, stats, scale,
                             {"epoch": best_epoch, "test_losses": next(h["test"] for h in history if h["epoch"] == best_epoch),
-                             **tag})
+                             **_head_extra(ckpt.get("best_hole_head")), **tag})
     else:
         rng_state = None
         # Pose standardisation from the training split (no images read: labels only).
@@ -300,32 +367,35 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
 
     writer = SummaryWriter(str(run / "tb"))
     if not history:  # epoch 0 = the untrained network, so the curves show the drop
-        history.append({"epoch": 0, "train": evaluate(model, train_loader, device, stats, scale, config.weights),
-                        "test": evaluate(model, test_loader, device, stats, scale, config.weights), "seconds": 0.0})
+        history.append({"epoch": 0, "train": evaluate(model, train_loader, device, stats, scale, config.weights, head,
+                                                      config.hole_weight),
+                        "test": evaluate(model, test_loader, device, stats, scale, config.weights, head,
+                                         config.hole_weight), "seconds": 0.0})
         start_epoch = 1
     stale = (len(history) - 1 - best_epoch) if best_epoch >= 0 else 0
     best_state = None
+    keys = LOSS_KEYS + ((HOLE_LOSS_KEY,) if head is not None else ())
     for epoch in range(max(start_epoch, 1), config.epochs + 1):
         if best_epoch >= 0 and stale >= config.patience:
             break
         model.train()
         t0 = time.perf_counter()
-        sums, n = dict.fromkeys(LOSS_KEYS, 0.0), 0
+        sums, n = dict.fromkeys(keys, 0.0), 0
         n_batches = len(train_loader) if config.max_batches is None else min(len(train_loader), config.max_batches)
         bar = None
         if progress:
             from tqdm import tqdm
 
             bar = tqdm(total=n_batches, desc=f"epoch {epoch}/{config.epochs}", unit="batch", leave=False)
-        for i, (_, x) in enumerate(_batches(train_loader, device, stats, scale)):
+        for i, (raw, x) in enumerate(_batches(train_loader, device, stats, scale)):
             if i >= n_batches:
                 break
-            losses = fusion_losses(model(x), x, config.weights)
+            losses = _losses(model, raw, x, config.weights, head, config.hole_weight)
             optimizer.zero_grad(set_to_none=True)
             losses["total"].backward()
             optimizer.step()
             b = x["rgb"].shape[0]
-            for k in LOSS_KEYS:
+            for k in keys:
                 sums[k] += float(losses[k].detach()) * b
             n += b
             if bar:
@@ -334,7 +404,7 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
         if bar:
             bar.close()
         train_losses = {k: v / max(n, 1) for k, v in sums.items()}
-        test_losses = evaluate(model, test_loader, device, stats, scale, config.weights)
+        test_losses = evaluate(model, test_loader, device, stats, scale, config.weights, head, config.hole_weight)
         seconds = time.perf_counter() - t0
         history.append({"epoch": epoch, "train": train_losses, "test": test_losses, "seconds": seconds,
                         "train_samples_per_s": n / seconds})
@@ -347,13 +417,17 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
         if test_losses["total"] < best:
             best, best_epoch, stale = test_losses["total"], epoch, 0
             best_state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
-            save_checkpoint(run / "fusion.pt", model, stats, scale, {"epoch": epoch, "test_losses": test_losses, **tag})
+            best_head = _head_state(head)
+            save_checkpoint(run / "fusion.pt", model, stats, scale,
+                            {"epoch": epoch, "test_losses": test_losses, **_head_extra(best_head), **tag})
         else:
             stale += 1
             best_state = best_state if best_state is not None else _read_best(run)
         save_checkpoint(last, model, stats, scale, {"optimizer": optimizer.state_dict(), "history": history,
                                                      "best": best, "best_epoch": best_epoch, "resolved": resolved,
-                                                     "best_model": best_state, "shuffle_rng": gen.get_state(), **tag})
+                                                     "best_model": best_state, "shuffle_rng": gen.get_state(),
+                                                     **({"hole_head": _head_state(head), "best_hole_head": best_head}
+                                                        if head is not None else {}), **tag})
         if progress:
             logger.info("epoch %d/%d: train %.4f  test %.4f (rgb %.4f depth %.4f pose %.4f)  %.0f samples/s", epoch,
                         config.epochs, train_losses["total"], test_losses["total"], test_losses["rgb"],
@@ -362,6 +436,15 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
     if best_epoch < 0:
         raise ValueError("no epoch was trained (epochs already reached?)")
     return _finish(run, train_set, test_set, history, best_epoch, device, tag)
+
+
+def _head_state(head: HoleHead | None) -> dict | None:
+    return None if head is None else {k: v.detach().cpu().clone() for k, v in head.state_dict().items()}
+
+
+def _head_extra(state: dict | None) -> dict:
+    """``fusion.pt``'s ``hole_head`` entry (the auxiliary head of that epoch; not used for serving)."""
+    return {} if state is None else {"hole_head": state}
 
 
 def _read_best(run: Path) -> dict:
@@ -394,9 +477,10 @@ def plot_curves(history: list[dict], path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 4, figsize=(14, 3.2))
+    keys = [k for k in (*LOSS_KEYS, HOLE_LOSS_KEY) if k in history[0]["train"]]
+    fig, axes = plt.subplots(1, len(keys), figsize=(3.5 * len(keys), 3.2))
     epochs = [h["epoch"] for h in history]
-    for ax, k in zip(axes, LOSS_KEYS, strict=True):
+    for ax, k in zip(axes, keys, strict=True):
         ax.plot(epochs, [h["train"][k] for h in history], label="train")
         ax.plot(epochs, [h["test"][k] for h in history], label="test")
         ax.set_title(k)
