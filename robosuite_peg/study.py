@@ -450,14 +450,24 @@ def _collect_unit(out: str, config: CollectConfig, engine, progress: bool) -> di
     return collect(out, config, engine=engine, progress=progress)
 
 
+def encoder_config(config: TrainConfig, condition: str) -> TrainConfig:
+    """The fusion settings for ``condition``'s encoders: ``fusion.hole_weight`` (the auxiliary hole loss) applies
+    only where the condition's hole moves; under a fixed hole (``paper``, ``tight_fit``) it is 0."""
+    from robosuite_peg.environments.peg_in_hole import resolve_condition
+
+    if config.hole_weight > 0 and resolve_condition(condition)["hole_pose_range"] is None:
+        return replace(config, hole_weight=0.0)
+    return config
+
+
 def _encoder_unit(data: str, out: str, config: TrainConfig, kind: str, condition: str) -> dict:
     """One encoder (a unit of the engine): the fusion network of ``kind`` on a condition's dataset."""
     from robosuite_peg.fusion.model import ArchConfig
     from robosuite_peg.fusion.train import train_fusion
 
     resume = (Path(out) / "last.pt").exists()
-    metrics = train_fusion(data, out, config, arch=ArchConfig(**ENCODER_KINDS[kind]), resume=resume, progress=False,
-                           condition=condition, task_kwargs={})
+    metrics = train_fusion(data, out, encoder_config(config, condition), arch=ArchConfig(**ENCODER_KINDS[kind]),
+                           resume=resume, progress=False, condition=condition, task_kwargs={})
     return {"test": metrics["test"], "best_epoch": metrics["best_epoch"], "hole_xy_r2": metrics["probe"].get("hole_xy_r2")}
 
 

@@ -198,3 +198,16 @@ def test_probe_settings_under_each_condition():
     kwargs, probe = PROBES["clearance_0.2mm"].settings("paper")
     assert kwargs == {"clearance": 0.0002} and probe == {}
     assert PROBES["hole_10mm_diag"].settings("paper")[1]["hole_offset_m"] == pytest.approx([0.00707, 0.00707])
+
+
+def test_the_hole_loss_applies_only_to_the_conditions_whose_hole_moves():
+    from robosuite_peg.study import encoder_config
+
+    c = resolve_study_config("quick", None, ["fusion.hole_weight=1.0"])
+    assert c.fusion.hole_weight == 1.0
+    assert encoder_config(c.fusion, "uncertain").hole_weight == 1.0
+    assert encoder_config(c.fusion, "moving_hole").hole_weight == 1.0
+    for fixed in ("paper", "tight_fit"):  # no moving hole to learn: the paper's network
+        assert encoder_config(c.fusion, fixed) == replace(c.fusion, hole_weight=0.0)
+    with pytest.raises(ValueError, match="hole_weight=-1.0 must be a finite number >= 0"):
+        resolve_study_config("quick", None, ["fusion.hole_weight=-1.0"])
