@@ -111,6 +111,8 @@ def _train_fusion(args: argparse.Namespace) -> int:
     else:
         print(f"  hole position probe: R^2 {p['hole_xy_r2']:.3f} (RMSE {p['hole_xy_rmse_mm']:.1f} mm, hole std "
               f"{' / '.join(f'{v:.1f}' for v in p['hole_xy_std_mm'])} mm in x / y)")
+    if "hole_head_rmse_mm" in p:
+        print(f"  hole loss's head on the test split: RMSE {p['hole_head_rmse_mm']:.2f} mm")
     print(f"  wrote {Path(args.out) / 'fusion.pt'}, metrics.json, loss_curves.png, predictions.png")
     return 0
 

@@ -345,12 +345,13 @@ def test_hole_loss_trains_a_head_resumes_exactly_and_keeps_the_plain_init(uncert
         for split in ("train", "test"):
             t = h[split]
             assert t["total"] == pytest.approx(t["rgb"] + t["depth"] + t["pose"] + t["hole"], rel=1e-5)
+    assert full["probe"]["hole_head_rmse_mm"] > 0 and full["probe"]["hole_xy_r2"] is not None
     ckpt = read_checkpoint(tmp_path / "full" / "fusion.pt")
     hole = torch.as_tensor(np.stack([np.asarray(s["hole_pose"]) for s in _samples(data, "train")]))[:, :2].double()
     assert torch.allclose(ckpt["hole_head"]["mean"].double(), hole.mean(0), atol=1e-6)  # the training split's
     # Without the loss, the same seed gives the same network at epoch 0 (the head is built after it).
     plain = train_fusion(data, tmp_path / "plain", config(1, 0.0), progress=False)
-    assert "hole" not in plain["history"][0]["test"]
+    assert "hole" not in plain["history"][0]["test"] and "hole_head_rmse_mm" not in plain["probe"]
     for k in ("rgb", "depth", "pose"):
         assert plain["history"][0]["test"][k] == pytest.approx(full["history"][0]["test"][k], rel=1e-6)
     # Resume continues like the uninterrupted run, head included; another hole weight is refused.

@@ -461,7 +461,7 @@ def _finish(run: Path, train_set, test_set, history, best_epoch, device, tag: di
         "best_epoch": best_epoch,
         "test": best["test"],
         "history": history,
-        "probe": linear_probes(tr_x, tr_y, te_x, te_y),
+        "probe": {**linear_probes(tr_x, tr_y, te_x, te_y), **_head_probe(run / "fusion.pt", te_x, te_y["hole_pose"])},
         "paper_test": {"total": 1.5e-3, "rgb": 8.7e-4, "depth": 6.3e-4, "pose": 1.05e-5},
         "train_samples_per_s": float(np.median([h["train_samples_per_s"] for h in history if "train_samples_per_s" in h])),
     }
@@ -469,6 +469,19 @@ def _finish(run: Path, train_set, test_set, history, best_epoch, device, tag: di
     plot_curves(history, run / "loss_curves.png")
     plot_predictions(run / "fusion.pt", test_set, run / "predictions.png", device)
     return metrics
+
+
+def _head_probe(checkpoint: Path, codes: np.ndarray, hole_pose: np.ndarray) -> dict:
+    """With the hole loss: ``hole_head_rmse_mm``, the Euclidean error of the trained head's (x, y) on the test split."""
+    state = read_checkpoint(checkpoint).get("hole_head")
+    if state is None:
+        return {}
+    head = HoleHead(state["mean"], state["std"])
+    head.load_state_dict(state)
+    with torch.no_grad():
+        pred = head.predict_m(torch.as_tensor(codes, dtype=torch.float32)).double().numpy()
+    err = pred - np.asarray(hole_pose, dtype=float)[:, :2]
+    return {"hole_head_rmse_mm": float(1000 * np.sqrt((err ** 2).sum(1).mean()))}
 
 
 def plot_curves(history: list[dict], path: Path) -> None:
