@@ -14,6 +14,10 @@
 * ``loss_curves.png`` (Fig. 5 analogue), ``predictions.png`` (current / true next / predicted next
   RGB and depth), and TensorBoard scalars under ``tb/``.
 
+With ``TrainConfig.hole_weight > 0`` an auxiliary linear head (:class:`HoleHead`) learns the hole's world (x, y)
+from the code, its loss ``hole`` in the history and the total; ``fusion.pt`` keeps the head (``hole_head``, not
+used for serving) and ``metrics.json``'s probe its test error (``hole_head_rmse_mm``).
+
 Checkpoints (:mod:`robosuite_peg.fusion.checkpoint`, the serving side this trainer imports) hold only
 tensors and plain Python values, so they load with ``torch.load(path, weights_only=True)``. A checkpoint
 written before the ``condition`` field existed counts as ``"paper"`` (the only condition there was).
@@ -429,9 +433,10 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
                                                      **({"hole_head": _head_state(head), "best_hole_head": best_head}
                                                         if head is not None else {}), **tag})
         if progress:
-            logger.info("epoch %d/%d: train %.4f  test %.4f (rgb %.4f depth %.4f pose %.4f)  %.0f samples/s", epoch,
+            logger.info("epoch %d/%d: train %.4f  test %.4f (rgb %.4f depth %.4f pose %.4f%s)  %.0f samples/s", epoch,
                         config.epochs, train_losses["total"], test_losses["total"], test_losses["rgb"],
-                        test_losses["depth"], test_losses["pose"], n / seconds)
+                        test_losses["depth"], test_losses["pose"],
+                        f" hole {test_losses[HOLE_LOSS_KEY]:.4f}" if head is not None else "", n / seconds)
     writer.close()
     if best_epoch < 0:
         raise ValueError("no epoch was trained (epochs already reached?)")
