@@ -364,6 +364,7 @@ def test_hole_loss_trains_a_head_resumes_exactly_and_keeps_the_plain_init(uncert
     resumed = train_fusion(data, tmp_path / "r", config(2), resume=True, progress=False)
     for a, b in zip(resumed["history"], full["history"], strict=True):
         assert a["test"]["hole"] == pytest.approx(b["test"]["hole"], rel=1e-4)
+    assert resumed["probe"]["hole_head_rmse_mm"] == pytest.approx(full["probe"]["hole_head_rmse_mm"], rel=1e-3)
     with pytest.raises(ValueError, match="other settings"):
         train_fusion(data, tmp_path / "r", config(3, 0.5), resume=True, progress=False)
 

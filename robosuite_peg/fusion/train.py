@@ -141,13 +141,13 @@ class HoleHead(torch.nn.Module):
         return self.linear(code) * self.std + self.mean
 
 
-def hole_head_for(train_set, data_dir) -> HoleHead:
-    """A :class:`HoleHead` standardised on ``train_set``'s hole positions.
+def hole_head_for(labels: dict, data_dir) -> HoleHead:
+    """A :class:`HoleHead` standardised on the hole positions of a training split's ``labels()``.
 
     Raises:
         ValueError: the hole does not move in the training split (the ``paper`` condition): nothing to learn.
     """
-    hole = np.asarray(train_set.labels()["hole_pose"], dtype=float)[:, :2]
+    hole = np.asarray(labels["hole_pose"], dtype=float)[:, :2]
     std = hole.std(0) if len(hole) else np.zeros(2)
     if np.any(std < HOLE_STATIC_STD_M):
         raise ValueError(f"hole_weight > 0 needs a dataset whose hole moves, but in {data_dir}'s training split the "
@@ -314,7 +314,8 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
     torch.manual_seed(config.seed)
     model = FusionModel(arch).to(device)
     # Built after the model, so that the model's initial weights do not depend on the hole loss.
-    head = hole_head_for(train_set, data_dir).to(device) if config.hole_weight > 0 else None
+    labels = train_set.labels() if config.hole_weight > 0 else None  # read once: the head's and the pose stats'
+    head = hole_head_for(labels, data_dir).to(device) if labels is not None else None
 
     def params():
         return [*model.parameters(), *(head.parameters() if head is not None else ())]
@@ -355,7 +356,7 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
     else:
         rng_state = None
         # Pose standardisation from the training split (no images read: labels only).
-        frames = torch.as_tensor(train_set.labels()["pose"], dtype=torch.float32)
+        frames = torch.as_tensor((labels or train_set.labels())["pose"], dtype=torch.float32)
         stats = pose_stats(frames)
         if not all(math.isfinite(v) for v in stats["pose_mean"] + stats["pose_std"]):
             raise ValueError(f"pose statistics of {len(frames)} training samples are not finite: {stats}")
@@ -420,8 +421,7 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
                              "lower --lr or check the dataset")
         if test_losses["total"] < best:
             best, best_epoch, stale = test_losses["total"], epoch, 0
-            best_state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
-            best_head = _head_state(head)
+            best_state, best_head = _cpu_state(model), _cpu_state(head)
             save_checkpoint(run / "fusion.pt", model, stats, scale,
                             {"epoch": epoch, "test_losses": test_losses, **_head_extra(best_head), **tag})
         else:
@@ -430,7 +430,7 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
         save_checkpoint(last, model, stats, scale, {"optimizer": optimizer.state_dict(), "history": history,
                                                      "best": best, "best_epoch": best_epoch, "resolved": resolved,
                                                      "best_model": best_state, "shuffle_rng": gen.get_state(),
-                                                     **({"hole_head": _head_state(head), "best_hole_head": best_head}
+                                                     **({"hole_head": _cpu_state(head), "best_hole_head": best_head}
                                                         if head is not None else {}), **tag})
         if progress:
             logger.info("epoch %d/%d: train %.4f  test %.4f (rgb %.4f depth %.4f pose %.4f%s)  %.0f samples/s", epoch,
@@ -440,11 +440,12 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
     writer.close()
     if best_epoch < 0:
         raise ValueError("no epoch was trained (epochs already reached?)")
-    return _finish(run, train_set, test_set, history, best_epoch, device, tag)
+    return _finish(run, train_set, test_set, history, best_epoch, device, tag, best_head)
 
 
-def _head_state(head: HoleHead | None) -> dict | None:
-    return None if head is None else {k: v.detach().cpu().clone() for k, v in head.state_dict().items()}
+def _cpu_state(module: torch.nn.Module | None) -> dict | None:
+    """A CPU copy of ``module``'s state dict (``None`` for no module)."""
+    return None if module is None else {k: v.detach().cpu().clone() for k, v in module.state_dict().items()}
 
 
 def _head_extra(state: dict | None) -> dict:
@@ -456,7 +457,7 @@ def _read_best(run: Path) -> dict:
     return read_checkpoint(run / "fusion.pt")["model"]
 
 
-def _finish(run: Path, train_set, test_set, history, best_epoch, device, tag: dict) -> dict:
+def _finish(run: Path, train_set, test_set, history, best_epoch, device, tag: dict, best_head: dict | None = None) -> dict:
     encoder = load_encoder(run / "fusion.pt", device=str(device.type))
     tr_x, tr_y = codes_and_labels(encoder, train_set)
     te_x, te_y = codes_and_labels(encoder, test_set)
@@ -466,7 +467,7 @@ def _finish(run: Path, train_set, test_set, history, best_epoch, device, tag: di
         "best_epoch": best_epoch,
         "test": best["test"],
         "history": history,
-        "probe": {**linear_probes(tr_x, tr_y, te_x, te_y), **_head_probe(run / "fusion.pt", te_x, te_y["hole_pose"])},
+        "probe": {**linear_probes(tr_x, tr_y, te_x, te_y), **_head_probe(best_head, te_x, te_y["hole_pose"])},
         "paper_test": {"total": 1.5e-3, "rgb": 8.7e-4, "depth": 6.3e-4, "pose": 1.05e-5},
         "train_samples_per_s": float(np.median([h["train_samples_per_s"] for h in history if "train_samples_per_s" in h])),
     }
@@ -476,9 +477,9 @@ def _finish(run: Path, train_set, test_set, history, best_epoch, device, tag: di
     return metrics
 
 
-def _head_probe(checkpoint: Path, codes: np.ndarray, hole_pose: np.ndarray) -> dict:
-    """With the hole loss: ``hole_head_rmse_mm``, the Euclidean error of the trained head's (x, y) on the test split."""
-    state = read_checkpoint(checkpoint).get("hole_head")
+def _head_probe(state: dict | None, codes: np.ndarray, hole_pose: np.ndarray) -> dict:
+    """With the hole loss (``state``: the best epoch's head, as in ``fusion.pt``): ``hole_head_rmse_mm``, the
+    Euclidean error of the head's (x, y) on the test split."""
     if state is None:
         return {}
     head = HoleHead(state["mean"], state["std"])
