@@ -6,7 +6,7 @@ Subcommands:
   (reward-based random exploration), resumable: re-run the same command to finish an interrupted run.
 * ``train-fusion --data DIR --out RUN [--epochs --batch-size --lr --device auto|cpu|cuda --seed --resume]``:
   the fusion network; writes ``RUN/fusion.pt``, ``metrics.json``, ``config.json`` and plots.
-* ``train-sac --encoder RUN/fusion.pt --out RUN2 [--state fusion|privileged|pose_ft --steps --shape --seed
+* ``train-sac --encoder RUN/fusion.pt --out RUN2 [--state fusion|fusion_hole|privileged|pose_ft|... --steps --shape --seed
   --device --n-envs --resume ...]``: SAC on a policy state; writes ``RUN2/policy.zip``, config, logs, plots.
 * ``evaluate --policy RUN2|scripted|random --scenario S [S ...] --episodes 50 --seed S [--out DIR
   --success-force end|mean]``: the paper's evaluation protocol with force metrics; writes ``results.json``,
@@ -412,7 +412,7 @@ def build_parser() -> argparse.ArgumentParser:
     sac = SACConfig()  # the CLI's defaults are the config's (one place to change them)
 
     p = sub.add_parser("train-sac", help="train a SAC insertion policy (fused state or a baseline state)")
-    p.add_argument("--encoder", type=Path, default=None, help="fusion.pt of robosuite-peg train-fusion (state fusion)")
+    p.add_argument("--encoder", type=Path, default=None, help="fusion.pt of robosuite-peg train-fusion (the states with an encoder: fusion, fusion_no_ft, vision_ft, fusion_hole)")
     p.add_argument("--out", type=Path, required=True, help="run directory: policy.zip, config.json, logs, plots")
     p.add_argument("--state", choices=STATES, default=sac.state, help="policy input (fusion: the paper's 134-d state)")
     p.add_argument("--steps", type=_positive_int, default=sac.total_steps, help="environment steps in total")

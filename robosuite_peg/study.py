@@ -176,6 +176,15 @@ class StudyConfig:
             validate_condition(c)
         for s in self.states:
             validate_state(s)
+        for s in self.states:
+            if get_state(s).needs_hole_head:
+                fixed = [c for c in self.conditions if encoder_config(self.fusion, c).hole_weight <= 0]
+                if fixed:
+                    why = ("fusion.hole_weight is 0" if self.fusion.hole_weight <= 0
+                           else f"the hole of condition(s) {fixed} does not move (no hole to learn)")
+                    raise ValueError(f"study state {s!r} needs encoders trained with the auxiliary hole loss, but {why}; "
+                                     "set fusion.hole_weight=1 and only conditions whose hole moves "
+                                     "(uncertain, tight, moving_hole), or drop the state")
         for s in self.seeds:
             if isinstance(s, bool) or not isinstance(s, int) or s < 0:
                 raise ValueError(f"study seeds={list(self.seeds)}: each seed must be an integer >= 0")

@@ -211,3 +211,14 @@ def test_the_hole_loss_applies_only_to_the_conditions_whose_hole_moves():
         assert encoder_config(c.fusion, fixed) == replace(c.fusion, hole_weight=0.0)
     with pytest.raises(ValueError, match="hole_weight=-1.0 must be a finite number >= 0"):
         resolve_study_config("quick", None, ["fusion.hole_weight=-1.0"])
+
+
+def test_the_hole_estimate_state_needs_the_hole_loss_and_a_moving_hole():
+    ok = resolve_study_config("quick", None, ["fusion.hole_weight=1", 'conditions=["uncertain","moving_hole"]',
+                                              'states=["fusion_hole","fusion"]'])
+    assert ok.states == ("fusion_hole", "fusion")
+    with pytest.raises(ValueError, match=r"state 'fusion_hole' needs encoders trained with the auxiliary hole loss, "
+                                         r"but fusion.hole_weight is 0"):
+        resolve_study_config("quick", None, ['conditions=["uncertain"]', 'states=["fusion_hole"]'])
+    with pytest.raises(ValueError, match=r"the hole of condition\(s\) \['paper'\] does not move"):
+        resolve_study_config("quick", None, ["fusion.hole_weight=1", 'states=["fusion_hole"]'])

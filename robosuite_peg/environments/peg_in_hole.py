@@ -737,6 +737,13 @@ class PegInHoleMultiShape(ManipulationEnv):
         rot = d.body_xmat[self._base_body].reshape(3, 3)
         return rot.T @ (np.asarray(pos_world) - d.body_xpos[self._base_body])
 
+    def base_to_world(self, pos_base) -> np.ndarray:
+        """A position in the robot base frame (e.g. ``peg_pose[:3]``) in the world frame, m (the robot's
+        mounting, known to any cell: the inverse of the base-frame reading of ``peg_pose``)."""
+        d = self.sim.data
+        rot = d.body_xmat[self._base_body].reshape(3, 3)
+        return rot @ np.asarray(pos_base, dtype=float) + d.body_xpos[self._base_body]
+
     def _create_camera_sensors(self, cam_name, cam_w, cam_h, cam_d, cam_segs, modality="image"):
         if cam_segs is not None:
             return super()._create_camera_sensors(cam_name, cam_w, cam_h, cam_d, cam_segs, modality)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import torch
 
-from robosuite_peg.fusion.model import ARCH_VERSION, ArchConfig, FusionEncoder, FusionModel
+from robosuite_peg.fusion.model import ARCH_VERSION, ArchConfig, FusionEncoder, FusionModel, HoleHead
 from robosuite_peg.fusion.preprocess import PREPROCESS_VERSION, preprocess
 
 CHECKPOINT_FORMAT = "robosuite_peg.fusion"
@@ -107,12 +107,18 @@ def check_condition(encoder_condition: str, env_condition: str, allow_mismatch: 
 class FrozenEncoder(torch.nn.Module):
     """The trained :class:`FusionEncoder` in ``eval()`` with gradients off, plus its preprocessing stats.
 
-    ``condition`` and ``task_kwargs`` name the task condition of the dataset it was trained on.
+    ``condition`` and ``task_kwargs`` name the task condition of the dataset it was trained on. ``hole_head``:
+    the auxiliary hole loss's :class:`~robosuite_peg.fusion.model.HoleHead` trained with it (``train-fusion
+    --hole-weight``; frozen too), or ``None``: :meth:`hole_xy` reads the hole's position from a code.
     """
 
     def __init__(self, encoder: FusionEncoder, stats: dict, action_scale_m: float, condition: str = LEGACY_CONDITION,
-                 task_kwargs: dict | None = None):
+                 task_kwargs: dict | None = None, hole_head: HoleHead | None = None):
         super().__init__()
+        self.hole_head = None if hole_head is None else hole_head.eval()
+        if hole_head is not None:
+            for p in hole_head.parameters():
+                p.requires_grad_(False)
         self.condition = condition
         self.task_kwargs = dict(task_kwargs or {})
         self.encoder = encoder.eval()
@@ -145,11 +151,35 @@ class FrozenEncoder(torch.nn.Module):
         x = preprocess({k: batch[k].to(self.device) for k in ("rgb", "depth", "pose")}, self.stats)
         return self.encoder(x["rgb"], x["depth"], x["pose"])
 
+    @property
+    def has_hole_head(self) -> bool:
+        """Whether the encoder was trained with the auxiliary hole loss (and so can estimate the hole)."""
+        return self.hole_head is not None
+
+    def hole_xy(self, code: torch.Tensor) -> torch.Tensor:
+        """(B, 128) code -> (B, 2) the hole's world (x, y) estimate, m (the trained hole head).
+
+        Raises:
+            ValueError: the encoder has no hole head (trained with ``--hole-weight 0``).
+        """
+        if self.hole_head is None:
+            raise ValueError("this fusion encoder has no hole head: it was trained without the auxiliary hole loss "
+                             "(robosuite-peg train-fusion --hole-weight 0); train one with --hole-weight 1 on a dataset "
+                             "whose hole moves")
+        return self.hole_head.predict_m(code)
+
 
 def load_encoder(checkpoint: str | Path, device: str = "auto") -> FrozenEncoder:
     """The frozen encoder of a ``fusion.pt`` (``eval()``, ``requires_grad=False``) on ``device``."""
     ckpt = read_checkpoint(checkpoint)
     model = build_model(ckpt)
     condition, task_kwargs = checkpoint_condition(ckpt)
-    return FrozenEncoder(model.encoder, ckpt["stats"], ckpt["action_scale_m"], condition, task_kwargs).to(
+    head = None
+    if ckpt.get("hole_head") is not None:
+        head = HoleHead([0.0, 0.0], [1.0, 1.0])  # the buffers are overwritten by the saved mean and std
+        try:
+            head.load_state_dict(ckpt["hole_head"])
+        except RuntimeError as exc:
+            raise ValueError(f"{checkpoint}: its hole_head does not match a HoleHead: {exc}") from exc
+    return FrozenEncoder(model.encoder, ckpt["stats"], ckpt["action_scale_m"], condition, task_kwargs, head).to(
         resolve_device(device))

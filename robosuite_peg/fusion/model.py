@@ -204,3 +204,26 @@ def fusion_losses(outputs: dict[str, torch.Tensor], targets: dict[str, torch.Ten
     }
     losses["total"] = w["rgb"] * losses["rgb"] + w["depth"] * losses["depth"] + w["pose"] * losses["pose"]
     return losses
+
+
+class HoleHead(nn.Module):
+    """The auxiliary hole loss's linear head (``TrainConfig.hole_weight``): 128-d code -> the hole's world
+    (x, y), standardised with the training split's ``mean`` and ``std`` (m; buffers, saved with the head).
+
+    Trained by :mod:`robosuite_peg.fusion.train`; served (frozen, in ``fusion.pt``'s ``hole_head``) by
+    :class:`~robosuite_peg.fusion.checkpoint.FrozenEncoder`, whose hole estimate the ``fusion_hole`` state reads."""
+
+    def __init__(self, mean, std):
+        super().__init__()
+        self.linear = nn.Linear(CODE_DIM, 2)
+        self.register_buffer("mean", torch.as_tensor(mean, dtype=torch.float32))
+        self.register_buffer("std", torch.as_tensor(std, dtype=torch.float32))
+
+    def loss(self, code: torch.Tensor, hole_pose: torch.Tensor) -> torch.Tensor:
+        """MSE, in training-split standard deviations, of the predicted hole (x, y) against ``hole_pose[:, :2]``."""
+        target = (hole_pose[:, :2].float() - self.mean) / self.std
+        return torch.mean((self.linear(code) - target) ** 2)
+
+    def predict_m(self, code: torch.Tensor) -> torch.Tensor:
+        """The hole's world (x, y), m."""
+        return self.linear(code) * self.std + self.mean

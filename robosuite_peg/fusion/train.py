@@ -15,8 +15,9 @@
   RGB and depth), and TensorBoard scalars under ``tb/``.
 
 With ``TrainConfig.hole_weight > 0`` an auxiliary linear head (:class:`HoleHead`) learns the hole's world (x, y)
-from the code, its loss ``hole`` in the history and the total; ``fusion.pt`` keeps the head (``hole_head``, not
-used for serving) and ``metrics.json``'s probe its test error (``hole_head_rmse_mm``).
+from the code, its loss ``hole`` in the history and the total; ``fusion.pt`` keeps the head (``hole_head``: the
+frozen encoder loads it, and the ``fusion_hole`` policy state reads its estimate) and ``metrics.json``'s probe its
+test error (``hole_head_rmse_mm``).
 
 Checkpoints (:mod:`robosuite_peg.fusion.checkpoint`, the serving side this trainer imports) hold only
 tensors and plain Python values, so they load with ``torch.load(path, weights_only=True)``. A checkpoint
@@ -52,7 +53,14 @@ from robosuite_peg.fusion.checkpoint import (  # noqa: F401  (re-exported: the o
     resolve_device,
     save_checkpoint,
 )
-from robosuite_peg.fusion.model import ARCH_VERSION, CODE_DIM, ArchConfig, FusionModel, fusion_losses
+from robosuite_peg.fusion.model import (  # noqa: F401  (HoleHead re-exported: it used to live here)
+    ARCH_VERSION,
+    CODE_DIM,
+    ArchConfig,
+    FusionModel,
+    HoleHead,
+    fusion_losses,
+)
 from robosuite_peg.fusion.preprocess import PREPROCESS_VERSION, pose_stats, preprocess
 
 logger = logging.getLogger(__name__)
@@ -119,26 +127,6 @@ class TrainConfig:
 
 
 # ---------------------------------------------------------------------------------------- training
-
-
-class HoleHead(torch.nn.Module):
-    """The auxiliary hole loss's linear head (:attr:`TrainConfig.hole_weight`): 128-d code -> the hole's world
-    (x, y), standardised with the training split's ``mean`` and ``std`` (m; buffers, saved with the head)."""
-
-    def __init__(self, mean, std):
-        super().__init__()
-        self.linear = torch.nn.Linear(CODE_DIM, 2)
-        self.register_buffer("mean", torch.as_tensor(mean, dtype=torch.float32))
-        self.register_buffer("std", torch.as_tensor(std, dtype=torch.float32))
-
-    def loss(self, code: torch.Tensor, hole_pose: torch.Tensor) -> torch.Tensor:
-        """MSE, in training-split standard deviations, of the predicted hole (x, y) against ``hole_pose[:, :2]``."""
-        target = (hole_pose[:, :2].float() - self.mean) / self.std
-        return torch.mean((self.linear(code) - target) ** 2)
-
-    def predict_m(self, code: torch.Tensor) -> torch.Tensor:
-        """The hole's world (x, y), m."""
-        return self.linear(code) * self.std + self.mean
 
 
 def hole_head_for(labels: dict, data_dir) -> HoleHead:

@@ -25,7 +25,8 @@ class SACConfig:
 
     state: str = "fusion"
     """Policy input, a registered state (:data:`robosuite_peg.rl.states.STATES`): ``fusion`` (134-d, paper),
-    ``fusion_no_ft``, ``vision_ft``, ``privileged`` or ``pose_ft`` (12-d baselines)."""
+    ``fusion_no_ft``, ``vision_ft``, ``privileged`` or ``pose_ft`` (12-d baselines), ``fusion_hole`` (137-d: fusion plus
+    the encoder's hole estimate relative to the tip)."""
     shape: str = "square"
     """Peg shape trained on (paper: square)."""
     condition: str = "paper"

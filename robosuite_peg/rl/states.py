@@ -12,6 +12,12 @@ evaluation, the pipeline, the study and the reports) reads a state's needs from 
 * ``"vision_ft"``: 134-d, the code of a fusion network trained *without* the pose input
   (``ArchConfig(use_pose=False)``, encoder kind ``"vision"``) plus the scaled noisy F/T: the peg's pose
   must come from the images.
+* ``"fusion_hole"``: 137-d, the paper's state plus the hole-relative tip *estimate* a robot has: its own
+  tip reading (``peg_pose``, nominal: the in-hand error stays unreported) minus the hole the encoder's
+  hole head reads from the code (``train-fusion --hole-weight``; ~1 mm under ``uncertain``), / :data:`POS_SCALE_M`,
+  the privileged state's offset as the camera and the robot can estimate it. The fused code carries the tip
+  only to ~8 mm (its tip-offset probe), too coarse for a 0.5 mm fit; this hands SAC the subtraction.
+  Needs an encoder with a hole head, so a condition whose hole moves.
 * ``"privileged"``: 12-d ground truth a real robot does not have: the tip's offset from the hole target
   (world frame, / :data:`POS_SCALE_M`; the true tip and the episode's hole, so in-hand error and hole
   motion are in it), the peg's roll/pitch/yaw error (rad; the yaw relative to the episode's hole yaw)
@@ -74,6 +80,8 @@ class StateSpec:
     policies that read the force from the state (the scripted baseline); ``None``: not in it."""
     label: str = ""
     """One line for reports."""
+    needs_hole_head: bool = False
+    """Whether its encoder must carry the auxiliary hole head (``train-fusion --hole-weight > 0``)."""
 
     def __post_init__(self):
         if not isinstance(self.name, str) or not self.name.isidentifier():
@@ -84,6 +92,8 @@ class StateSpec:
             raise ValueError(f"state {self.name!r}: builder must be callable")
         if self.encoder is not None and self.encoder not in ENCODER_KINDS:
             raise ValueError(f"state {self.name!r}: encoder={self.encoder!r}; valid kinds are {list(ENCODER_KINDS)} or None")
+        if self.needs_hole_head and self.encoder is None:
+            raise ValueError(f"state {self.name!r}: needs_hole_head=True needs an encoder kind")
 
     @property
     def needs_encoder(self) -> bool:
@@ -194,12 +204,12 @@ def _task_env(obs_mode: str, env_kwargs: dict, **extra) -> gymnasium.Env:
     return PegInHoleGymEnv(obs_mode=obs_mode, **extra, **env_kwargs)
 
 
-def _fusion_builder(with_ft: bool):
+def _fusion_builder(with_ft: bool, hole_offset: bool = False):
     def build(env_kwargs: dict, encoder=None, allow_condition_mismatch: bool = False) -> gymnasium.Env:
         from robosuite_peg.wrappers import FusionObservation
 
         return FusionObservation(_task_env("dict", env_kwargs), encoder, allow_condition_mismatch=allow_condition_mismatch,
-                                 with_ft=with_ft)
+                                 with_ft=with_ft, hole_offset_scale=POS_SCALE_M if hole_offset else None)
     return build
 
 
@@ -219,6 +229,9 @@ register_state(StateSpec("privileged", LOWDIM_DIM, _lowdim_builder(PrivilegedObs
                          label="SAC, privileged state (true hole-relative pose + noise-free F/T)"))
 register_state(StateSpec("pose_ft", LOWDIM_DIM, _lowdim_builder(PoseFTObservation), ft_index=6,
                          label="SAC, pose + noisy F/T (no vision, no fusion)"))
+register_state(StateSpec("fusion_hole", 137, _fusion_builder(True, hole_offset=True), needs_camera=True, encoder="fusion",
+                         ft_index=128, needs_hole_head=True,
+                         label="SAC, fused state + the encoder's hole estimate relative to the robot's tip reading"))
 
 
 def make_state_env(state: str, encoder: str | Path | None = None, device: str = "auto",
@@ -245,6 +258,10 @@ def make_state_env(state: str, encoder: str | Path | None = None, device: str = 
         frozen = encoder if isinstance(encoder, FrozenEncoder) else load_encoder(encoder, device=device)
         source = "the fusion encoder" if frozen is encoder else f"the fusion encoder {encoder}"
         check_encoder_kind(spec, frozen, source)
+        if spec.needs_hole_head and not frozen.has_hole_head:
+            raise ValueError(f"state {state!r} needs a fusion encoder trained with the auxiliary hole loss, but {source} "
+                             "has no hole head (robosuite-peg train-fusion --hole-weight 0); train one with "
+                             "--hole-weight 1 on a dataset whose hole moves (e.g. --condition uncertain)")
         check_condition(frozen.condition, env_kwargs.get("condition", "paper"), allow_condition_mismatch, source)
     return spec.builder(env_kwargs, frozen, allow_condition_mismatch=allow_condition_mismatch)
 

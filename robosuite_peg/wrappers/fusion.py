@@ -17,6 +17,8 @@ STATE_DIM = 134
 """128-d fusion code + 6-d scaled F/T (paper: the SAC state)."""
 CODE_DIM = 128
 """The fusion code alone (``with_ft=False``)."""
+HOLE_OFFSET_DIM = 3
+"""The hole-relative tip estimate appended with ``hole_offset_scale`` (the ``fusion_hole`` state)."""
 
 
 class FusionObservation(gymnasium.ObservationWrapper):
@@ -28,6 +30,13 @@ class FusionObservation(gymnasium.ObservationWrapper):
     encoder runs under ``torch.inference_mode()`` and never trains.
 
     ``with_ft=False`` gives the 128-d code alone (the ablation study's ``fusion_no_ft`` state).
+
+    ``hole_offset_scale`` (m; ``None``: off) appends 3 values (the ``fusion_hole`` state, 137-d): the robot's
+    nominal tip (``peg_pose``, through the robot's known mounting) minus the hole target the encoder's hole head
+    reads from the code (x, y; the target's height is the block's, which never moves), divided by the scale. It
+    is the privileged state's tip offset as a robot can estimate it: from the camera (the head, ~1 mm) and the
+    robot's own pose reading (the in-hand error, unreported, stays in it). Needs an encoder trained with the hole
+    loss (``train-fusion --hole-weight``) and the task env.
 
     The encoder must have been trained under the env's task condition (``env.unwrapped.robosuite_env.condition``):
     another condition is a ``ValueError`` naming both, unless ``allow_condition_mismatch=True``. An env
@@ -41,9 +50,14 @@ class FusionObservation(gymnasium.ObservationWrapper):
     """
 
     def __init__(self, env: gymnasium.Env, checkpoint: str | Path | FrozenEncoder, device: str = "auto",
-                 allow_condition_mismatch: bool = False, with_ft: bool = True):
+                 allow_condition_mismatch: bool = False, with_ft: bool = True, hole_offset_scale: float | None = None):
         super().__init__(env)
         self.with_ft = bool(with_ft)
+        if hole_offset_scale is not None and not (isinstance(hole_offset_scale, (int, float))
+                                                  and not isinstance(hole_offset_scale, bool)
+                                                  and np.isfinite(hole_offset_scale) and hole_offset_scale > 0):
+            raise ValueError(f"hole_offset_scale={hole_offset_scale!r} must be None (off) or a finite number > 0 (m)")
+        self.hole_offset_scale = None if hole_offset_scale is None else float(hole_offset_scale)
         space = env.observation_space
         needed = (f"{CAMERA}_image", f"{CAMERA}_depth", "peg_pose", "ft")
         if not isinstance(space, gymnasium.spaces.Dict) or any(k not in space.spaces for k in needed):
@@ -54,18 +68,38 @@ class FusionObservation(gymnasium.ObservationWrapper):
         if env_condition is not None:
             source = f"the fusion encoder {checkpoint}" if not isinstance(checkpoint, FrozenEncoder) else "the fusion encoder"
             check_condition(self.encoder.condition, env_condition, allow_condition_mismatch, source)
-        dim = STATE_DIM if self.with_ft else CODE_DIM
+        if self.hole_offset_scale is not None:
+            if not self.encoder.has_hole_head:
+                raise ValueError(f"the hole-relative tip estimate needs a fusion encoder with a hole head, but {checkpoint} "
+                                 "was trained without the auxiliary hole loss (robosuite-peg train-fusion --hole-weight 0); "
+                                 "train one with --hole-weight 1 on a dataset whose hole moves")
+            if getattr(env.unwrapped, "robosuite_env", None) is None:
+                raise ValueError("the hole-relative tip estimate needs the task env (PegInHoleGymEnv) to place the "
+                                 "robot's tip reading in the world")
+        dim = (STATE_DIM if self.with_ft else CODE_DIM) + (HOLE_OFFSET_DIM if self.hole_offset_scale is not None else 0)
         self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
 
     def observation(self, observation: dict) -> np.ndarray:
         frame = frame_tensors(observation[f"{CAMERA}_image"], observation[f"{CAMERA}_depth"],
                               observation["peg_pose"], observation["ft"])
         with torch.inference_mode():
-            code = self.encoder({k: v[None] for k, v in frame.items()})[0].cpu()
-            if not self.with_ft:
-                return code.numpy().astype(np.float32)
-            ft = scale_ft(frame["ft"])
-        return torch.cat([code, ft]).numpy().astype(np.float32)
+            batch = self.encoder({k: v[None] for k, v in frame.items()})
+            code = batch[0].cpu()
+            parts = [code.numpy()]
+            if self.with_ft:
+                parts.append(scale_ft(frame["ft"]).numpy())
+            if self.hole_offset_scale is not None:
+                parts.append(self.hole_offset(observation["peg_pose"], self.encoder.hole_xy(batch)[0].cpu().numpy()))
+        return np.concatenate(parts).astype(np.float32)
+
+    def hole_offset(self, peg_pose: np.ndarray, hole_xy: np.ndarray) -> np.ndarray:
+        """(3,) the nominal tip (``peg_pose``, base frame) minus the estimated hole target (world x, y of
+        ``hole_xy``; the target's fixed height), / ``hole_offset_scale``."""
+        task = self.env.unwrapped.robosuite_env
+        tip = task.base_to_world(np.asarray(peg_pose, dtype=float)[:3])
+        # Only the target's height is read from the task: the block moves in x, y and yaw, never in z.
+        target = np.array([hole_xy[0], hole_xy[1], task.hole_target_pos[2]])
+        return (tip - target) / self.hole_offset_scale
 
 
 def env_task_condition(env: gymnasium.Env) -> str | None:
