@@ -437,7 +437,7 @@ def _cpu_state(module: torch.nn.Module | None) -> dict | None:
 
 
 def _head_extra(state: dict | None) -> dict:
-    """``fusion.pt``'s ``hole_head`` entry (the auxiliary head of that epoch; not used for serving)."""
+    """``fusion.pt``'s ``hole_head`` entry (the auxiliary head of that epoch; served by FrozenEncoder.hole_xy)."""
     return {} if state is None else {"hole_head": state}
 
 
