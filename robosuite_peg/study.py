@@ -41,7 +41,7 @@ from pathlib import Path
 from robosuite_peg.engine import Engine, Task, open_engine
 from robosuite_peg.exploration import CollectConfig
 from robosuite_peg.fusion import TrainConfig
-from robosuite_peg.rl.config import SACConfig, validate_condition
+from robosuite_peg.rl.config import SACConfig, validate_condition, validate_task_kwargs
 from robosuite_peg.rl.evaluate import PAPER_SCENARIOS, validate_scenarios
 from robosuite_peg.rl.states import ENCODER_KINDS, get_state, validate_state
 from robosuite_peg.rl.stats import N_BOOTSTRAP, paired_comparison, seed_mean_ci, wilson_interval
@@ -155,6 +155,10 @@ class StudyConfig:
     """Episodes per probe and seed (random starts on the training shape)."""
     eval_seed: int = 0
     """Seed of the evaluation episodes: the same episodes for every state and training seed (paired)."""
+    task_kwargs: dict = field(default_factory=dict)
+    """Explicit task kwargs of every trial, on top of each condition's (training, the protocol and the probes;
+    a probe's own kwargs win on a clash), e.g. the controller's anti-windup leash ``{"reference_lead_m": 0.01}``.
+    The datasets and encoders keep the conditions' defaults. ``{}`` (default): the conditions as defined."""
     checkpoint: str = "final"
     """The model each trial evaluates: ``"final"`` (the policy after the last step) or ``"best"`` (the periodic
     evaluation with the highest success rate, ties broken by reward; needs ``sac.eval_freq`` > 0). Why
@@ -193,6 +197,10 @@ class StudyConfig:
             raise ValueError(f"study probes={self.probes!r} must be a list without repeats")
         for p in self.probes:
             validate_probe(p)
+        if not isinstance(self.task_kwargs, dict):
+            raise ValueError(f"study task_kwargs={self.task_kwargs!r} must be a mapping of task kwargs")
+        for c in self.conditions:
+            validate_task_kwargs(self.task_kwargs, c)
         if self.checkpoint not in ("final", "best"):
             raise ValueError(f"study checkpoint={self.checkpoint!r}; valid checkpoints are ['final', 'best']")
         if self.checkpoint == "best" and self.sac.eval_freq <= 0:
@@ -212,11 +220,13 @@ class StudyConfig:
         return tuple(k for k in ENCODER_KINDS if any(get_state(s).encoder == k for s in self.states))
 
     def sac_config(self, condition: str, state: str, seed: int) -> SACConfig:
-        return replace(self.sac, state=state, seed=seed, condition=condition, task_kwargs={})
+        return replace(self.sac, state=state, seed=seed, condition=condition, task_kwargs=dict(self.task_kwargs))
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["sac"] = self.sac.to_dict()
+        if not d["task_kwargs"]:
+            del d["task_kwargs"]  # the default: studies from before the field keep their config hash (and resume)
         return json.loads(json.dumps(d))
 
     def trials(self) -> list[tuple[str, str, int]]:
@@ -518,13 +528,14 @@ def run_trial(out: str, key: str, config_sha: str, sac: dict, encoder: str | Non
     name = f"{cfg.state}_sac"
     common = dict(seed=eval_seed, workers=1, device=device, video_episodes=0, progress=False, name=name,
                   condition=cfg.condition, engine="local", checkpoint=checkpoint)
-    evaluate(run, scenarios=scenarios, episodes=episodes, out_dir=folder / "eval" / "main", task_kwargs={}, **common)
+    evaluate(run, scenarios=scenarios, episodes=episodes, out_dir=folder / "eval" / "main",
+             task_kwargs=dict(cfg.task_kwargs), **common)
     result_scenarios = {sc: _outcomes(folder / "eval" / "main", sc) for sc in scenarios}
     result_probes = {}
     for pname, kwargs, probe in probes:
         pdir = folder / "eval" / f"probe-{pname}"
-        evaluate(run, scenarios=("random",), episodes=probe_episodes, out_dir=pdir, task_kwargs=kwargs,
-                 probe=probe, **common)
+        evaluate(run, scenarios=("random",), episodes=probe_episodes, out_dir=pdir,
+                 task_kwargs={**cfg.task_kwargs, **kwargs}, probe=probe, **common)
         result_probes[pname] = _outcomes(pdir, "random")
     eval_wall = time.perf_counter() - t0
     eval_steps = sum(sum(r["steps"]) for r in (*result_scenarios.values(), *result_probes.values()))

@@ -222,3 +222,43 @@ def test_the_hole_estimate_state_needs_the_hole_loss_and_a_moving_hole():
         resolve_study_config("quick", None, ['conditions=["uncertain"]', 'states=["fusion_hole"]'])
     with pytest.raises(ValueError, match=r"the hole of condition\(s\) \['paper'\] does not move"):
         resolve_study_config("quick", None, ["fusion.hole_weight=1", 'states=["fusion_hole"]'])
+
+
+def test_study_task_kwargs_reach_every_trial_and_keep_old_config_hashes():
+    from robosuite_peg.study import _config_sha
+
+    plain = resolve_study_config("quick", None, None)
+    assert "task_kwargs" not in plain.to_dict()  # the default: a study from before the field hashes as it did
+    leash = resolve_study_config("quick", None, ['task_kwargs={"reference_lead_m": 0.01}'])
+    assert leash.task_kwargs == {"reference_lead_m": 0.01} and _config_sha(leash) != _config_sha(plain)
+    for cond, state, seed in leash.trials():
+        assert leash.sac_config(cond, state, seed).task_kwargs == {"reference_lead_m": 0.01}
+    assert plain.sac_config("uncertain", "fusion", 0).task_kwargs == {}
+    with pytest.raises(ValueError, match=r"task_kwargs=\[1\]: expected a mapping"):
+        resolve_study_config("quick", None, ["task_kwargs=[1]"])
+    with pytest.raises(ValueError, match="not_a_kwarg"):
+        resolve_study_config("quick", None, ['task_kwargs={"not_a_kwarg": 1}'])
+
+
+def test_a_trial_trains_and_evaluates_under_the_study_task_kwargs(tmp_path, monkeypatch):
+    """run_trial hands the study's kwargs to training (in the SAC config) and to every evaluation, probes on top."""
+    import importlib
+
+    import robosuite_peg.study as study
+
+    # The modules (the package ``robosuite_peg.rl`` exports functions of the same names).
+    rl_evaluate = importlib.import_module("robosuite_peg.rl.evaluate")
+    rl_train = importlib.import_module("robosuite_peg.rl.train")
+
+    config = resolve_study_config("smoke", None, ['task_kwargs={"reference_lead_m": 0.01}'])
+    calls = []
+    monkeypatch.setattr(rl_train, "train_sac", lambda run, cfg, **kw: calls.append(("train", cfg.task_kwargs)) or {
+        "timesteps": 1, "episodes": 1, "train_success_rate_last20": 0.0, "first_success_episode": None})
+    monkeypatch.setattr(rl_evaluate, "evaluate", lambda run, **kw: calls.append(("eval", kw["task_kwargs"])))
+    monkeypatch.setattr(study, "_outcomes", lambda folder, scenario: {"steps": [1]})
+    probes = [("clearance_1mm", {"clearance": 0.001}, {})]
+    sac = config.sac_config("uncertain", "pose_ft", 0).to_dict()
+    (tmp_path / "t").mkdir()  # train_sac makes the trial's folder; the stand-in does not
+    study.run_trial(str(tmp_path / "t"), "k", "sha", sac, None, ("random",), 2, probes, 2, 0, "cpu")
+    assert calls == [("train", {"reference_lead_m": 0.01}), ("eval", {"reference_lead_m": 0.01}),
+                     ("eval", {"reference_lead_m": 0.01, "clearance": 0.001})]
