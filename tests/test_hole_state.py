@@ -41,7 +41,7 @@ def test_load_encoder_keeps_the_hole_head_and_refuses_without_one(tmp_path):
     assert torch.allclose(est, torch.tensor([HOLE[0] + 0.01, HOLE[1] - 0.02]).expand(4, 2), atol=1e-7)
     plain = load_encoder(_checkpoint(tmp_path / "p.pt"), device="cpu")
     assert not plain.has_hole_head
-    with pytest.raises(ValueError, match="no hole head.*--hole-weight 0"):
+    with pytest.raises(ValueError, match="the hole estimate needs .* this fusion encoder has no hole head.*--hole-weight 0"):
         plain.hole_xy(torch.zeros(1, 128))
     with pytest.raises(ValueError, match=r"state 'fusion_hole' needs a fusion encoder trained with the auxiliary hole "
                                          r"loss, but the fusion encoder .*p\.pt has no hole head"):

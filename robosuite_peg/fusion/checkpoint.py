@@ -162,11 +162,15 @@ class FrozenEncoder(torch.nn.Module):
         Raises:
             ValueError: the encoder has no hole head (trained with ``--hole-weight 0``).
         """
-        if self.hole_head is None:
-            raise ValueError("this fusion encoder has no hole head: it was trained without the auxiliary hole loss "
-                             "(robosuite-peg train-fusion --hole-weight 0); train one with --hole-weight 1 on a dataset "
-                             "whose hole moves")
+        self.require_hole_head()
         return self.hole_head.predict_m(code)
+
+    def require_hole_head(self, source: str = "this fusion encoder", needed_by: str = "the hole estimate") -> None:
+        """Raise ``ValueError`` (naming ``source``, what needs it and the fix) if there is no hole head."""
+        if self.hole_head is None:
+            raise ValueError(f"{needed_by} needs a fusion encoder trained with the auxiliary hole loss, but {source} has "
+                             "no hole head (robosuite-peg train-fusion --hole-weight 0); train one with --hole-weight 1 "
+                             "on a dataset whose hole moves (e.g. --condition uncertain)")
 
 
 def load_encoder(checkpoint: str | Path, device: str = "auto") -> FrozenEncoder:

@@ -258,10 +258,8 @@ def make_state_env(state: str, encoder: str | Path | None = None, device: str = 
         frozen = encoder if isinstance(encoder, FrozenEncoder) else load_encoder(encoder, device=device)
         source = "the fusion encoder" if frozen is encoder else f"the fusion encoder {encoder}"
         check_encoder_kind(spec, frozen, source)
-        if spec.needs_hole_head and not frozen.has_hole_head:
-            raise ValueError(f"state {state!r} needs a fusion encoder trained with the auxiliary hole loss, but {source} "
-                             "has no hole head (robosuite-peg train-fusion --hole-weight 0); train one with "
-                             "--hole-weight 1 on a dataset whose hole moves (e.g. --condition uncertain)")
+        if spec.needs_hole_head:
+            frozen.require_hole_head(source, f"state {state!r}")
         check_condition(frozen.condition, env_kwargs.get("condition", "paper"), allow_condition_mismatch, source)
     return spec.builder(env_kwargs, frozen, allow_condition_mismatch=allow_condition_mismatch)
 

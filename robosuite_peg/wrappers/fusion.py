@@ -69,10 +69,7 @@ class FusionObservation(gymnasium.ObservationWrapper):
             source = f"the fusion encoder {checkpoint}" if not isinstance(checkpoint, FrozenEncoder) else "the fusion encoder"
             check_condition(self.encoder.condition, env_condition, allow_condition_mismatch, source)
         if self.hole_offset_scale is not None:
-            if not self.encoder.has_hole_head:
-                raise ValueError(f"the hole-relative tip estimate needs a fusion encoder with a hole head, but {checkpoint} "
-                                 "was trained without the auxiliary hole loss (robosuite-peg train-fusion --hole-weight 0); "
-                                 "train one with --hole-weight 1 on a dataset whose hole moves")
+            self.encoder.require_hole_head(f"the fusion encoder {checkpoint}", "the hole-relative tip estimate")
             if getattr(env.unwrapped, "robosuite_env", None) is None:
                 raise ValueError("the hole-relative tip estimate needs the task env (PegInHoleGymEnv) to place the "
                                  "robot's tip reading in the world")
@@ -83,13 +80,12 @@ class FusionObservation(gymnasium.ObservationWrapper):
         frame = frame_tensors(observation[f"{CAMERA}_image"], observation[f"{CAMERA}_depth"],
                               observation["peg_pose"], observation["ft"])
         with torch.inference_mode():
-            batch = self.encoder({k: v[None] for k, v in frame.items()})
-            code = batch[0].cpu()
-            parts = [code.numpy()]
+            codes = self.encoder({k: v[None] for k, v in frame.items()})
+            parts = [codes[0].cpu().numpy()]
             if self.with_ft:
                 parts.append(scale_ft(frame["ft"]).numpy())
             if self.hole_offset_scale is not None:
-                parts.append(self.hole_offset(observation["peg_pose"], self.encoder.hole_xy(batch)[0].cpu().numpy()))
+                parts.append(self.hole_offset(observation["peg_pose"], self.encoder.hole_xy(codes)[0].cpu().numpy()))
         return np.concatenate(parts).astype(np.float32)
 
     def hole_offset(self, peg_pose: np.ndarray, hole_xy: np.ndarray) -> np.ndarray:
