@@ -204,13 +204,21 @@ def _exit_with_parent(parent: int) -> None:
             os._exit(1)
 
 
-def _worker_init(sink) -> None:
+def _worker_init(sink, driver: int | None = None) -> None:
+    """A pool worker's start: its BLAS threads, the progress queue, and the watch on ``driver`` (the pid of the
+    process that started the pool; ``None``: this process's parent now)."""
+    # A driver killed while this worker was still starting (a spawned interpreter takes seconds to import)
+    # has already left it to init (pid 1): reading the parent here would watch init for ever and leave the
+    # worker blocked on its call queue as an orphan. Hence the driver's own pid, checked now and then.
+    parent = os.getppid() if driver is None else driver
+    if os.getppid() != parent:
+        os._exit(1)
     # One unit per process and core: keep BLAS/torch from oversubscribing the machine.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     _SINK[0] = sink  # a queue reaches a pool worker only through its initializer
     import threading
 
-    threading.Thread(target=_exit_with_parent, args=(os.getppid(),), daemon=True, name="exit-with-driver").start()
+    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True, name="exit-with-driver").start()
 
 
 # ---------------------------------------------------------------------------------------- the interface
@@ -366,7 +374,7 @@ class LocalEngine(Engine):
         while todo:
             self.pool_starts += 1
             pool = ProcessPoolExecutor(min(self.workers, len(todo)), mp_context=ctx, initializer=_worker_init,
-                                      initargs=(sink,))
+                                      initargs=(sink, os.getpid()))
             try:
                 futures = {}
                 for i in todo:

@@ -433,14 +433,38 @@ def test_local_pool_workers_exit_when_their_driver_is_killed(tmp_path):
         time.sleep(0.1)
     assert pidfile.exists(), "the unit never started"
     worker = int(pidfile.read_text())
+    # Every process the driver started (both pool workers, the second one possibly still starting, and
+    # multiprocessing's resource tracker), not only the one whose unit is known to run.
+    children = {worker} | _children(driver.pid)
     driver.kill()
     driver.wait()
     deadline = time.monotonic() + 30
-    alive = True
+    alive = set(children)
     while alive and time.monotonic() < deadline:
-        try:
-            os.kill(worker, 0)
-            time.sleep(0.2)
-        except ProcessLookupError:
-            alive = False
-    assert not alive, f"worker {worker} outlived its killed driver"
+        alive = {pid for pid in alive if _running(pid)}
+        time.sleep(0.2)
+    assert not alive, f"processes {sorted(alive)} of {sorted(children)} outlived their killed driver"
+
+
+def _children(pid: int) -> set[int]:
+    """The pids whose parent is ``pid``."""
+    return {child for child, (ppid, _) in _processes().items() if ppid == pid}
+
+
+def _running(pid: int) -> bool:
+    """Whether ``pid`` exists and is not a zombie."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return False
+    return fields[0] != "Z"
+
+
+def test_a_pool_worker_whose_driver_is_gone_exits_at_its_start():
+    """A worker that starts after its driver died (the driver's pid is no longer its parent) exits at once
+    instead of watching init for ever (the orphan the kill test above left on a slow machine)."""
+    proc = subprocess.run([sys.executable, "-c",
+                           "import os\nfrom robosuite_peg.engine import _worker_init\n"
+                           "_worker_init(None, os.getpid())\nprint('still running')\n"],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1 and "still running" not in proc.stdout, (proc.returncode, proc.stdout, proc.stderr)
