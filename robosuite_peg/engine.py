@@ -204,21 +204,20 @@ def _exit_with_parent(parent: int) -> None:
             os._exit(1)
 
 
-def _worker_init(sink, driver: int | None = None) -> None:
+def _worker_init(sink, driver: int) -> None:
     """A pool worker's start: its BLAS threads, the progress queue, and the watch on ``driver`` (the pid of the
-    process that started the pool; ``None``: this process's parent now)."""
+    process that started the pool)."""
     # A driver killed while this worker was still starting (a spawned interpreter takes seconds to import)
     # has already left it to init (pid 1): reading the parent here would watch init for ever and leave the
-    # worker blocked on its call queue as an orphan. Hence the driver's own pid, checked now and then.
-    parent = os.getppid() if driver is None else driver
-    if os.getppid() != parent:
+    # worker blocked on its call queue as an orphan. Hence the driver's own pid, checked now and every second.
+    if os.getppid() != driver:
         os._exit(1)
     # One unit per process and core: keep BLAS/torch from oversubscribing the machine.
     os.environ.setdefault("OMP_NUM_THREADS", "1")
     _SINK[0] = sink  # a queue reaches a pool worker only through its initializer
     import threading
 
-    threading.Thread(target=_exit_with_parent, args=(parent,), daemon=True, name="exit-with-driver").start()
+    threading.Thread(target=_exit_with_parent, args=(driver,), daemon=True, name="exit-with-driver").start()
 
 
 # ---------------------------------------------------------------------------------------- the interface
