@@ -227,6 +227,29 @@ def _busy_workers(raylet: int) -> list[int]:
     return [pid for pid, (ppid, cmd) in _processes().items() if ppid == raylet and cmd.startswith("ray::_execute")]
 
 
+def _freeze_if_busy(raylet: int) -> list[int]:
+    """Stop (SIGSTOP) the node of ``raylet`` whole, then look again: its busy workers, frozen mid-unit, or ``[]``
+    with the node resumed (SIGCONT) when its unit ended in between.
+
+    A frozen busy worker cannot deliver its unit: Ray gives a worker back its idle title as the unit's execution
+    ends, before the core worker sends the reply that carries the result. Without the freeze, a unit that ended between seeing the busy worker and killing the node (once
+    in CI under load, 2026-12-17) left the kill nothing to interrupt."""
+    tree = _with_descendants({raylet})
+    for pid in tree:
+        try:
+            os.kill(pid, signal.SIGSTOP)
+        except ProcessLookupError:
+            pass
+    busy = _busy_workers(raylet)
+    if not busy:
+        for pid in tree:
+            try:
+                os.kill(pid, signal.SIGCONT)
+            except ProcessLookupError:
+                pass
+    return busy
+
+
 def _h5_digest(path: Path) -> str:
     """SHA-256 of an HDF5 file's contents: every group and dataset by name, its attributes, and each dataset's
     dtype, shape, chunking, filters and raw bytes (variable-length elements one by one).
@@ -389,10 +412,12 @@ def test_killing_a_worker_node_mid_collection_loses_and_repeats_nothing(cluster,
     try:
         # Deterministic trigger: the driver has a finished shard, and the worker node is running another one.
         deadline = time.monotonic() + KILL_POINT_TIMEOUT_S
-        while not (list(out.glob("shard_*.h5")) and _busy_workers(cluster["worker_raylet"])):
+        busy: list[int] = []
+        while not busy:
             assert time.monotonic() < deadline and thread.is_alive(), f"no kill point reached: {result}"
             time.sleep(0.02)
-        busy = _busy_workers(cluster["worker_raylet"])
+            if list(out.glob("shard_*.h5")) and _busy_workers(cluster["worker_raylet"]):
+                busy = _freeze_if_busy(cluster["worker_raylet"])
         # The node dies whole: its raylet and every process under it, the worker running a shard included
         # (a worker that outlived its raylet could still hand its result to the driver).
         for pid in _with_descendants({cluster["worker_raylet"]}):
