@@ -17,10 +17,10 @@ ROOT = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow
 
 
-def _run(script: str, *args: str, cwd: Path) -> subprocess.CompletedProcess:
+def _run(script: str, *args: str, cwd: Path, timeout: float = 600) -> subprocess.CompletedProcess:
     env = {k: v for k, v in os.environ.items() if not k.startswith("ROBOSUITE_PEG_")}
     proc = subprocess.run([sys.executable, str(ROOT / script), *args], cwd=cwd, capture_output=True, text=True,
-                          env=env, timeout=600)
+                          env=env, timeout=timeout)
     assert proc.returncode == 0, f"{script} failed:\n{proc.stdout[-2000:]}\n{proc.stderr[-3000:]}"
     return proc
 
@@ -92,6 +92,8 @@ def test_force_realism_benchmark(tmp_path):
 
 @pytest.mark.ray  # starts an embedded Ray (twice)
 def test_engine_speed_benchmark(tmp_path):
-    proc = _run("benchmarks/engine_speed.py", "--samples", "16", "--noop-tasks", "20", cwd=tmp_path)
+    # 1 500 s: Ray's workers run niced, so on a loaded machine they starve (2026-12-17, three SAC runs on the
+    # 2 cores: 697 s for this call, 61 s of it CPU; 600 s timed out in a fresh-clone run of the suite).
+    proc = _run("benchmarks/engine_speed.py", "--samples", "16", "--noop-tasks", "20", cwd=tmp_path, timeout=1500)
     assert _number(r"ray / local, 1 worker\s+: whole call\s+([\d.]+)", proc.stdout) > 0
     assert _number(r"per-task overhead, no-op unit, 2 workers: local pool\s+([\d.]+) ms", proc.stdout) > 0
