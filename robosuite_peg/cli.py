@@ -127,7 +127,7 @@ def _train_sac(args: argparse.Namespace) -> int:
         learning_starts=args.learning_starts, reward_scale=args.reward_scale, lateral_shaping=args.lateral_shaping,
         success_bonus=args.success_bonus, force_penalty_weight=args.force_penalty_weight,
         force_penalty_threshold_n=args.force_penalty_threshold, eval_freq=args.eval_freq,
-        eval_episodes=args.eval_episodes, checkpoint_freq=args.checkpoint_freq,
+        eval_episodes=args.eval_episodes, eval_deterministic=not args.eval_stochastic, checkpoint_freq=args.checkpoint_freq,
         save_replay_buffer=not args.no_replay_buffer, torch_threads=args.torch_threads,
         condition=args.condition, task_kwargs=_task_kwargs(args) or {},
         allow_condition_mismatch=args.allow_condition_mismatch,
@@ -443,6 +443,8 @@ def build_parser() -> argparse.ArgumentParser:
                    metavar="N", help="force below which the penalty is zero, N")
     p.add_argument("--eval-freq", type=int, default=sac.eval_freq, help="steps between periodic evaluations (0: none)")
     p.add_argument("--eval-episodes", type=_positive_int, default=sac.eval_episodes)
+    p.add_argument("--eval-stochastic", action="store_true", default=not sac.eval_deterministic,
+                   help="periodic evaluations (and so best/) with sampled actions, as `evaluate --stochastic`")
     p.add_argument("--checkpoint-freq", type=int, default=sac.checkpoint_freq, help="steps between checkpoints (0: none)")
     p.add_argument("--no-replay-buffer", action="store_true", help="checkpoints without the replay buffer")
     p.add_argument("--torch-threads", type=_positive_int, default=sac.torch_threads)

@@ -771,6 +771,38 @@ def test_sac_config_rejects_bad_n_envs_and_overlap(kwargs, match):
         SACConfig(state="privileged", **kwargs)
 
 
+@pytest.mark.parametrize("value", ["no", 0, None])
+def test_sac_config_rejects_a_non_bool_eval_deterministic(value):
+    with pytest.raises(ValueError, match=rf"eval_deterministic={value!r} must be True or False"):
+        SACConfig(eval_deterministic=value)
+
+
+@pytest.mark.parametrize("stochastic", [False, True])
+def test_periodic_evaluation_acts_as_eval_deterministic_says(tmp_path, monkeypatch, stochastic):
+    """``eval_deterministic=False`` (``--eval-stochastic``) reaches SB3's evaluation: the policy is asked for sampled
+    actions, and the run's config and CLI say so; old configs without the key load as the default (mean actions)."""
+    import stable_baselines3.common.callbacks as sb3_callbacks
+
+    from robosuite_peg.cli import build_parser
+
+    asked, real = [], sb3_callbacks.evaluate_policy
+
+    def recording_evaluate(model, env, **kwargs):
+        asked.append(kwargs["deterministic"])
+        return real(model, env, **kwargs)
+
+    monkeypatch.setattr(sb3_callbacks, "evaluate_policy", recording_evaluate)
+    config = SACConfig(state="privileged", seed=0, eval_deterministic=not stochastic,
+                       **{**TINY, "total_steps": 200, "checkpoint_freq": 0})
+    train_sac(tmp_path / "run", config)
+    assert asked == [not stochastic]
+    assert read_run_config(tmp_path / "run")["config"].eval_deterministic is (not stochastic)
+    args = build_parser().parse_args(["train-sac", "--out", "x"] + (["--eval-stochastic"] if stochastic else []))
+    assert args.eval_stochastic is stochastic and SACConfig().eval_deterministic is True
+    old = {k: v for k, v in config.to_dict().items() if k != "eval_deterministic"}
+    assert SACConfig.from_dict(old).eval_deterministic is True
+
+
 @pytest.mark.slow  # CLI runs in subprocesses (10-20 s)
 def test_cli_bad_n_envs_and_overlap_give_clear_errors(tmp_path):
     r = _cli("train-sac", "--state", "pose_ft", "--out", str(tmp_path / "a"), "--n-envs", "0")

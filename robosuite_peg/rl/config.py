@@ -113,7 +113,13 @@ class SACConfig:
     eval_freq: int = 5_000
     """Steps between SB3 ``EvalCallback`` evaluations (0: none)."""
     eval_episodes: int = 5
-    """Deterministic episodes per periodic evaluation."""
+    """Episodes per periodic evaluation (their seeds apart from the training episodes' and from the
+    ``evaluate`` command's)."""
+    eval_deterministic: bool = True
+    """Periodic evaluations act with the policy's mean action (SB3's default); ``False``: with sampled
+    actions, as in training, so the best checkpoint (``best/``) is chosen by how it does with sampled actions
+    (for runs reported with ``evaluate --stochastic``: under ``uncertain`` the policy's noise is part of the
+    search for the last millimetre, and mean actions can freeze into fixed points or 2-cycles)."""
     checkpoint_freq: int = 5_000
     """Steps between checkpoints (model + replay buffer) that ``resume`` continues from (0: none)."""
     save_replay_buffer: bool = True
@@ -138,8 +144,9 @@ class SACConfig:
                 raise ValueError(f"{name}={value!r} must be an integer >= 0")
         if self.n_envs > MAX_N_ENVS:
             raise ValueError(f"n_envs={self.n_envs} must lie in [1, {MAX_N_ENVS}] (one process per env)")
-        if not isinstance(self.overlap, bool):
-            raise ValueError(f"overlap={self.overlap!r} must be True or False")
+        for name in ("overlap", "eval_deterministic"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}={getattr(self, name)!r} must be True or False")
         if self.spin_wait is not None and not isinstance(self.spin_wait, bool):
             raise ValueError(f"spin_wait={self.spin_wait!r} must be True, False or None (when there is a core per process)")
         if self.horizon > 1000:

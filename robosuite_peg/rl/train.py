@@ -6,8 +6,9 @@
   ``task_kwargs`` included), and the fusion encoder it used (absolute path and SHA-256, checked again
   when the policy is loaded, and ``encoder_condition``, the condition of its dataset);
 * ``policy.zip``: the final SB3 model (``SAC.load``); ``best/best_model.zip``: the best periodic
-  evaluation by success rate, ties broken by mean reward (:class:`SuccessEvalCallback`; ``best/best.json``
-  says which), ``eval/evaluations.npz`` the evaluations' history (SB3's ``EvalCallback`` format);
+  evaluation by success rate (mean actions; sampled ones with ``eval_deterministic=False``), ties broken
+  by mean reward (:class:`SuccessEvalCallback`; ``best/best.json`` says which), ``eval/evaluations.npz``
+  the evaluations' history (SB3's ``EvalCallback`` format);
 * ``checkpoints/``: the latest model, replay buffer and step count, what ``resume=True`` continues from;
 * ``train_episodes.csv``: one row per training episode (the paper's reward, steps, final insertion
   depth, peak force, the episode's sum of the force penalty, outcome): the data of the paper's Fig. 6,
@@ -523,7 +524,7 @@ def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str
                 callbacks.append(SuccessEvalCallback(eval_env, n_eval_episodes=config.eval_episodes,
                                               eval_freq=max(config.eval_freq // config.n_envs, 1),
                                               log_path=str(run / "eval"), best_model_save_path=str(run / "best"),
-                                              deterministic=True, verbose=0))
+                                              deterministic=config.eval_deterministic, verbose=0))
             model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=done_steps == 0,
                         tb_log_name="sac", progress_bar=False)
             if config.checkpoint_freq:
