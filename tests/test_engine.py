@@ -235,19 +235,20 @@ def _freeze_if_busy(raylet: int) -> list[int]:
     ends, before the core worker sends the reply that carries the result. Without the freeze, a unit that ended between seeing the busy worker and killing the node (once
     in CI under load, 2026-12-17) left the kill nothing to interrupt."""
     tree = _with_descendants({raylet})
-    for pid in tree:
-        try:
-            os.kill(pid, signal.SIGSTOP)
-        except ProcessLookupError:
-            pass
+    _signal(tree, signal.SIGSTOP)
     busy = _busy_workers(raylet)
     if not busy:
-        for pid in tree:
-            try:
-                os.kill(pid, signal.SIGCONT)
-            except ProcessLookupError:
-                pass
+        _signal(tree, signal.SIGCONT)
     return busy
+
+
+def _signal(pids, sig: int) -> None:
+    """Send ``sig`` to each of ``pids``, skipping those that have exited meanwhile."""
+    for pid in pids:
+        try:
+            os.kill(pid, sig)
+        except ProcessLookupError:
+            pass
 
 
 def _h5_digest(path: Path) -> str:
@@ -319,11 +320,7 @@ def cluster():
 
         if ray.is_initialized():
             ray.shutdown()
-        for pid in _cluster_pids(temp_dir):  # only this test's processes, by id
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
+        _signal(_cluster_pids(temp_dir), signal.SIGKILL)  # only this test's processes, by id
         shutil.rmtree(temp_dir, ignore_errors=True)
         for k, v in saved.items():
             if v is None:
@@ -420,11 +417,7 @@ def test_killing_a_worker_node_mid_collection_loses_and_repeats_nothing(cluster,
                 busy = _freeze_if_busy(cluster["worker_raylet"])
         # The node dies whole: its raylet and every process under it, the worker running a shard included
         # (a worker that outlived its raylet could still hand its result to the driver).
-        for pid in _with_descendants({cluster["worker_raylet"]}):
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
+        _signal(_with_descendants({cluster["worker_raylet"]}), signal.SIGKILL)
         thread.join(timeout=KILL_POINT_TIMEOUT_S)
         assert not thread.is_alive(), "the collection did not finish after the node died"
     finally:
