@@ -730,6 +730,21 @@ def _assert_same_learning(run_a, run_b, n):
     assert (run_a / "train_episodes.csv").read_text() == (run_b / "train_episodes.csv").read_text()
 
 
+@pytest.mark.slow  # three tiny SAC runs (~10 s each)
+def test_periodic_evaluations_do_not_change_what_training_learns(tmp_path):
+    """The same seed with evaluations (mean or sampled actions) and without: the same transitions, networks and
+    episode log. (SB3's replay buffer samples from the global ``np.random``, which the evaluation env's resets
+    draw from: without the callback's isolation the runs parted at the first evaluation.)"""
+    runs = {}
+    for name, extra in (("none", {"eval_freq": 0}), ("mean", {"eval_freq": 120}),
+                        ("sampled", {"eval_freq": 120, "eval_deterministic": False})):
+        runs[name] = tmp_path / name
+        train_sac(runs[name], SACConfig(state="privileged", seed=0, **{**TINY, **extra}))
+    for name in ("mean", "sampled"):
+        assert np.load(runs[name] / "eval" / "evaluations.npz")["timesteps"].tolist() == [120, 240]
+        _assert_same_learning(runs["none"], runs[name], TINY["total_steps"])
+
+
 @pytest.mark.slow  # uses the trained privileged SAC run (module fixture, ~9 s)
 def test_overlapped_collection_replays_the_serial_path_exactly(privileged_run, tmp_path):
     """The env in a subprocess with each update run during the env step: the serial run's transitions and updates."""

@@ -262,10 +262,18 @@ class SuccessEvalCallback(EvalCallback):
     keeps jammers. ``best/best.json``
     records the chosen evaluation (timesteps, success rate, mean reward) and is read back on resume, so a
     resumed run keeps comparing against the best so far.
+
+    An evaluation does not change what training does: it runs on copies of the global ``np.random`` and torch
+    generators, restored afterwards (SB3's replay buffer samples its batches from the global ``np.random``,
+    which the evaluation env's resets draw from, and sampled evaluation actions draw from torch's), and
+    its sampled actions (``deterministic=False``) come from torch seeded with ``seed`` and the step count. So
+    the same seed learns the same policy whatever ``eval_freq`` is (before this, a run with evaluations every
+    5K steps and one without parted at the first evaluation).
     """
 
-    def __init__(self, eval_env, best_model_save_path: str | Path | None = None, **kwargs):
+    def __init__(self, eval_env, best_model_save_path: str | Path | None = None, seed: int = 0, **kwargs):
         super().__init__(eval_env, best_model_save_path=None, **kwargs)
+        self.seed = int(seed)
         self.best_dir = None if best_model_save_path is None else Path(best_model_save_path)
         self.best_key = (-math.inf, -math.inf)
         record = None if self.best_dir is None else self.best_dir / "best.json"
@@ -282,7 +290,18 @@ class SuccessEvalCallback(EvalCallback):
 
     def _on_step(self) -> bool:
         evaluates = self.eval_freq > 0 and self.n_calls % self.eval_freq == 0
-        keep_going = super()._on_step()
+        if not evaluates:
+            return super()._on_step()
+        np_state, cuda = np.random.get_state(), torch.cuda.is_initialized()
+        eval_seed = (self.seed + EVAL_SEED_OFFSET + int(self.num_timesteps)) % 2**63
+        try:
+            with torch.random.fork_rng(devices=range(torch.cuda.device_count()) if cuda else []):
+                torch.random.default_generator.manual_seed(eval_seed)
+                if cuda:
+                    torch.cuda.manual_seed_all(eval_seed)
+                keep_going = super()._on_step()
+        finally:
+            np.random.set_state(np_state)
         if evaluates:
             success = float(np.mean(self._is_success_buffer)) if self._is_success_buffer else 0.0
             key = (success, float(self.last_mean_reward))
@@ -524,6 +543,7 @@ def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str
                 callbacks.append(SuccessEvalCallback(eval_env, n_eval_episodes=config.eval_episodes,
                                               eval_freq=max(config.eval_freq // config.n_envs, 1),
                                               log_path=str(run / "eval"), best_model_save_path=str(run / "best"),
+                                              seed=config.seed,
                                               deterministic=config.eval_deterministic, verbose=0))
             model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=done_steps == 0,
                         tb_log_name="sac", progress_bar=False)
