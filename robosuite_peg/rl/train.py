@@ -302,17 +302,16 @@ class SuccessEvalCallback(EvalCallback):
                 keep_going = super()._on_step()
         finally:
             np.random.set_state(np_state)
-        if evaluates:
-            success = float(np.mean(self._is_success_buffer)) if self._is_success_buffer else 0.0
-            key = (success, float(self.last_mean_reward))
-            if key > self.best_key:
-                self.best_key = key
-                if self.best_dir is not None:
-                    self.best_dir.mkdir(parents=True, exist_ok=True)
-                    self.model.save(self.best_dir / "best_model")
-                    record = {"timesteps": int(self.num_timesteps), "success_rate": success,
-                              "mean_reward": float(self.last_mean_reward)}
-                    (self.best_dir / "best.json").write_text(json.dumps(record) + "\n")
+        success = float(np.mean(self._is_success_buffer)) if self._is_success_buffer else 0.0
+        key = (success, float(self.last_mean_reward))
+        if key > self.best_key:
+            self.best_key = key
+            if self.best_dir is not None:
+                self.best_dir.mkdir(parents=True, exist_ok=True)
+                self.model.save(self.best_dir / "best_model")
+                record = {"timesteps": int(self.num_timesteps), "success_rate": success,
+                          "mean_reward": float(self.last_mean_reward)}
+                (self.best_dir / "best.json").write_text(json.dumps(record) + "\n")
         return keep_going
 
 
