@@ -121,7 +121,7 @@ def _train_sac(args: argparse.Namespace) -> int:
     from robosuite_peg.rl import SACConfig, train_sac
 
     config = SACConfig(
-        state=args.state, shape=args.shape, total_steps=args.steps, seed=args.seed, device=args.device,
+        recipe=args.recipe, demo_episodes=args.demo_episodes, state=args.state, shape=args.shape, total_steps=args.steps, seed=args.seed, device=args.device,
         n_envs=args.n_envs, overlap=args.overlap, spin_wait=args.spin_wait, train_freq=args.train_freq, gradient_steps=args.gradient_steps,
         learning_rate=args.lr, batch_size=args.batch_size, gamma=args.gamma,
         learning_starts=args.learning_starts, reward_scale=args.reward_scale, lateral_shaping=args.lateral_shaping,
@@ -405,7 +405,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_train_fusion)
 
     from robosuite_peg.environments.peg_in_hole import SUCCESS_FORCE_RULES
-    from robosuite_peg.rl.config import DEVICES, SACConfig
+    from robosuite_peg.rl.config import DEVICES, RECIPES, SACConfig
     from robosuite_peg.rl.evaluate import DEFAULT_SUCCESS_FORCE, SCENARIOS, START_SCENARIOS
     from robosuite_peg.rl.states import STATES
 
@@ -415,6 +415,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--encoder", type=Path, default=None, help="fusion.pt of robosuite-peg train-fusion (the states with an encoder: fusion, fusion_no_ft, vision_ft, fusion_hole)")
     p.add_argument("--out", type=Path, required=True, help="run directory: policy.zip, config.json, logs, plots")
     p.add_argument("--state", choices=STATES, default=sac.state, help="policy input (fusion: the paper's 134-d state)")
+    p.add_argument("--recipe", choices=sorted(RECIPES), default=sac.recipe,
+                   help="training recipe: demos (scripted episodes seeded into the replay buffer) or paper (the paper's SAC)")
+    p.add_argument("--demo-episodes", type=int, default=sac.demo_episodes,
+                   help="scripted demonstration episodes in the replay buffer (default: the recipe's)")
     p.add_argument("--steps", type=_positive_int, default=sac.total_steps, help="environment steps in total")
     p.add_argument("--shape", type=_shape, default=sac.shape, help="peg shape trained on (paper: square)")
     p.add_argument("--seed", type=int, default=sac.seed)

@@ -63,7 +63,7 @@ def test_sac_progress_bar_counts_steps_with_eta(tmp_path, monkeypatch):
             super().__init__(*args, **kwargs, file=stream)
 
     monkeypatch.setattr(train_module, "TqdmProgress", Captured)
-    config = SACConfig(state="privileged", seed=0, total_steps=80, learning_starts=40, batch_size=16, eval_freq=0,
+    config = SACConfig(recipe="paper", state="privileged", seed=0, total_steps=80, learning_starts=40, batch_size=16, eval_freq=0,
                        checkpoint_freq=0, horizon=30, save_replay_buffer=False)
     metrics = train_sac(tmp_path / "run", config, progress=True)
     text = stream.getvalue()

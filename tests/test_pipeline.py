@@ -15,7 +15,7 @@ TINY = Preset(
     name="tiny", description="test preset",
     collect=CollectConfig(samples=40, seed=0, shard_size=20, episode_steps=20),
     fusion=TrainConfig(epochs=1, batch_size=16, max_batches=2),
-    sac=SACConfig(total_steps=150, learning_starts=100, batch_size=32, eval_freq=0, checkpoint_freq=0, horizon=50),
+    sac=SACConfig(demo_episodes=1, total_steps=150, learning_starts=100, batch_size=32, eval_freq=0, checkpoint_freq=0, horizon=50),
     eval_episodes=2, reference_eval_episodes=1, scenarios=("random", "triangle"), workers=1,
 )
 

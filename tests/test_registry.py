@@ -82,7 +82,7 @@ def test_a_registered_state_trains_evaluates_and_reaches_the_cli(test_state, tmp
         assert env.observation_space.shape == (9,) and env.reset(seed=0)[0].shape == (9,)
     finally:
         env.close()
-    cfg = SACConfig(state=TEST_STATE, total_steps=150, learning_starts=100, batch_size=32, eval_freq=0,
+    cfg = SACConfig(recipe="paper", state=TEST_STATE, total_steps=150, learning_starts=100, batch_size=32, eval_freq=0,
                     checkpoint_freq=0, horizon=40)
     metrics = train_sac(tmp_path / "run", cfg)
     assert metrics["state"] == TEST_STATE and metrics["timesteps"] == 150

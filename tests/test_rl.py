@@ -22,7 +22,7 @@ from robosuite_peg.rl.train import TrainingReward, force_penalty, read_episodes,
 
 evaluate_module = importlib.import_module("robosuite_peg.rl.evaluate")  # the package's ``evaluate`` is the function
 
-TINY = dict(total_steps=240, learning_starts=100, batch_size=32, eval_freq=200, eval_episodes=1, checkpoint_freq=120,
+TINY = dict(recipe="paper", total_steps=240, learning_starts=100, batch_size=32, eval_freq=200, eval_episodes=1, checkpoint_freq=120,
             horizon=60)
 RESULT_FIELDS = ("episodes", "success", "inserted", "contact", "failure", "success_rate", "steps", "final_depth_mm",
                  "cumulative_reward", "peak_force_n", "peak_force_10hz_n", "time_above_n", "impulse_ns",
@@ -1012,3 +1012,78 @@ def test_success_eval_callback_does_not_warn_about_the_overlapped_training_env()
             warnings.simplefilter("always")
             cb.init_callback(model)
         assert sum("not of the same type" in str(w.message) for w in caught) == expect, cls.__name__
+
+
+# ---------------------------------------------------------------------------------------- recipes and demonstrations
+
+
+def test_recipes_resolve_and_validate():
+    from robosuite_peg.cli import build_parser
+    from robosuite_peg.rl.config import RECIPES
+
+    assert SACConfig().recipe == "demos" and SACConfig().resolved_demo_episodes == RECIPES["demos"]["demo_episodes"] > 0
+    paper = SACConfig(recipe="paper", total_steps=1000)
+    assert paper.resolved_demo_episodes == 0 and paper.resolved_buffer_size == 1000  # the paper's learner, as before
+    demos = SACConfig(demo_episodes=3, total_steps=1000, horizon=50)
+    assert demos.resolved_buffer_size == 1000 + 3 * 50  # online steps never evict a demonstration
+    with pytest.raises(ValueError, match=r"recipe='fast'.*\['demos', 'paper'\]"):
+        SACConfig(recipe="fast")
+    with pytest.raises(ValueError, match=r"demo_episodes=-1 .*\[0, 1000\]"):
+        SACConfig(demo_episodes=-1)
+    with pytest.raises(ValueError, match="needs n_envs=1"):
+        SACConfig(n_envs=2)
+    assert SACConfig(n_envs=2, recipe="paper").n_envs == 2
+    # A run written before recipes existed trained the paper's way.
+    old = {k: v for k, v in SACConfig().to_dict().items() if k not in ("recipe", "demo_episodes")}
+    assert SACConfig.from_dict(old).recipe == "paper"
+    args = build_parser().parse_args(["train-sac", "--out", "x", "--recipe", "paper", "--demo-episodes", "4"])
+    assert (args.recipe, args.demo_episodes) == ("paper", 4)
+    assert build_parser().parse_args(["train-sac", "--out", "x"]).recipe == SACConfig().recipe
+
+
+def test_demonstrations_are_the_training_envs_own_transitions():
+    from robosuite_peg.rl.demos import DEMO_SEED_OFFSET, collect_demonstrations
+    from robosuite_peg.rl.train import build_env
+
+    config = SACConfig(state="privileged", seed=5, horizon=120, demo_episodes=2)
+    demos = collect_demonstrations(config, None, 2)
+    n = demos["steps"]
+    assert demos["episodes"] == 2 and demos["successes"] == 2  # the scripted inserter solves the paper task
+    assert demos["obs"].shape == (n, 12) and demos["actions"].shape == (n, 3) and demos["rewards"].shape == (n,)
+    assert demos["dones"].sum() == 2 and demos["dones"][-1] and not demos["timeouts"].any()
+    assert np.all(np.abs(demos["actions"]) <= 1.0)
+    np.testing.assert_array_equal(demos["obs"][1:][~demos["dones"][:-1]], demos["next_obs"][:-1][~demos["dones"][:-1]])
+    # The same steps replayed in a fresh training env give the same observations and training rewards.
+    env = build_env(config, None, training=True)
+    try:
+        obs, _ = env.reset(seed=5 + DEMO_SEED_OFFSET)
+        np.testing.assert_array_equal(obs, demos["obs"][0])
+        first = int(np.argmax(demos["dones"])) + 1
+        for i in range(first):
+            obs, reward, terminated, truncated, info = env.step(demos["actions"][i])
+            np.testing.assert_array_equal(obs, demos["next_obs"][i])
+            assert reward == pytest.approx(float(demos["rewards"][i]), rel=1e-6)
+        assert terminated and info["is_success"]
+        assert demos["rewards"][first - 1] > config.resolved_success_bonus  # the success step carries the bonus
+    finally:
+        env.close()
+
+
+def test_train_sac_seeds_the_replay_buffer_with_demonstrations(tmp_path):
+    from dataclasses import replace
+
+    from stable_baselines3 import SAC
+
+    run = tmp_path / "run"
+    config = SACConfig(state="privileged", seed=0, demo_episodes=2, **{**TINY, "recipe": "demos", "eval_freq": 0, "horizon": 120})
+    metrics = train_sac(run, config)
+    record = json.loads((run / "demos.json").read_text())
+    assert record["episodes"] == 2 and record["successes"] == 2 and record == metrics["demonstrations"]
+    assert metrics["recipe"] == "demos" and json.loads((run / "config.json").read_text())["config"]["recipe"] == "demos"
+    model = SAC.load(run / "checkpoints" / "model.zip")
+    model.load_replay_buffer(run / "checkpoints" / "replay_buffer.pkl")
+    buf = model.replay_buffer
+    assert buf.size() == record["transitions"] + config.total_steps  # demonstrations first, then every online step
+    assert buf.rewards[: record["transitions"]].max() > config.resolved_success_bonus  # the successes are in it
+    plain = train_sac(tmp_path / "plain", replace(config, recipe="paper", demo_episodes=None))
+    assert plain.get("demonstrations") is None and not (tmp_path / "plain" / "demos.json").exists()

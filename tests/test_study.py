@@ -27,7 +27,7 @@ TINY = {
     "seeds": [0, 1],
     "collect": {"samples": 60, "shard_size": 60, "episode_steps": 15},
     "fusion": {"epochs": 1, "batch_size": 16, "max_batches": 2},
-    "sac": {"total_steps": 120, "learning_starts": 60, "batch_size": 32, "horizon": 40, "eval_freq": 60, "eval_episodes": 1},
+    "sac": {"demo_episodes": 1, "total_steps": 120, "learning_starts": 60, "batch_size": 32, "horizon": 40, "eval_freq": 60, "eval_episodes": 1},
     "checkpoint": "best",
     "eval_episodes": 2,
     "probes": ["hole_15mm"],

@@ -11,6 +11,15 @@ from robosuite_peg.models.shapes import validate_shape
 from robosuite_peg.rl.states import validate_state
 
 DEVICES = ("auto", "cpu", "cuda")
+RECIPES = {
+    "paper": {"demo_episodes": 0},
+    "demos": {"demo_episodes": 20},
+}
+"""Training recipes: the fields each one sets (where the config leaves them at ``None``). ``paper``: the paper's
+learner (SAC from an empty replay buffer); ``demos``: the replay buffer seeded with 20 scripted episodes (~1 100
+transitions) through the policy's own state, what made the fused-state skill reliable across seeds (README,
+"Reliable learning")."""
+MAX_DEMO_EPISODES = 1000
 MAX_N_ENVS = 32
 """Most parallel training envs (one process each)."""
 
@@ -23,6 +32,14 @@ class SACConfig:
     reparameterised Gaussian actor, and the temperature loss against ``target_entropy = -dim(A)``).
     """
 
+    recipe: str = "demos"
+    """Named training recipe (:data:`RECIPES`): ``"demos"`` (default: the replay buffer starts with the privileged
+    scripted inserter's episodes recorded through the policy's own state, :mod:`robosuite_peg.rl.demos`; a deviation
+    from the paper, issue 28) or ``"paper"`` (the paper's learner as before: SAC from an empty buffer, bit for bit
+    the runs of earlier versions). A recipe sets the fields left at ``None`` below (``demo_episodes``)."""
+    demo_episodes: int | None = None
+    """Scripted demonstration episodes put into the replay buffer before the first step (0: none; ``None``: the
+    recipe's). Privileged only in training: the actor never sees what the script read."""
     state: str = "fusion"
     """Policy input, a registered state (:data:`robosuite_peg.rl.states.STATES`): ``fusion`` (134-d, paper),
     ``fusion_no_ft``, ``vision_ft``, ``privileged`` or ``pose_ft`` (12-d baselines), ``fusion_hole`` (137-d: fusion plus
@@ -128,6 +145,11 @@ class SACConfig:
     """Torch CPU threads per process (SB3's small MLPs gain ~20 % at best from a second one)."""
 
     def __post_init__(self):
+        if self.recipe not in RECIPES:
+            raise ValueError(f"recipe={self.recipe!r}; valid recipes are {sorted(RECIPES)}")
+        if self.demo_episodes is not None and (isinstance(self.demo_episodes, bool) or not isinstance(self.demo_episodes, int)
+                                               or not 0 <= self.demo_episodes <= MAX_DEMO_EPISODES):
+            raise ValueError(f"demo_episodes={self.demo_episodes!r} must be None or an integer in [0, {MAX_DEMO_EPISODES}]")
         validate_state(self.state)
         try:
             validate_shape(self.shape)
@@ -144,6 +166,9 @@ class SACConfig:
                 raise ValueError(f"{name}={value!r} must be an integer >= 0")
         if self.n_envs > MAX_N_ENVS:
             raise ValueError(f"n_envs={self.n_envs} must lie in [1, {MAX_N_ENVS}] (one process per env)")
+        if self.resolved_demo_episodes and self.n_envs != 1:
+            raise ValueError(f"demo_episodes={self.resolved_demo_episodes} (recipe {self.recipe!r}) needs n_envs=1, not "
+                             f"{self.n_envs}; pass demo_episodes=0 or recipe='paper' for parallel envs")
         for name in ("overlap", "eval_deterministic"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}={getattr(self, name)!r} must be True or False")
@@ -180,8 +205,16 @@ class SACConfig:
         return {"condition": self.condition, **self.task_kwargs, **({"sensor_noise": None} if self.sensor_noise is None else {})}
 
     @property
+    def resolved_demo_episodes(self) -> int:
+        """Demonstration episodes of this run: ``demo_episodes``, or the recipe's."""
+        return RECIPES[self.recipe]["demo_episodes"] if self.demo_episodes is None else self.demo_episodes
+
+    @property
     def resolved_buffer_size(self) -> int:
-        return self.total_steps if self.buffer_size is None else self.buffer_size
+        """Replay capacity: ``buffer_size``, or room for every online step and every demonstration step."""
+        if self.buffer_size is not None:
+            return self.buffer_size
+        return self.total_steps + self.resolved_demo_episodes * self.horizon
 
     @property
     def resolved_success_bonus(self) -> float:
@@ -202,6 +235,8 @@ class SACConfig:
         if unknown:
             raise ValueError(f"SAC config has unknown keys {sorted(unknown)}; valid keys are {sorted(known)}")
         data = dict(data)
+        # Runs written before recipes existed trained the paper's way (their config has no "recipe").
+        data.setdefault("recipe", "paper")
         if "net_arch" in data:
             data["net_arch"] = tuple(data["net_arch"])
         return cls(**data)

@@ -449,6 +449,24 @@ def check_encoder(record: dict, run: Path) -> str | None:
 # ---------------------------------------------------------------------------------------- training
 
 
+def _seed_with_demonstrations(model, config: SACConfig, encoder: str | None) -> dict:
+    """Fill a new model's replay buffer with the recipe's scripted episodes (:mod:`robosuite_peg.rl.demos`).
+
+    The demonstration env's seeded resets re-seed the global ``np.random`` (which SB3's replay sampling draws
+    from): its state is restored afterwards, so the online run starts from the generator SB3 seeded."""
+    from robosuite_peg.rl.demos import add_to_replay_buffer, collect_demonstrations
+
+    state = np.random.get_state()
+    try:
+        demos = collect_demonstrations(config, encoder, config.resolved_demo_episodes)
+    finally:
+        np.random.set_state(state)
+    stored = add_to_replay_buffer(model.replay_buffer, demos)
+    return {"episodes": demos["episodes"], "successes": demos["successes"], "transitions": stored,
+            "wall_s": demos["wall_s"], "policy": "scripted"}
+
+
+
 def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str | Path | None = None,
               resume: bool = False, progress: bool = False) -> dict:
     """Train (or, with ``resume``, continue) a SAC policy; returns ``metrics.json``'s content.
@@ -527,6 +545,9 @@ def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str
                 policy_kwargs={"net_arch": list(config.net_arch)}, tensorboard_log=str(run / "tb"), seed=config.seed,
                 device=config.device, verbose=0,
             )
+            if config.resolved_demo_episodes:
+                demo_record = _seed_with_demonstrations(model, config, enc)
+                (run / "demos.json").write_text(json.dumps(demo_record, indent=2) + "\n")
         if eval_env is not None:
             eval_env.seed(config.seed + EVAL_SEED_OFFSET)
         remaining = config.total_steps - done_steps
@@ -574,7 +595,10 @@ def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str
         "device": str(model.device),
         "resumed_from_step": done_steps if resume else None,
         "overlap": config.overlap,
+        "recipe": config.recipe,
     }
+    if (run / "demos.json").exists():
+        metrics["demonstrations"] = json.loads((run / "demos.json").read_text())
     if overlap_stats:
         metrics["overlap_updates"] = overlap_stats  # updates run during the env step ("ahead") / that waited for it
     if eval_env is not None and (run / "eval" / "evaluations.npz").exists():
