@@ -53,7 +53,7 @@ def test_library_ranges_not_pins_and_the_lock_satisfies_them():
     for name, req in by_name.items():
         assert not any(s.operator in ("==", "===") for s in req.specifier), f"{name} is pinned: {req}"
     assert by_name["robosuite"].specifier.contains("1.5.2") and not by_name["robosuite"].specifier.contains("1.6.0")
-    assert by_name["mujoco"].specifier.contains("3.3.7") and not by_name["mujoco"].specifier.contains("4.0.0")
+    assert by_name["mujoco"].specifier.contains("3.3.7") and not any(by_name["mujoco"].specifier.contains(v) for v in ("3.4.0", "3.17.0", "4.0.0"))
     (ray,) = _requirements("ray")
     assert ray.name == "ray" and ray.specifier.contains("2.9.0") and not ray.specifier.contains("3.0.0")
     # make setup's exact versions lie inside every declared range.
