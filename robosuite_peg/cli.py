@@ -264,6 +264,20 @@ def _export(args: argparse.Namespace) -> int:
     return 0
 
 
+def _export_policy(args: argparse.Namespace) -> int:
+    from robosuite_peg.rl.policy_export import check_export, export_policy
+
+    meta = export_policy(args.policy, args.out, checkpoint=args.checkpoint, fmt=args.format)
+    print(f"exported {args.policy} ({meta['state']}, condition {meta['condition']}, {meta['checkpoint']} policy) -> {args.out}")
+    if args.check:
+        res = check_export(args.policy, args.out, episodes=args.check, checkpoint=args.checkpoint)
+        print(f"  {res['steps']} observations: max |torch - onnx| action difference {res['max_abs_diff']:.2g}; outcomes "
+              f"torch {res['torch_outcomes']}, onnx {res['onnx_outcomes']} ({'same' if res['same_outcomes'] else 'DIFFERENT'})")
+        if res["max_abs_diff"] > 1e-5 or not res["same_outcomes"]:
+            return 1
+    return 0
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -528,6 +542,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="replay the first K demos from their model_file and states[0] and check every state")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_export)
+
+    p = sub.add_parser("export-policy", help="export a trained policy (encoder + actor, raw inputs -> action) to ONNX")
+    p.add_argument("--policy", type=Path, required=True, help="a train-sac run directory")
+    p.add_argument("--format", choices=("onnx",), default="onnx")
+    p.add_argument("--out", type=Path, required=True, help="output file, e.g. policy.onnx")
+    p.add_argument("--checkpoint", choices=("final", "best"), default="final")
+    p.add_argument("--check", type=int, default=0, metavar="K",
+                   help="run K episodes with the torch policy and with the ONNX file; compare actions and outcomes")
+    p.set_defaults(func=_export_policy)
     for subparser in sub.choices.values():
         _add_common_args(subparser, top=False)
     return parser

@@ -57,7 +57,7 @@ def test_library_ranges_not_pins_and_the_lock_satisfies_them():
     (ray,) = _requirements("ray")
     assert ray.name == "ray" and ray.specifier.contains("2.9.0") and not ray.specifier.contains("3.0.0")
     # make setup's exact versions lie inside every declared range.
-    for req in [*_requirements(), *_requirements("dev"), *_requirements("ray")]:
+    for req in [*_requirements(), *_requirements("dev"), *_requirements("ray"), *_requirements("onnx")]:
         name = req.name.lower().replace("_", "-")
         assert name in lock, f"{name} is not in constraints.txt"
         assert req.specifier.contains(lock[name]), f"constraints.txt {name}=={lock[name]} is outside {req}"
@@ -68,7 +68,7 @@ def test_library_ranges_not_pins_and_the_lock_satisfies_them():
 def test_makefile_installs_the_lock_and_reruns_when_it_changes():
     makefile = (ROOT / "Makefile").read_text()
     assert "$(STAMP): pyproject.toml setup.py constraints.txt" in makefile
-    assert '-c constraints.txt -e ".[dev,ray]"' in makefile
+    assert '-c constraints.txt -e ".[dev,ray,onnx]"' in makefile
     assert 'test-fast:' in makefile and '-m "not slow and not ray"' in makefile
     # torch first (the local CPU build), before the package resolves its ranges.
     assert makefile.index("install -q torch==2.13.0") < makefile.index("-c constraints.txt -e")
