@@ -40,7 +40,7 @@ def _force_reading(task) -> np.ndarray:
 def collect_demonstrations(config: SACConfig, encoder: str | None, episodes: int, seed: int | None = None) -> dict:
     """Run the scripted inserter for ``episodes`` episodes in the run's training env; return its transitions.
 
-    The env is :func:`robosuite_peg.rl.train.build_env` with ``training=True``: the same state, task condition,
+    The env is :func:`robosuite_peg.rl.envs.build_env` with ``training=True``: the same state, task condition,
     horizon, shape and training reward (scale, shaping, bonus, force penalty) as the online steps, so a stored
     demonstration step is indistinguishable from one the policy could have taken.
 
@@ -50,7 +50,7 @@ def collect_demonstrations(config: SACConfig, encoder: str | None, episodes: int
         bootstraps), plus ``"episodes"``, ``"successes"``, ``"steps"`` and ``"wall_s"``.
     """
     from robosuite_peg.policies import ScriptedInserter
-    from robosuite_peg.rl.train import build_env
+    from robosuite_peg.rl.envs import build_env
 
     if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
         raise ValueError(f"episodes={episodes!r} must be an integer >= 1")

@@ -192,7 +192,7 @@ class SeededSubprocVecEnv(SubprocVecEnv):
 def _reads_model(callback: BaseCallback, steps_after: int) -> bool:
     """Whether ``callback``'s next ``on_step`` (at ``num_timesteps == steps_after``) may read the model
     or stop training (conservatively ``True`` for callbacks this module does not know)."""
-    from robosuite_peg.rl.train import EpisodeLog, LatestCheckpoint  # train imports this module
+    from robosuite_peg.rl.callbacks import EpisodeLog, LatestCheckpoint
 
     if isinstance(callback, CallbackList):
         return any(_reads_model(c, steps_after) for c in callback.callbacks)
