@@ -12,14 +12,14 @@ from robosuite_peg.rl.states import validate_state
 
 DEVICES = ("auto", "cpu", "cuda")
 RECIPES = {
-    "paper": {"demo_episodes": 0},
-    "demos": {"demo_episodes": 20},
+    "paper": {"demo_episodes": 0, "n_steps": 1},
+    "demos": {"demo_episodes": 20, "n_steps": 5},
 }
 """Training recipes: the fields each one sets (where the config leaves them at ``None``). ``paper``: the paper's
-learner (SAC from an empty replay buffer); ``demos``: the replay buffer seeded with 20 scripted episodes (~1 100
-transitions) through the policy's own state, what made the fused-state skill reliable across seeds (README,
-"Reliable learning")."""
+learner (SAC from an empty replay buffer); ``demos``: the replay buffer seeded with 20 scripted episodes (~1 250
+transitions) through the policy's own state, and 5-step TD targets (README, "Reliable learning")."""
 MAX_DEMO_EPISODES = 1000
+MAX_N_STEPS = 50
 MAX_N_ENVS = 32
 """Most parallel training envs (one process each)."""
 
@@ -36,10 +36,15 @@ class SACConfig:
     """Named training recipe (:data:`RECIPES`): ``"demos"`` (default: the replay buffer starts with the privileged
     scripted inserter's episodes recorded through the policy's own state, :mod:`robosuite_peg.rl.demos`; a deviation
     from the paper, issue 28) or ``"paper"`` (the paper's learner as before: SAC from an empty buffer, bit for bit
-    the runs of earlier versions). A recipe sets the fields left at ``None`` below (``demo_episodes``)."""
+    the runs of earlier versions). A recipe sets the fields left at ``None`` below (``demo_episodes``, ``n_steps``)."""
     demo_episodes: int | None = None
     """Scripted demonstration episodes put into the replay buffer before the first step (0: none; ``None``: the
     recipe's). Privileged only in training: the actor never sees what the script read."""
+    n_steps: int | None = None
+    """Steps of the TD target (SB3's ``NStepReplayBuffer`` when > 1; ``None``: the recipe's). The success bonus
+    reaches back ``n_steps`` steps per update instead of one, so a few demonstrated successes shape the
+    critic along the whole approach quickly. Runs with ``n_steps > 1`` do not overlap their updates
+    (``overlap`` then falls back to the serial loop: same learning, no speed-up)."""
     state: str = "fusion"
     """Policy input, a registered state (:data:`robosuite_peg.rl.states.STATES`): ``fusion`` (134-d, paper),
     ``fusion_no_ft``, ``vision_ft``, ``privileged`` or ``pose_ft`` (12-d baselines), ``fusion_hole`` (137-d: fusion plus
@@ -150,6 +155,9 @@ class SACConfig:
         if self.demo_episodes is not None and (isinstance(self.demo_episodes, bool) or not isinstance(self.demo_episodes, int)
                                                or not 0 <= self.demo_episodes <= MAX_DEMO_EPISODES):
             raise ValueError(f"demo_episodes={self.demo_episodes!r} must be None or an integer in [0, {MAX_DEMO_EPISODES}]")
+        if self.n_steps is not None and (isinstance(self.n_steps, bool) or not isinstance(self.n_steps, int)
+                                         or not 1 <= self.n_steps <= MAX_N_STEPS):
+            raise ValueError(f"n_steps={self.n_steps!r} must be None or an integer in [1, {MAX_N_STEPS}]")
         validate_state(self.state)
         try:
             validate_shape(self.shape)
@@ -208,6 +216,11 @@ class SACConfig:
     def resolved_demo_episodes(self) -> int:
         """Demonstration episodes of this run: ``demo_episodes``, or the recipe's."""
         return RECIPES[self.recipe]["demo_episodes"] if self.demo_episodes is None else self.demo_episodes
+
+    @property
+    def resolved_n_steps(self) -> int:
+        """TD-target steps of this run: ``n_steps``, or the recipe's."""
+        return RECIPES[self.recipe]["n_steps"] if self.n_steps is None else self.n_steps
 
     @property
     def resolved_buffer_size(self) -> int:

@@ -107,6 +107,16 @@ def check_encoder(record: dict, run: Path) -> str | None:
 # ---------------------------------------------------------------------------------------- training
 
 
+def _replay_buffer_args(config: SACConfig) -> dict:
+    """SB3's replay buffer of the run: the default one, or ``NStepReplayBuffer`` for ``n_steps > 1``."""
+    if config.resolved_n_steps == 1:
+        return {}
+    from stable_baselines3.common.buffers import NStepReplayBuffer
+
+    return {"replay_buffer_class": NStepReplayBuffer,
+            "replay_buffer_kwargs": {"n_steps": config.resolved_n_steps, "gamma": config.gamma}}
+
+
 def _seed_with_demonstrations(model, config: SACConfig, encoder: str | None) -> dict:
     """Fill a new model's replay buffer with the recipe's scripted episodes (:mod:`robosuite_peg.rl.demos`).
 
@@ -201,7 +211,7 @@ def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str
                 learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau, gamma=config.gamma,
                 train_freq=config.train_freq, gradient_steps=config.gradient_steps, ent_coef="auto", target_entropy="auto",
                 policy_kwargs={"net_arch": list(config.net_arch)}, tensorboard_log=str(run / "tb"), seed=config.seed,
-                device=config.device, verbose=0,
+                device=config.device, verbose=0, **_replay_buffer_args(config),
             )
             if config.resolved_demo_episodes:
                 demo_record = _seed_with_demonstrations(model, config, enc)
