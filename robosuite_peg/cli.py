@@ -188,7 +188,7 @@ def _resolve_preset(args: argparse.Namespace):
         if name is None:
             name = file_preset
         layers.append((f"--config {args.config}", overrides.flatten(data)))
-    layers.append(("--set", overrides.parse_set(args.set)))
+    layers.append(("--set", overrides.parse_set(_recipe_set(args))))
     if name is None:
         raise ValueError("give --preset, or a --config file that names one (preset: quick)")
     preset = get_preset(name)
@@ -230,7 +230,7 @@ def _pipeline(args: argparse.Namespace) -> int:
 def _study(args: argparse.Namespace) -> int:
     from robosuite_peg.study import estimate, format_estimate, resolve_study_config, run_study
 
-    config = resolve_study_config(args.preset, args.config, args.set)
+    config = resolve_study_config(args.preset, args.config, _recipe_set(args))
     timings = None
     if args.timings_from is not None:
         from robosuite_peg.study import measure_timings
@@ -346,6 +346,15 @@ def _add_config_args(p: argparse.ArgumentParser) -> None:
                    help="one setting on top of the preset and --config, a dotted key and a JSON/YAML value, e.g. "
                         "--set collect.samples=600 --set sac.learning_rate=1e-4 (repeatable; unknown keys list the valid ones)")
     p.add_argument("--print-config", action="store_true", help="print the resolved settings as JSON and exit")
+    from robosuite_peg.rl.config import RECIPES
+
+    p.add_argument("--recipe", choices=sorted(RECIPES), default=None,
+                   help="the SAC training recipe of every run (--set sac.recipe=NAME; default: the preset's)")
+
+
+def _recipe_set(args: argparse.Namespace) -> list[str]:
+    """``--set`` with ``--recipe`` appended as the last (winning) ``sac.recipe`` setting."""
+    return [*args.set, *([f"sac.recipe={args.recipe}"] if args.recipe else [])]
 
 
 def _add_common_args(p: argparse.ArgumentParser, top: bool) -> None:

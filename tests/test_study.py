@@ -262,3 +262,27 @@ def test_a_trial_trains_and_evaluates_under_the_study_task_kwargs(tmp_path, monk
     study.run_trial(str(tmp_path / "t"), "k", "sha", sac, None, ("random",), 2, probes, 2, 0, "cpu")
     assert calls == [("train", {"reference_lead_m": 0.01}), ("eval", {"reference_lead_m": 0.01}),
                      ("eval", {"reference_lead_m": 0.01, "clearance": 0.001})]
+
+
+def test_recipe_paper_keeps_the_config_hash_of_studies_before_recipes_and_demos_changes_it():
+    import hashlib
+
+    from robosuite_peg.study import _config_sha, resolve_study_config
+
+    paper = resolve_study_config("smoke", None, ["sac.recipe=paper"])
+    before = paper.to_dict()  # what a study written before recipes hashed: no recipe, demo_episodes, n_steps
+    assert not {"recipe", "demo_episodes", "n_steps"} & set(before["sac"])
+    assert _config_sha(paper) == hashlib.sha256(json.dumps(before, sort_keys=True).encode()).hexdigest()[:16]
+    demos = resolve_study_config("smoke", None, [])
+    assert demos.sac.recipe == "demos" and demos.to_dict()["sac"]["recipe"] == "demos"
+    assert _config_sha(demos) != _config_sha(paper)
+
+
+def test_pipeline_and_study_take_recipe(capsys):
+    from robosuite_peg.cli import main
+
+    assert main(["pipeline", "--preset", "quick", "--recipe", "paper", "--print-config"]) == 0
+    assert json.loads(capsys.readouterr().out)["sac"]["recipe"] == "paper"
+    assert main(["study", "--preset", "smoke", "--recipe", "demos", "--print-config"]) == 0
+    out = capsys.readouterr().out  # the config, then the wall-time estimate
+    assert json.loads(out[: out.index("\n}\n") + 2])["sac"]["recipe"] == "demos"
