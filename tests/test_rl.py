@@ -1087,3 +1087,42 @@ def test_train_sac_seeds_the_replay_buffer_with_demonstrations(tmp_path):
     assert buf.rewards[: record["transitions"]].max() > config.resolved_success_bonus  # the successes are in it
     plain = train_sac(tmp_path / "plain", replace(config, recipe="paper", demo_episodes=None))
     assert plain.get("demonstrations") is None and not (tmp_path / "plain" / "demos.json").exists()
+
+
+def test_behaviour_cloning_term_pulls_the_actor_towards_preferred_demonstrations(tmp_path):
+    import torch
+    from stable_baselines3 import SAC
+
+    from robosuite_peg.rl.demos import BehaviourCloningTerm
+
+    run = tmp_path / "run"
+    config = SACConfig(state="privileged", seed=0, demo_episodes=1, **{**TINY, "recipe": "demos", "eval_freq": 0, "horizon": 120,
+                                                                        "total_steps": 120, "learning_starts": 110})
+    train_sac(run, config)
+    n_demo = json.loads((run / "demos.json").read_text())["transitions"]
+    model = SAC.load(run / "checkpoints" / "model.zip", device="cpu")
+    model.load_replay_buffer(run / "checkpoints" / "replay_buffer.pkl")
+    obs = torch.as_tensor(model.replay_buffer.observations[:n_demo, 0])
+    demo = torch.as_tensor(model.replay_buffer.actions[:n_demo, 0])
+
+    def bc_error():
+        with torch.no_grad():
+            return float(((model.actor(obs, deterministic=True) - demo) ** 2).sum(1).mean())
+
+    term = BehaviourCloningTerm(model, n_demo, weight=1.0, batch_size=32, seed=0)
+    before = bc_error()
+    term.install()
+    state = model.actor.optimizer.state_dict()  # the wrapped optimizer's, for SB3's save and load
+    assert "param_groups" in state
+    rates = []
+    for _ in range(30):  # the hook alone, as the actor optimizer's step runs it, with SB3's actor loss left out
+        model.actor.optimizer.zero_grad()
+        model.actor.optimizer.step()
+        rates.append(term.last_filter_rate)
+    assert term.calls == model._n_updates + 30 and all(0.0 <= r <= 1.0 for r in rates)
+    assert max(rates) > 0  # the untrained critic prefers some demonstrated actions ...
+    assert bc_error() < before  # ... and the actor moved towards them
+    with pytest.raises(ValueError, match="needs demonstrations"):
+        SACConfig(recipe="paper", bc_weight=1.0)
+    with pytest.raises(ValueError, match=r"bc_weight=-1.0 .*\[0, inf\)"):
+        SACConfig(bc_weight=-1.0)

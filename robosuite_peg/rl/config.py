@@ -12,8 +12,8 @@ from robosuite_peg.rl.states import validate_state
 
 DEVICES = ("auto", "cpu", "cuda")
 RECIPES = {
-    "paper": {"demo_episodes": 0, "n_steps": 1},
-    "demos": {"demo_episodes": 20, "n_steps": 5},
+    "paper": {"demo_episodes": 0, "n_steps": 1, "bc_weight": 0.0},
+    "demos": {"demo_episodes": 20, "n_steps": 5, "bc_weight": 0.0},
 }
 """Training recipes: the fields each one sets (where the config leaves them at ``None``). ``paper``: the paper's
 learner (SAC from an empty replay buffer); ``demos``: the replay buffer seeded with 20 scripted episodes (~1 250
@@ -36,7 +36,7 @@ class SACConfig:
     """Named training recipe (:data:`RECIPES`): ``"demos"`` (default: the replay buffer starts with the privileged
     scripted inserter's episodes recorded through the policy's own state, :mod:`robosuite_peg.rl.demos`; a deviation
     from the paper, issue 28) or ``"paper"`` (the paper's learner as before: SAC from an empty buffer, bit for bit
-    the runs of earlier versions). A recipe sets the fields left at ``None`` below (``demo_episodes``, ``n_steps``)."""
+    the runs of earlier versions). A recipe sets the fields left at ``None`` below (``demo_episodes``, ``n_steps``, ``bc_weight``)."""
     demo_episodes: int | None = None
     """Scripted demonstration episodes put into the replay buffer before the first step (0: none; ``None``: the
     recipe's). Privileged only in training: the actor never sees what the script read."""
@@ -45,6 +45,9 @@ class SACConfig:
     reaches back ``n_steps`` steps per update instead of one, so a few demonstrated successes shape the
     critic along the whole approach quickly. Runs with ``n_steps > 1`` do not overlap their updates
     (``overlap`` then falls back to the serial loop: same learning, no speed-up)."""
+    bc_weight: float | None = None
+    """Weight of the Q-filtered behaviour-cloning term on the demonstrations in the actor loss
+    (:class:`robosuite_peg.rl.demos.BehaviourCloningTerm`; 0: off; ``None``: the recipe's). Needs demonstrations."""
     state: str = "fusion"
     """Policy input, a registered state (:data:`robosuite_peg.rl.states.STATES`): ``fusion`` (134-d, paper),
     ``fusion_no_ft``, ``vision_ft``, ``privileged`` or ``pose_ft`` (12-d baselines), ``fusion_hole`` (137-d: fusion plus
@@ -158,6 +161,12 @@ class SACConfig:
         if self.n_steps is not None and (isinstance(self.n_steps, bool) or not isinstance(self.n_steps, int)
                                          or not 1 <= self.n_steps <= MAX_N_STEPS):
             raise ValueError(f"n_steps={self.n_steps!r} must be None or an integer in [1, {MAX_N_STEPS}]")
+        if self.bc_weight is not None and (isinstance(self.bc_weight, bool) or not isinstance(self.bc_weight, (int, float))
+                                           or not (math.isfinite(self.bc_weight) and self.bc_weight >= 0)):
+            raise ValueError(f"bc_weight={self.bc_weight!r} must be None or a finite number >= 0 (valid range [0, inf))")
+        if self.resolved_bc_weight and not self.resolved_demo_episodes:
+            raise ValueError(f"bc_weight={self.resolved_bc_weight} needs demonstrations (demo_episodes >= 1; recipe {self.recipe!r} has "
+                             f"{self.resolved_demo_episodes})")
         validate_state(self.state)
         try:
             validate_shape(self.shape)
@@ -221,6 +230,11 @@ class SACConfig:
     def resolved_n_steps(self) -> int:
         """TD-target steps of this run: ``n_steps``, or the recipe's."""
         return RECIPES[self.recipe]["n_steps"] if self.n_steps is None else self.n_steps
+
+    @property
+    def resolved_bc_weight(self) -> float:
+        """Behaviour-cloning weight of this run: ``bc_weight``, or the recipe's."""
+        return float(RECIPES[self.recipe]["bc_weight"] if self.bc_weight is None else self.bc_weight)
 
     @property
     def resolved_buffer_size(self) -> int:

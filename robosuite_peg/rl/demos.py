@@ -103,3 +103,67 @@ def add_to_replay_buffer(replay_buffer, demos: dict) -> int:
         replay_buffer.add(demos["obs"][i][None], demos["next_obs"][i][None], demos["actions"][i][None],
                           np.array([demos["rewards"][i]], dtype=np.float32), np.array([demos["dones"][i]]), [info])
     return n
+
+
+class BehaviourCloningTerm:
+    """A Q-filtered behaviour-cloning term added to SAC's actor loss on demonstration transitions.
+
+    ``loss = weight * mean|Q| * mean_i( [Q(s_i, a_i) > Q(s_i, pi(s_i))] * ||pi(s_i) - a_i||^2 )`` over a batch of
+    the demonstrations (the replay buffer's first ``n_demo`` slots), ``pi`` the actor's mean action and ``Q`` the
+    smaller of the twin critics; ``mean|Q|`` (of the batch, no gradient) makes ``weight`` independent of the
+    reward's scale, as TD3+BC's normalisation does (Fujimoto & Gu, NeurIPS 2021). The filter: the actor imitates a demonstrated action only where the critic rates it above
+    its own (the Q-filter of Nair et al., "Overcoming exploration in RL with demonstrations", ICRA 2018), so the
+    term fades wherever the policy has learned to do better than the script.
+
+    It is installed as :meth:`install` on the model's actor optimizer: each ``step()`` first back-propagates the
+    term into the gradients SB3's actor loss left, so both are one Adam step of one loss. The demonstration
+    batch is drawn from a generator seeded by ``(seed, gradient steps so far)``: the same run learns the same policy,
+    a resumed one included, and SB3's own draws from the global ``np.random`` are untouched.
+    """
+
+    def __init__(self, model, n_demo: int, weight: float, batch_size: int, seed: int):
+        if n_demo < 1:
+            raise ValueError(f"behaviour cloning needs demonstrations in the replay buffer (n_demo={n_demo})")
+        self.model, self.n_demo, self.weight = model, int(n_demo), float(weight)
+        self.batch_size, self.seed = int(batch_size), int(seed)
+        self.calls = int(model._n_updates)  # SB3 counts gradient steps: equal to the calls so far, after a resume too
+        self.last_filter_rate = None
+        """Fraction of the last batch whose demonstrated action the critic preferred (a training log value)."""
+
+    def __call__(self) -> None:
+        import torch
+
+        model = self.model
+        rng = np.random.default_rng([self.seed, self.calls])
+        self.calls += 1
+        idx = rng.integers(0, self.n_demo, size=self.batch_size)
+        buf = model.replay_buffer
+        obs = torch.as_tensor(buf.observations[idx, 0], device=model.device)
+        demo_actions = torch.as_tensor(buf.actions[idx, 0], device=model.device)
+        actions = model.actor(obs, deterministic=True)
+        with torch.no_grad():
+            q_demo = torch.min(torch.cat(model.critic(obs, demo_actions), dim=1), dim=1).values
+            q_pi = torch.min(torch.cat(model.critic(obs, actions.detach()), dim=1), dim=1).values
+            keep = (q_demo > q_pi).float()
+        self.last_filter_rate = float(keep.mean())
+        scale = q_pi.abs().mean()
+        loss = self.weight * scale * (keep * ((actions - demo_actions) ** 2).sum(dim=1)).mean()
+        loss.backward()
+
+    def install(self) -> None:
+        """Wrap the actor's optimizer so that its ``step()`` adds this term's gradient first."""
+        self.model.actor.optimizer = _StepHook(self.model.actor.optimizer, self)
+
+
+class _StepHook:
+    """An optimizer whose ``step`` first calls ``hook()``; everything else (state_dict, param_groups) is the wrapped one's."""
+
+    def __init__(self, optimizer, hook):
+        self._optimizer, self._hook = optimizer, hook
+
+    def step(self, closure=None):
+        self._hook()
+        return self._optimizer.step(closure)
+
+    def __getattr__(self, name):
+        return getattr(self._optimizer, name)

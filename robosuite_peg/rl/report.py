@@ -190,14 +190,18 @@ def write_report(run: str | Path, preset, state: dict) -> Path:
             if (ev / "rollouts.mp4").exists():
                 lines += [f"The same as MP4: [rollouts.mp4]({_rel(run, ev / 'rollouts.mp4')})", ""]
 
-    lines += ["## Training (paper Fig. 6)", "", "| state | steps | episodes | first success (episode) | "
-              "training success, last 20 episodes | wall time | updates/s |", "|---|---:|---:|---:|---:|---:|---:|"]
+    lines += ["## Training (paper Fig. 6)", "", "| state | recipe | steps | episodes | first success (episode) | "
+              "training success, last 20 episodes | periodic evaluations (success, %) | wall time | updates/s |",
+              "|---|---|---:|---:|---:|---:|---|---:|---:|"]
     for sac in sorted((run / "sac").glob("*/metrics.json")):
         m = json.loads(sac.read_text())
         rate = m["train_success_rate_last20"]
-        lines.append(f"| {m['state']} | {m['timesteps']} | {m['episodes']} | {m['first_success_episode'] or '-'} | "
-                     f"{'-' if rate is None else f'{100 * rate:.0f} %'} | {m['wall_s'] / 60:.1f} min | "
-                     f"{m['gradient_updates'] / max(m['wall_s'], 1e-9):.0f} |")
+        curve = m.get("periodic_eval", {})
+        points = ", ".join(f"{t // 1000}K: {100 * v:.0f}" for t, v in zip(curve.get("timesteps", []),
+                                                                         curve.get("success_rate", []), strict=False))
+        lines.append(f"| {m['state']} | {m.get('recipe', 'paper')} | {m['timesteps']} | {m['episodes']} | "
+                     f"{m['first_success_episode'] or '-'} | {'-' if rate is None else f'{100 * rate:.0f} %'} | "
+                     f"{points or '-'} | {m['wall_s'] / 60:.1f} min | {m['gradient_updates'] / max(m['wall_s'], 1e-9):.0f} |")
     lines.append("")
     for sac in sorted((run / "sac").glob("*/training_curves.png")):
         lines += [f"![{sac.parent.name}]({_rel(run, sac)})", ""]

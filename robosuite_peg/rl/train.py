@@ -216,6 +216,11 @@ def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str
             if config.resolved_demo_episodes:
                 demo_record = _seed_with_demonstrations(model, config, enc)
                 (run / "demos.json").write_text(json.dumps(demo_record, indent=2) + "\n")
+        if config.resolved_bc_weight:
+            from robosuite_peg.rl.demos import BehaviourCloningTerm
+
+            n_demo = json.loads((run / "demos.json").read_text())["transitions"]
+            BehaviourCloningTerm(model, n_demo, config.resolved_bc_weight, config.batch_size, config.seed).install()
         if eval_env is not None:
             eval_env.seed(config.seed + EVAL_SEED_OFFSET)
         remaining = config.total_steps - done_steps
