@@ -244,7 +244,7 @@ def test_a_trial_trains_and_evaluates_under_the_study_task_kwargs(tmp_path, monk
     """run_trial hands the study's kwargs to training (in the SAC config) and to every evaluation, probes on top."""
     import importlib
 
-    import robosuite_peg.study as study
+    import robosuite_peg.study.trials as trials
 
     # The modules (the package ``robosuite_peg.rl`` exports functions of the same names).
     rl_evaluate = importlib.import_module("robosuite_peg.rl.evaluate")
@@ -255,11 +255,11 @@ def test_a_trial_trains_and_evaluates_under_the_study_task_kwargs(tmp_path, monk
     monkeypatch.setattr(rl_train, "train_sac", lambda run, cfg, **kw: calls.append(("train", cfg.task_kwargs)) or {
         "timesteps": 1, "episodes": 1, "train_success_rate_last20": 0.0, "first_success_episode": None})
     monkeypatch.setattr(rl_evaluate, "evaluate", lambda run, **kw: calls.append(("eval", kw["task_kwargs"])))
-    monkeypatch.setattr(study, "_outcomes", lambda folder, scenario: {"steps": [1]})
+    monkeypatch.setattr(trials, "_outcomes", lambda folder, scenario: {"steps": [1]})  # where run_trial reads it
     probes = [("clearance_1mm", {"clearance": 0.001}, {})]
     sac = config.sac_config("uncertain", "pose_ft", 0).to_dict()
     (tmp_path / "t").mkdir()  # train_sac makes the trial's folder; the stand-in does not
-    study.run_trial(str(tmp_path / "t"), "k", "sha", sac, None, ("random",), 2, probes, 2, 0, "cpu")
+    trials.run_trial(str(tmp_path / "t"), "k", "sha", sac, None, ("random",), 2, probes, 2, 0, "cpu")
     assert calls == [("train", {"reference_lead_m": 0.01}), ("eval", {"reference_lead_m": 0.01}),
                      ("eval", {"reference_lead_m": 0.01, "clearance": 0.001})]
 

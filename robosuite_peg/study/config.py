@@ -1,0 +1,264 @@
+"""The study's settings: the robustness probes, :class:`StudyConfig`, the presets and their layering."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+
+from robosuite_peg.exploration import CollectConfig
+from robosuite_peg.fusion import TrainConfig
+from robosuite_peg.rl.config import SACConfig, validate_condition, validate_task_kwargs
+from robosuite_peg.rl.evaluate import PAPER_SCENARIOS, validate_scenarios
+from robosuite_peg.rl.states import ENCODER_KINDS, get_state, validate_state
+from robosuite_peg.rl.stats import N_BOOTSTRAP
+
+REFERENCE_STATE = "fusion"
+"""The state every other state is compared against (the paper's)."""
+
+
+# ---------------------------------------------------------------------------------------- probes
+
+
+@dataclass(frozen=True)
+class Probe:
+    """A robustness probe: evaluation episodes under changed settings the policy was not trained on.
+
+    The settings apply on top of the trial's condition: ``task_kwargs`` (explicit task kwargs, e.g.
+    ``clearance``), ``ft_noise_factor`` (the condition's F/T noise std times this; RGB and depth noise as
+    the condition's), ``hole_offset_m`` (every episode's hole at this ``(dx, dy)`` from the nominal hole).
+    """
+
+    name: str
+    description: str
+    task_kwargs: dict = field(default_factory=dict)
+    ft_noise_factor: float | None = None
+    hole_offset_m: tuple[float, float] | None = None
+
+    def settings(self, condition: str) -> tuple[dict, dict]:
+        """``(task_kwargs, probe)`` of :func:`robosuite_peg.rl.evaluate.evaluate` under ``condition``."""
+        probe: dict = {}
+        if self.hole_offset_m is not None:
+            probe["hole_offset_m"] = [float(v) for v in self.hole_offset_m]
+        if self.ft_noise_factor is not None:
+            from robosuite_peg.environments.peg_in_hole import CONDITIONS
+            from robosuite_peg.sensors import SensorNoise
+
+            noise = SensorNoise.from_spec(CONDITIONS[condition]["sensor_noise"])
+            probe["sensor_noise"] = {"rgb": noise.rgb, "depth": noise.depth,
+                                     "ft": [self.ft_noise_factor * noise.ft[0], self.ft_noise_factor * noise.ft[1]]}
+        return dict(self.task_kwargs), probe
+
+
+PROBES: dict[str, Probe] = {}
+"""The robustness probes by name (:func:`register_probe` adds one)."""
+
+
+def register_probe(probe: Probe, overwrite: bool = False) -> Probe:
+    if probe.name in PROBES and not overwrite:
+        raise ValueError(f"probe {probe.name!r} is already registered (pass overwrite=True to replace it)")
+    PROBES[probe.name] = probe
+    return probe
+
+
+for _p in (
+    Probe("hole_5mm", "hole moved +5 mm in x (held out under paper)", hole_offset_m=(0.005, 0.0)),
+    Probe("hole_15mm", "hole moved +15 mm in x", hole_offset_m=(0.015, 0.0)),
+    Probe("hole_10mm_diag", "hole moved 10 mm diagonally (+7.07, +7.07 mm)", hole_offset_m=(0.00707, 0.00707)),
+    Probe("hole_30mm", "hole moved +30 mm in x (beyond the uncertain condition's +-20 mm)", hole_offset_m=(0.030, 0.0)),
+    Probe("clearance_2mm", "clearance 2 mm", task_kwargs={"clearance": 0.002}),
+    Probe("clearance_1mm", "clearance 1 mm", task_kwargs={"clearance": 0.001}),
+    Probe("clearance_0.5mm", "clearance 0.5 mm", task_kwargs={"clearance": 0.0005}),
+    Probe("clearance_0.2mm", "clearance 0.2 mm", task_kwargs={"clearance": 0.0002}),
+    Probe("friction_low", "sliding friction 0.1-0.2 (training 0.3-0.9)", task_kwargs={"friction_range": [0.1, 0.2]}),
+    Probe("friction_high", "sliding friction 1.2-1.5 (training 0.3-0.9)", task_kwargs={"friction_range": [1.2, 1.5]}),
+    Probe("ft_noise_x4", "F/T noise std x 4", ft_noise_factor=4.0),
+    Probe("far_start", "starts 100-110 mm off in x, y and 120-200 mm above the entry (training 60-100 mm)",
+          task_kwargs={"initial_offset_range": {"xy": [0.100, 0.110], "z": [0.120, 0.200]}}),
+):
+    register_probe(_p)
+
+
+def validate_probe(name: str) -> str:
+    if name not in PROBES:
+        raise ValueError(f"probe={name!r}; valid probes are {list(PROBES)}")
+    return name
+
+
+# ---------------------------------------------------------------------------------------- config
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """Every setting of a study (saved in ``study_state.json`` and ``study.json``; a directory belongs to one)."""
+
+    name: str
+    """The preset's name."""
+    description: str
+    collect: CollectConfig
+    """Dataset of each condition (its ``condition`` is set per condition)."""
+    fusion: TrainConfig
+    """Training of each encoder (the encoder kind sets ``use_pose``)."""
+    sac: SACConfig
+    """SAC of every trial (``state``, ``seed`` and ``condition`` are set per trial: equal budgets for all states)."""
+    conditions: tuple[str, ...] = ("paper", "uncertain")
+    states: tuple[str, ...] = ("fusion", "pose_ft", "privileged")
+    seeds: tuple[int, ...] = (0, 1, 2)
+    """Training seeds of each state (>= 1; the issue asks for >= 3)."""
+    scenarios: tuple[str, ...] = ("random",)
+    """The paper's protocol scenarios evaluated per trial; the first is the headline success rate."""
+    eval_episodes: int = 50
+    """Episodes per scenario and seed (paper: 50)."""
+    probes: tuple[str, ...] = tuple(PROBES)
+    probe_episodes: int = 50
+    """Episodes per probe and seed (random starts on the training shape)."""
+    eval_seed: int = 0
+    """Seed of the evaluation episodes: the same episodes for every state and training seed (paired)."""
+    task_kwargs: dict = field(default_factory=dict)
+    """Explicit task kwargs of every trial, on top of each condition's (training, the protocol and the probes;
+    a probe's own kwargs win on a clash), e.g. the controller's anti-windup leash ``{"reference_lead_m": 0.01}``.
+    The datasets and encoders keep the conditions' defaults. ``{}`` (default): the conditions as defined."""
+    checkpoint: str = "final"
+    """The model each trial evaluates: ``"final"`` (the policy after the last step) or ``"best"`` (the periodic
+    evaluation with the highest success rate, ties broken by reward; needs ``sac.eval_freq`` > 0). Why
+    ``"best"``: 30K-step SAC runs under a moving hole peaked and then collapsed (README, Ablation study)."""
+    workers: int = 2
+    """Trials (and shards) run at once on the local engine."""
+    n_boot: int = N_BOOTSTRAP
+    stats_seed: int = 0
+    """Seed of the bootstrap."""
+
+    def __post_init__(self):
+        for name in ("conditions", "states", "seeds", "scenarios"):
+            value = getattr(self, name)
+            if not isinstance(value, tuple) or not value:
+                raise ValueError(f"study {name}={value!r} must be a non-empty list")
+            if len(set(value)) != len(value):
+                raise ValueError(f"study {name}={list(value)} repeats a value")
+        for c in self.conditions:
+            validate_condition(c)
+        for s in self.states:
+            validate_state(s)
+        for s in self.states:
+            if get_state(s).needs_hole_head:
+                fixed = [c for c in self.conditions if encoder_config(self.fusion, c).hole_weight <= 0]
+                if fixed:
+                    why = ("fusion.hole_weight is 0" if self.fusion.hole_weight <= 0
+                           else f"the hole of condition(s) {fixed} does not move (no hole to learn)")
+                    raise ValueError(f"study state {s!r} needs encoders trained with the auxiliary hole loss, but {why}; "
+                                     "set fusion.hole_weight=1 and only conditions whose hole moves "
+                                     "(uncertain, tight, moving_hole), or drop the state")
+        for s in self.seeds:
+            if isinstance(s, bool) or not isinstance(s, int) or s < 0:
+                raise ValueError(f"study seeds={list(self.seeds)}: each seed must be an integer >= 0")
+        validate_scenarios(self.scenarios)
+        if not isinstance(self.probes, tuple) or len(set(self.probes)) != len(self.probes):
+            raise ValueError(f"study probes={self.probes!r} must be a list without repeats")
+        for p in self.probes:
+            validate_probe(p)
+        if not isinstance(self.task_kwargs, dict):
+            raise ValueError(f"study task_kwargs={self.task_kwargs!r} must be a mapping of task kwargs")
+        for c in self.conditions:
+            validate_task_kwargs(self.task_kwargs, c)
+        if self.checkpoint not in ("final", "best"):
+            raise ValueError(f"study checkpoint={self.checkpoint!r}; valid checkpoints are ['final', 'best']")
+        if self.checkpoint == "best" and self.sac.eval_freq <= 0:
+            raise ValueError(f"study checkpoint='best' needs periodic evaluations to choose from: sac.eval_freq="
+                             f"{self.sac.eval_freq} must be > 0")
+        for name in ("eval_episodes", "probe_episodes", "workers", "n_boot"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"study {name}={value!r} must be an integer >= 1")
+
+    @property
+    def reference(self) -> str:
+        """The state compared against every other: ``fusion`` if studied, else the first state."""
+        return REFERENCE_STATE if REFERENCE_STATE in self.states else self.states[0]
+
+    def encoder_kinds(self) -> tuple[str, ...]:
+        return tuple(k for k in ENCODER_KINDS if any(get_state(s).encoder == k for s in self.states))
+
+    def sac_config(self, condition: str, state: str, seed: int) -> SACConfig:
+        return replace(self.sac, state=state, seed=seed, condition=condition, task_kwargs=dict(self.task_kwargs))
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["sac"] = self.sac.to_dict()
+        if not d["task_kwargs"]:
+            del d["task_kwargs"]  # the default: studies from before the field keep their config hash (and resume)
+        if d["sac"]["recipe"] == "paper" and d["sac"]["demo_episodes"] is None and d["sac"]["n_steps"] is None:
+            # How every study before recipes trained: those keep their hash (resume with --recipe paper).
+            del d["sac"]["recipe"], d["sac"]["demo_episodes"], d["sac"]["n_steps"]
+        return json.loads(json.dumps(d))
+
+    def trials(self) -> list[tuple[str, str, int]]:
+        return [(c, s, seed) for c in self.conditions for s in self.states for seed in self.seeds]
+
+
+# 30K steps: at 10K (50 episodes) the fused-state policy had no success at all under ``paper`` (0/10 for each of
+# seeds 0 and 1, no training success; measured 2026-12-15), and the pipeline's 40K-step fused run had its first
+# success at episode 73. At this budget the quick study exceeds 2 h on 2 cores at today's SAC rate (--estimate).
+_QUICK_SAC = SACConfig(total_steps=30_000, learning_starts=1_000, eval_freq=5_000, eval_episodes=5, checkpoint_freq=5_000)
+PRESETS: dict[str, StudyConfig] = {
+    "smoke": StudyConfig(
+        name="smoke", description="a few minutes: every stage once at toy sizes (timings for the estimates)",
+        collect=CollectConfig(samples=200, seed=0, shard_size=100, episode_steps=20),
+        fusion=TrainConfig(epochs=1, batch_size=16, seed=0),
+        sac=SACConfig(total_steps=300, learning_starts=100, batch_size=64, eval_freq=0, checkpoint_freq=0),
+        seeds=(0, 1), eval_episodes=2, probes=("hole_15mm", "ft_noise_x4"), probe_episodes=2, workers=2,
+    ),
+    "quick": StudyConfig(
+        name="quick", description="fusion, pose_ft and privileged x 3 seeds x paper and uncertain, 30K SAC steps "
+                                  "each; several hours on a 2-core CPU (see the printed estimate)",
+        collect=CollectConfig(samples=1_500, seed=0, shard_size=250),
+        fusion=TrainConfig(epochs=5, batch_size=32, seed=0),
+        sac=_QUICK_SAC,
+        eval_episodes=10, probes=("hole_5mm", "hole_15mm", "clearance_1mm", "clearance_0.2mm", "ft_noise_x4", "far_start"),
+        probe_episodes=4, workers=2, checkpoint="best",
+    ),
+    "full": StudyConfig(
+        name="full", description="every state, 5 seeds, the paper's budgets and 50 episodes: for a cluster or a GPU",
+        collect=CollectConfig(samples=110_000, seed=0, shard_size=1_000),
+        fusion=TrainConfig(epochs=30, batch_size=64, seed=0, patience=5),
+        sac=SACConfig(total_steps=100_000, eval_freq=0, checkpoint_freq=10_000),
+        states=("fusion", "fusion_no_ft", "vision_ft", "pose_ft", "privileged"), seeds=(0, 1, 2, 3, 4),
+        scenarios=("random", *(s for s in PAPER_SCENARIOS if s != "random")), eval_episodes=50,
+        probes=tuple(PROBES), probe_episodes=50, workers=4,
+    ),
+}
+
+
+def get_study_preset(name: str) -> StudyConfig:
+    if name not in PRESETS:
+        raise ValueError(f"study preset={name!r}; valid presets are {sorted(PRESETS)}")
+    return PRESETS[name]
+
+
+def resolve_study_config(preset: str | None, config_file: str | Path | None = None, sets: list[str] | None = None) -> StudyConfig:
+    """The study of ``--preset`` (or the ``--config`` file's ``preset:``), the file's keys, then ``--set`` on top."""
+    from robosuite_peg import overrides
+
+    layers = []
+    name = preset
+    if config_file is not None:
+        data = overrides.load_config_file(config_file)
+        file_preset = data.pop("preset", None)
+        name = name or file_preset
+        layers.append((f"--config {config_file}", overrides.flatten(data)))
+    layers.append(("--set", overrides.parse_set(sets)))
+    if name is None:
+        raise ValueError(f"give --preset ({', '.join(sorted(PRESETS))}), or a --config file that names one (preset: quick)")
+    config = get_study_preset(name)
+    for where, keys in layers:
+        config = overrides.apply_overrides(config, keys, where=where)
+    return config
+
+
+def encoder_config(config: TrainConfig, condition: str) -> TrainConfig:
+    """The fusion settings for ``condition``'s encoders: ``fusion.hole_weight`` (the auxiliary hole loss) applies
+    only where the condition's hole moves; under a fixed hole (``paper``, ``tight_fit``) it is 0."""
+    from robosuite_peg.environments.peg_in_hole import resolve_condition
+
+    if config.hole_weight > 0 and resolve_condition(condition)["hole_pose_range"] is None:
+        return replace(config, hole_weight=0.0)
+    return config
