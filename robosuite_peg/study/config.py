@@ -186,9 +186,11 @@ class StudyConfig:
         d["sac"] = self.sac.to_dict()
         if not d["task_kwargs"]:
             del d["task_kwargs"]  # the default: studies from before the field keep their config hash (and resume)
-        if d["sac"]["recipe"] == "paper" and d["sac"]["demo_episodes"] is None and d["sac"]["n_steps"] is None:
+        recipe_fields = ("demo_episodes", "n_steps", "bc_weight")
+        if d["sac"]["recipe"] == "paper" and all(d["sac"][k] is None for k in recipe_fields):
             # How every study before recipes trained: those keep their hash (resume with --recipe paper).
-            del d["sac"]["recipe"], d["sac"]["demo_episodes"], d["sac"]["n_steps"]
+            for k in ("recipe", *recipe_fields):
+                del d["sac"][k]
         return json.loads(json.dumps(d))
 
     def trials(self) -> list[tuple[str, str, int]]:
