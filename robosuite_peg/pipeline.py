@@ -27,7 +27,7 @@ import time
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
-from robosuite_peg.engine import Engine, Resources, Task, open_engine
+from robosuite_peg.engine import Engine, Resources, Task, engine_is_distributed, open_engine
 from robosuite_peg.exploration import CollectConfig
 from robosuite_peg.fusion import TrainConfig
 from robosuite_peg.rl.config import SACConfig, validate_task_kwargs
@@ -290,7 +290,7 @@ def run_pipeline(run_dir: str | Path, preset: str | Preset = "quick", progress: 
     resolve_device(device)
     if stop_after is not None and stop_after not in STAGES:
         raise ValueError(f"stop_after={stop_after!r}; valid stages are {list(STAGES)}")
-    if workers is None and not (engine == "ray" or getattr(engine, "name", None) == "ray"):
+    if workers is None and not engine_is_distributed(engine):  # a cluster engine sizes itself to the cluster
         workers = preset.workers
     if workers is not None and (isinstance(workers, bool) or int(workers) != workers or workers < 1):
         raise ValueError(f"workers={workers} must be >= 1")

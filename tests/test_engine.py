@@ -1,4 +1,4 @@
-"""The executor seam (robosuite_peg/engine.py): local and Ray engines give the same datasets and records.
+"""The executor seam (robosuite_peg/engine/): local and Ray engines give the same datasets and records.
 
 Fast tests (no Ray): bad input, the local pool (results, progress, a dead worker retried, a unit's own
 exception unchanged), the episode chunking. ``@pytest.mark.ray`` tests: a real two-node Ray cluster on
@@ -76,6 +76,27 @@ def _raise(message: str) -> None:
 def test_make_engine_bad_input(kwargs, match):
     with pytest.raises(ValueError, match=match):
         make_engine(**kwargs)
+
+
+def test_an_engine_is_a_registered_factory_and_says_whether_it_is_distributed():
+    from robosuite_peg.engine import ENGINES, engine_is_distributed, register_engine
+
+    class ClusterEngine(LocalEngine):  # stands in for a new backend's module
+        name = "cluster"
+        distributed = True
+
+    register_engine("cluster", ClusterEngine)
+    try:
+        engine = make_engine("cluster", 2)
+        assert isinstance(engine, ClusterEngine) and engine.workers == 2 and engine_is_distributed("cluster")
+        assert engine_is_distributed("ray") and engine_is_distributed(engine)
+        assert not engine_is_distributed("local") and not engine_is_distributed(LocalEngine(1))
+        with pytest.raises(ValueError, match="engine 'local' is already registered"):
+            register_engine("local", ClusterEngine)
+        with pytest.raises(ValueError, match=r"engine='spark'; valid engines are \['local', 'ray', 'cluster'\]"):
+            engine_is_distributed("spark")
+    finally:
+        del ENGINES["cluster"]
 
 
 @pytest.mark.parametrize("address", ["nohost", "host:", ":6379", "host:port", "host:70000", "ray://host"])

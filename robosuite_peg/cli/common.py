@@ -74,7 +74,7 @@ def add_engine_args(p: argparse.ArgumentParser, shard_store: bool = False) -> No
     """``--engine local|ray`` and ``--ray-address`` of the long commands (and the collector's ``--shard-store``)."""
     from robosuite_peg.engine import DEFAULT_ENGINE, ENGINES
 
-    p.add_argument("--engine", choices=ENGINES, default=DEFAULT_ENGINE,
+    p.add_argument("--engine", choices=list(ENGINES), default=DEFAULT_ENGINE,
                    help="where the units of work run: local (this machine's processes) or ray (a Ray cluster, or an "
                         "embedded local Ray without --ray-address); the results do not depend on it")
     p.add_argument("--ray-address", default=None, metavar="HOST:PORT",

@@ -9,7 +9,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from robosuite_peg.engine import Engine, Task, open_engine
+from robosuite_peg.engine import Engine, Task, engine_is_distributed, open_engine
 from robosuite_peg.rl.states import get_state
 from robosuite_peg.study.config import PROBES, StudyConfig, get_study_preset
 from robosuite_peg.study.estimate import estimate, format_estimate
@@ -76,7 +76,7 @@ def run_study(out_dir: str | Path, config: str | StudyConfig = "quick", progress
 
     config = get_study_preset(config) if isinstance(config, str) else config
     resolve_device(device)
-    if workers is None and not (engine == "ray" or getattr(engine, "name", None) == "ray"):
+    if workers is None and not engine_is_distributed(engine):  # a cluster engine sizes itself to the cluster
         workers = config.workers
     run = Path(out_dir)
     state = _read_state(run, config)
