@@ -19,7 +19,7 @@ import mujoco
 import numpy as np
 import robosuite
 
-from robosuite_peg.environments.peg_in_hole import stock_substep_code
+from stock_code import stock_substep_code
 
 
 class Stepper:

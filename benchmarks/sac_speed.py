@@ -9,7 +9,7 @@ is that of a run ``N`` steps in; the quick preset's SAC run averages N ~ 20 000)
 
 * **old**: SB3's ``SAC`` on a ``DummyVecEnv``: env, render, encoder, replay sampling and update in series,
   the env stepping with robosuite's stock per-substep code
-  (:func:`robosuite_peg.environments.peg_in_hole.stock_substep_code`, the same physics bit for bit): what
+  (``stock_substep_code`` of ``benchmarks/stock_code.py``, the same physics bit for bit): what
   ``train-sac`` ran before the throughput work;
 * **lean**: :class:`robosuite_peg.rl.overlap.LeanSAC` (``train-sac``'s default), still serial: the same
   updates bit for bit, without the critics' weight gradients in the actor loss, with foreach Adam, and the
@@ -46,7 +46,6 @@ from stable_baselines3 import SAC
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from robosuite_peg.environments.peg_in_hole import stock_substep_code
 from robosuite_peg.fusion import FusionModel
 from robosuite_peg.fusion.model import ArchConfig
 from robosuite_peg.fusion.preprocess import pose_stats
@@ -56,6 +55,7 @@ from robosuite_peg.rl.overlap import SPIN_S, LeanSAC, OverlapSAC, SeededSubprocV
 from robosuite_peg.rl.train import build_env
 
 from _timing import Stopwatch
+from stock_code import stock_substep_code
 
 WARMUP = 200
 PATHS = ("old", "lean", "new")
@@ -158,6 +158,35 @@ def prefill(buf, n: int) -> None:
     buf.pos = n
 
 
+def report(args, rows: dict, done: dict, wall: dict, cpu: dict, stats: dict) -> None:
+    """Print the per-component table (``rows``: ms per env step per path), the host's CPU steal, the speeds
+    and the two-idle-cores model."""
+    print(f"SAC training speed, state {args.state}, one torch thread per process, {done['old']} timed steps per path "
+          f"(after {WARMUP} random, buffer {args.buffer}), ms per env step")
+    print(f"  {'component':28s} {'old':>10s} {'lean':>10s} {'new (overlap)':>14s} {'lean/old':>9s} {'new/old':>8s}")
+    fmt = lambda v, w: "–".rjust(w) if v is None else f"{v:{w}.2f}"  # noqa: E731
+    for key in rows["old"]:
+        o, le, n = rows["old"][key], rows["lean"][key], rows["new"][key]
+        ratios = [f"{x / o:{w}.2f}" if (o and x is not None) else " " * w for x, w in ((le, 9), (n, 8))]
+        print(f"  {key:28s} {fmt(o, 10)} {fmt(le, 10)} {fmt(n, 14)} {ratios[0]} {ratios[1]}")
+    steal = {p: 100.0 * cpu[p][1] / cpu[p][0] if cpu[p][0] else float("nan") for p in PATHS}
+    print(f"  CPU time stolen by the host while each path ran: old {steal['old']:.0f} %, lean {steal['lean']:.0f} %, "
+          f"new {steal['new']:.0f} %")
+    rate = {p: done[p] / wall[p] for p in PATHS}
+    print(f"  env steps/s: old {rate['old']:.1f}, lean {rate['lean']:.1f}, new {rate['new']:.1f}; "
+          f"lean / old {rate['lean'] / rate['old']:.2f}, new / old {rate['new'] / rate['old']:.2f} "
+          f"(updates run during the env step: {stats['ahead']}, waited for it: {stats['waited']})")
+    # What the overlap buys where the two processes get a core each (this machine is shared, so the
+    # measured "new" pays for the other load): the serial path's components, env side beside learner side.
+    o = rows["lean"]
+    env_side = o["env (physics, controller)"] + o["render"] + o["encoder (batch 1)"] + o["episode resets"]
+    learner_side = o["replay sampling"] + o["gradient step"] + o["logging"]
+    model_ms = max(env_side, learner_side) + rows["new"]["rest (act, store, IPC)"]
+    print(f"  model, 2 idle cores: max(env side {env_side:.1f}, learner side {learner_side:.1f}) + rest "
+          f"{rows['new']['rest (act, store, IPC)']:.1f} = {model_ms:.1f} ms/step, "
+          f"new / old {rows['old']['wall'] / model_ms:.2f}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=600, help="timed env steps per path")
@@ -219,31 +248,7 @@ def main() -> None:
                 "wall": wall[path],
             }
             rows[path] = {k: (None if v is None else 1000.0 * v / n) for k, v in rows[path].items()}
-        print(f"SAC training speed, state {args.state}, one torch thread per process, {done['old']} timed steps per path "
-              f"(after {WARMUP} random, buffer {args.buffer}), ms per env step")
-        print(f"  {'component':28s} {'old':>10s} {'lean':>10s} {'new (overlap)':>14s} {'lean/old':>9s} {'new/old':>8s}")
-        fmt = lambda v, w: "–".rjust(w) if v is None else f"{v:{w}.2f}"  # noqa: E731
-        for key in rows["old"]:
-            o, le, n = rows["old"][key], rows["lean"][key], rows["new"][key]
-            ratios = [f"{x / o:{w}.2f}" if (o and x is not None) else " " * w for x, w in ((le, 9), (n, 8))]
-            print(f"  {key:28s} {fmt(o, 10)} {fmt(le, 10)} {fmt(n, 14)} {ratios[0]} {ratios[1]}")
-        steal = {p: 100.0 * cpu[p][1] / cpu[p][0] if cpu[p][0] else float("nan") for p in PATHS}
-        print(f"  CPU time stolen by the host while each path ran: old {steal['old']:.0f} %, lean {steal['lean']:.0f} %, "
-              f"new {steal['new']:.0f} %")
-        stats = models["new"].overlap_stats
-        rate = {p: done[p] / wall[p] for p in PATHS}
-        print(f"  env steps/s: old {rate['old']:.1f}, lean {rate['lean']:.1f}, new {rate['new']:.1f}; "
-              f"lean / old {rate['lean'] / rate['old']:.2f}, new / old {rate['new'] / rate['old']:.2f} "
-              f"(updates run during the env step: {stats['ahead']}, waited for it: {stats['waited']})")
-        # What the overlap buys where the two processes get a core each (this machine is shared, so the
-        # measured "new" pays for the other load): the serial path's components, env side beside learner side.
-        o = rows["lean"]
-        env_side = o["env (physics, controller)"] + o["render"] + o["encoder (batch 1)"] + o["episode resets"]
-        learner_side = o["replay sampling"] + o["gradient step"] + o["logging"]
-        model_ms = max(env_side, learner_side) + rows["new"]["rest (act, store, IPC)"]
-        print(f"  model, 2 idle cores: max(env side {env_side:.1f}, learner side {learner_side:.1f}) + rest "
-              f"{rows['new']['rest (act, store, IPC)']:.1f} = {model_ms:.1f} ms/step, "
-              f"new / old {rows['old']['wall'] / model_ms:.2f}")
+        report(args, rows, done, wall, cpu, models["new"].overlap_stats)
         for m in models.values():
             m.env.close()
 

@@ -1,5 +1,8 @@
 """Contract tests of PegInHoleMultiShape, parametrized over the four shapes."""
 
+import sys
+from pathlib import Path
+
 import mujoco
 import numpy as np
 import pytest
@@ -8,6 +11,17 @@ from conftest import SHAPES, make_env, push_down, run_scripted
 
 from robosuite_peg.environments.peg_in_hole import CAMERA_GEOMGROUPS
 from robosuite_peg.policies import RandomPolicy, ScriptedInserter
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def stock_substep_code():
+    """The fast path's reference, ``benchmarks/stock_code.py`` (benchmarks are not in the installed package)."""
+    if str(BENCHMARKS) not in sys.path:
+        sys.path.insert(0, str(BENCHMARKS))
+    from stock_code import stock_substep_code as stock
+
+    return stock()
 
 
 @pytest.fixture(scope="module")
@@ -227,7 +241,7 @@ def test_inner_tick_equals_stock(condition):
     from robosuite_peg.environments import peg_in_hole
 
     fast = _contact_rollout(condition)
-    with peg_in_hole.stock_substep_code():
+    with stock_substep_code():
         assert peg_in_hole.PegInHoleMultiShape._pre_action is RobotEnv._pre_action
         assert admittance.orientation_error is control_utils.orientation_error
         stock = _contact_rollout(condition)
@@ -256,10 +270,8 @@ def _modified_observables_rollout() -> list:
 def test_observable_fast_path_equals_stock_with_modified_observables():
     """The inline substep path of ``_tick_observables`` samples exactly when robosuite's ``Observable.update``
     would, for other sampling rates, delays and disabled observables too."""
-    from robosuite_peg.environments import peg_in_hole
-
     fast = _modified_observables_rollout()
-    with peg_in_hole.stock_substep_code():
+    with stock_substep_code():
         stock = _modified_observables_rollout()
     assert "robot0_joint_vel" not in fast[0] and len(fast) == len(stock) == 12
     assert not np.array_equal(fast[3]["ft"], fast[4]["ft"])  # the F/T moved while the pose was delayed

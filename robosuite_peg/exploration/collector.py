@@ -120,7 +120,7 @@ class CollectConfig:
             raise ValueError(f"inside_xy_fraction={self.inside_xy_fraction!r} must be in (0, 1)")
         if self.sensor_noise not in (None, "default"):
             raise ValueError(f"sensor_noise={self.sensor_noise!r} must be 'default' or None")
-        from robosuite_peg.environments.peg_in_hole import validate_task_kwargs
+        from robosuite_peg.environments.conditions import validate_task_kwargs
 
         # Names, JSON values and ranges checked before any worker builds an env.
         validate_task_kwargs(self.task_kwargs, self.condition)
@@ -137,7 +137,7 @@ class CollectConfig:
         d["around_z_m"] = list(self.around_z_m)
         d["inside_depth_m"] = list(self.inside_depth_m)
         d["shapes_all"] = list(SHAPES)  # what samples/shape indexes into
-        from robosuite_peg.environments.peg_in_hole import ACTION_SCALE_M
+        from robosuite_peg.environments.conditions import ACTION_SCALE_M
 
         # The collection env uses the task's default action scale (make_collection_env), so it is
         # known before any shard exists and a partly collected manifest is never missing it.
