@@ -264,6 +264,30 @@ def test_a_trial_trains_and_evaluates_under_the_study_task_kwargs(tmp_path, monk
                      ("eval", {"reference_lead_m": 0.01, "clearance": 0.001})]
 
 
+def test_a_trials_scenario_numbers_are_the_evaluators(tmp_path):
+    """``result.json``'s per-scenario numbers come from rl.evaluate.summarize (one summariser): np.median's
+    median of the peak forces (the mean of the middle two for an even count), the evaluator's Wilson interval."""
+    from robosuite_peg.rl.evaluate import summarize
+    from robosuite_peg.study.trials import _outcomes
+
+    def record(seed, outcome, peak):
+        success = outcome == "success"
+        return {"seed": seed, "outcome": outcome, "success": success, "success_end": success, "success_mean": success,
+                "steps": 50 + seed, "peak_force_n": peak, "peak_force_10hz_n": peak, "mean_force_n": 1.0,
+                "impulse_ns": 0.5, "final_depth_mm": 30.0 if success else 5.0, "cumulative_reward": 10.0,
+                "time_above_n": {"10": 0.0}, "sim_error": None}
+
+    recs = [record(0, "success", 1.0), record(1, "inserted", 2.0), record(2, "success", 3.0), record(3, "failure", 10.0)]
+    (tmp_path / "random").mkdir()
+    (tmp_path / "random" / "episodes.json").write_text(json.dumps({"records": recs}))
+    out = _outcomes(tmp_path, "random")
+    summary = summarize(recs)
+    assert out["peak_force_n_median"] == summary["peak_force_n"]["median"] == 2.5
+    assert out["success_rate"] == 0.5 and out["episodes"] == 4 and out["success_ci95"] == summary["success_rate_ci95"]
+    assert out["outcome_counts"] == {"success": 2, "inserted": 1, "contact": 0, "failure": 1}
+    assert out["outcomes"] == [1, 0, 1, 0] and out["episode_seeds"] == [0, 1, 2, 3] and out["steps"] == [50, 51, 52, 53]
+
+
 def test_recipe_paper_keeps_the_config_hash_of_studies_before_recipes_and_demos_changes_it():
     import hashlib
 

@@ -13,7 +13,6 @@ from robosuite_peg.exploration import CollectConfig
 from robosuite_peg.fusion import TrainConfig
 from robosuite_peg.rl.config import SACConfig
 from robosuite_peg.rl.states import ENCODER_KINDS
-from robosuite_peg.rl.stats import wilson_interval
 from robosuite_peg.study.config import encoder_config
 
 TRIAL_FORMAT = "robosuite_peg.study_trial"
@@ -51,17 +50,18 @@ def _encoder_unit(data: str, out: str, config: TrainConfig, kind: str, condition
 
 
 def _outcomes(summary_dir: Path, scenario: str) -> dict:
+    """One scenario of a trial's ``result.json``: the evaluator's statistics of its episodes
+    (:func:`robosuite_peg.rl.evaluate.summarize`, as in ``results.json``) and the per-episode outcomes, seeds
+    and steps that the paired comparisons and the timings need."""
     from robosuite_peg.environments.peg_in_hole import OUTCOMES
+    from robosuite_peg.rl.evaluate import summarize
 
-    saved = json.loads((summary_dir / scenario / "episodes.json").read_text())
-    recs = saved["records"]
-    k = sum(bool(r["success"]) for r in recs)
-    lo, hi = wilson_interval(k, len(recs))
-    peaks = sorted(r["peak_force_n"] for r in recs)
-    counts = {c: sum(r["outcome"] == c for r in recs) for c in OUTCOMES}
-    return {"success_rate": k / len(recs), "episodes": len(recs), "success_ci95": [lo, hi], "outcome_counts": counts,
+    recs = json.loads((summary_dir / scenario / "episodes.json").read_text())["records"]
+    summary = summarize(recs)
+    return {"success_rate": summary["success_rate"], "episodes": summary["episodes"],
+            "success_ci95": summary["success_rate_ci95"], "outcome_counts": {c: summary[c] for c in OUTCOMES},
             "outcomes": [int(bool(r["success"])) for r in recs], "episode_seeds": [int(r["seed"]) for r in recs],
-            "peak_force_n_median": peaks[len(peaks) // 2], "steps": [int(r["steps"]) for r in recs]}
+            "peak_force_n_median": summary["peak_force_n"]["median"], "steps": [int(r["steps"]) for r in recs]}
 
 
 def run_trial(out: str, key: str, config_sha: str, sac: dict, encoder: str | None, scenarios: tuple[str, ...],
