@@ -1,6 +1,6 @@
 """Config files and ``--set key=value`` overrides on top of a preset's nested dataclasses.
 
-Long jobs (``robosuite-peg pipeline``, and ``study`` when it comes) take ``--config FILE`` (JSON, or
+Long jobs (``robosuite-peg pipeline`` and ``study``) take ``--config FILE`` (JSON, or
 YAML with a ``.yaml``/``.yml`` suffix) and any number of ``--set KEY=VALUE`` on top of it. Keys are
 dotted paths into the preset's config (``collect.samples``, ``collect.exploration.threshold``,
 ``sac.learning_rate``, ``sac_steps.privileged``, ``eval_episodes``); a file holds the same keys nested
@@ -17,6 +17,7 @@ dotted paths into the preset's config (``collect.samples``, ``collect.exploratio
 against its field's type, then by the config's own validation. An unknown key names the valid ones.
 
 This module is generic over frozen dataclasses (:func:`apply_overrides`); no defaults live here.
+:func:`resolve` layers a preset, a file and ``--set`` for both long jobs.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ import dataclasses
 import json
 import types
 import typing
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -226,12 +228,54 @@ def apply_overrides(obj: Any, overrides: dict[str, Any], where: str = "--set", p
         raise ValueError(f"{where}: {prefix.rstrip('.') + ': ' if prefix else ''}{exc}") from None
 
 
-def resolve(base: Any, config_file: str | Path | None = None, sets: list[str] | None = None) -> Any:
-    """``base`` with a config file's keys, then the ``--set`` items, applied (the file's ``preset`` key ignored)."""
-    result = base
+def resolve(get_preset: Callable[[str], Any], preset: str | None = None, config_file: str | Path | None = None,
+            sets: list[str] | None = None, *, presets: Iterable[str] = (), aside: Iterable[str] = ()) -> tuple[Any, dict]:
+    """The settings of a long job (``pipeline``, ``study``): a preset, the config file's keys, then ``--set`` on top.
+
+    The preset is ``get_preset(name)`` of ``preset`` (``--preset``), else of the file's ``preset:`` key; each
+    layer is applied with :func:`apply_overrides`.
+
+    Args:
+        presets: the preset names, for the message when neither names one.
+        aside: top-level keys that are not fields of the config and that the caller applies itself (the
+            pipeline's ``condition`` and ``task_kwargs``): taken out of every layer and returned, a later
+            layer's value winning and a mapping (or dotted keys under the key, ``task_kwargs.clearance``)
+            merged into the earlier layers'.
+
+    Returns:
+        ``(config, {key: value})`` with the ``aside`` keys that some layer set.
+    """
+    name = preset
+    layers = []
     if config_file is not None:
-        data = {k: v for k, v in load_config_file(config_file).items() if k not in SPECIAL_KEYS}
-        result = apply_overrides(result, data, where=f"--config {config_file}")
-    if sets:
-        result = apply_overrides(result, parse_set(sets), where="--set")
-    return result
+        data = load_config_file(config_file)
+        special = {k: data.pop(k) for k in SPECIAL_KEYS if k in data}
+        if name is None:
+            name = special.get("preset")
+        layers.append((f"--config {config_file}", flatten(data)))
+    layers.append(("--set", parse_set(sets)))
+    if name is None:
+        names = f" ({', '.join(sorted(presets))})" if presets else ""
+        raise ValueError(f"give --preset{names}, or a --config file that names one (preset: quick)")
+    config = get_preset(name)
+    taken: dict[str, Any] = {}
+    for where, keys in layers:
+        for key in aside:
+            _take(keys, key, taken)
+        config = apply_overrides(config, keys, where=where)
+    return config, taken
+
+
+def _take(keys: dict[str, Any], key: str, taken: dict[str, Any]) -> None:
+    """Move ``key`` (and the dotted keys under it) from one layer's ``keys`` into ``taken`` (see :func:`resolve`)."""
+    dotted = [k for k in keys if k.startswith(key + ".")]
+    if key not in keys and not dotted:
+        return
+    value = keys.pop(key, None)
+    if dotted or isinstance(value, dict):
+        value = dict(value or {})
+        for k in dotted:
+            value = set_path(value, k.partition(".")[2], keys.pop(k))
+        earlier = taken.get(key)
+        value = {**earlier, **value} if isinstance(earlier, dict) else value
+    taken[key] = value

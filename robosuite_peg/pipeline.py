@@ -102,6 +102,15 @@ class Preset:
         """Explicit task kwargs of every stage, on top of :attr:`condition`."""
         return dict(self.collect.task_kwargs)
 
+    def with_task(self, condition: str | None = None, task_kwargs: dict | None = None) -> Preset:
+        """This preset under ``condition`` (``None``: its own) with ``task_kwargs`` (``None``: its own under its
+        own condition, none under another); both ``None``: the preset as it is."""
+        if condition is None and task_kwargs is None:
+            return self
+        cond = self.condition if condition is None else condition
+        kwargs = task_kwargs if task_kwargs is not None else (self.task_kwargs if cond == self.condition else {})
+        return self.with_condition(cond, kwargs)
+
     def with_condition(self, condition: str, task_kwargs: dict | None = None) -> Preset:
         """This preset with every stage under ``condition`` (and ``task_kwargs``, default none)."""
         kwargs = validate_task_kwargs({} if task_kwargs is None else task_kwargs, condition)
@@ -283,10 +292,7 @@ def run_pipeline(run_dir: str | Path, preset: str | Preset = "quick", progress: 
     from robosuite_peg.fusion.checkpoint import resolve_device
 
     preset = get_preset(preset) if isinstance(preset, str) else preset
-    if condition is not None or task_kwargs is not None:
-        cond = preset.condition if condition is None else condition
-        kwargs = task_kwargs if task_kwargs is not None else (preset.task_kwargs if cond == preset.condition else {})
-        preset = preset.with_condition(cond, kwargs)
+    preset = preset.with_task(condition, task_kwargs)
     resolve_device(device)
     if stop_after is not None and stop_after not in STAGES:
         raise ValueError(f"stop_after={stop_after!r}; valid stages are {list(STAGES)}")

@@ -243,6 +243,23 @@ def test_resolved_preset_is_what_the_pipeline_runs(monkeypatch, tmp_path, capsys
     assert "pipeline " in capsys.readouterr().out
 
 
+def test_resolve_layers_preset_file_and_set_and_takes_the_aside_keys_out(tmp_path):
+    """One layering for the pipeline and the study: --preset (else the file's), the file, --set on top."""
+    from robosuite_peg.pipeline import PRESETS, get_preset
+
+    f = tmp_path / "c.yaml"
+    f.write_text("preset: quick\neval_episodes: 7\ncondition: uncertain\ntask_kwargs: {clearance: 0.001}\n")
+    preset, aside = overrides.resolve(get_preset, None, f, ["task_kwargs.friction_range=[0.4, 0.5]", "eval_episodes=8"],
+                                      presets=PRESETS, aside=("condition", "task_kwargs"))
+    assert (preset.name, preset.eval_episodes) == ("quick", 8)  # --set over the file
+    assert aside == {"condition": "uncertain", "task_kwargs": {"clearance": 0.001, "friction_range": [0.4, 0.5]}}
+    f.write_text("preset: quick\neval_episodes: 7\n")
+    preset, aside = overrides.resolve(get_preset, "paper", f, None, aside=("condition",))
+    assert (preset.name, preset.eval_episodes, aside) == ("paper", 7, {})  # --preset over the file's preset
+    with pytest.raises(ValueError, match=r"give --preset \(paper, quick\), or a --config file that names one"):
+        overrides.resolve(get_preset, None, None, None, presets=PRESETS)
+
+
 def test_apply_overrides_is_generic_and_leaves_the_original():
     base = PRESETS["quick"]
     new = overrides.apply_overrides(base, {"sac": {"seed": 3}, "workers": 1})

@@ -35,43 +35,16 @@ def add_parser(sub) -> None:
 
 def resolve_preset(args: argparse.Namespace):
     """The preset of ``--preset`` (or the ``--config`` file's ``preset:``) with the file's keys, then
-    ``--set``, applied (:mod:`robosuite_peg.overrides`); the top-level keys ``condition`` and
+    ``--set``, applied (:func:`robosuite_peg.overrides.resolve`); the top-level keys ``condition`` and
     ``task_kwargs`` set every stage's task (as ``--condition``/``--task-kwargs`` do, which win)."""
     from robosuite_peg import overrides
-    from robosuite_peg.pipeline import get_preset
+    from robosuite_peg.pipeline import PRESETS, get_preset
 
-    layers = []
-    name = args.preset
-    if args.config is not None:
-        data = overrides.load_config_file(args.config)
-        file_preset = data.pop("preset", None)
-        if name is None:
-            name = file_preset
-        layers.append((f"--config {args.config}", overrides.flatten(data)))
-    layers.append(("--set", overrides.parse_set(recipe_set(args))))
-    if name is None:
-        raise ValueError("give --preset, or a --config file that names one (preset: quick)")
-    preset = get_preset(name)
-    condition, task_kwargs = None, None
-    for where, keys in layers:
-        if "condition" in keys:
-            condition = keys.pop("condition")
-        task = dict(keys.pop("task_kwargs", None) or {})
-        for k in [k for k in keys if k.startswith("task_kwargs.")]:
-            task = overrides.set_path(task, k.partition(".")[2], keys.pop(k))
-        if task:
-            task_kwargs = {**(task_kwargs or {}), **task}
-        preset = overrides.apply_overrides(preset, keys, where=where)
-    if args.condition is not None:
-        condition = args.condition
+    preset, task = overrides.resolve(get_preset, args.preset, args.config, recipe_set(args), presets=PRESETS,
+                                     aside=("condition", "task_kwargs"))
     cli_task = task_kwargs_arg(args)
-    if cli_task is not None:
-        task_kwargs = cli_task
-    if condition is not None or task_kwargs is not None:
-        cond = preset.condition if condition is None else condition
-        kwargs = task_kwargs if task_kwargs is not None else (preset.task_kwargs if cond == preset.condition else {})
-        preset = preset.with_condition(cond, kwargs)
-    return preset
+    return preset.with_task(args.condition if args.condition is not None else task.get("condition"),
+                            cli_task if cli_task is not None else task.get("task_kwargs"))
 
 
 def handle(args: argparse.Namespace) -> int:

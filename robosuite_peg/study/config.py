@@ -237,22 +237,11 @@ def get_study_preset(name: str) -> StudyConfig:
 
 
 def resolve_study_config(preset: str | None, config_file: str | Path | None = None, sets: list[str] | None = None) -> StudyConfig:
-    """The study of ``--preset`` (or the ``--config`` file's ``preset:``), the file's keys, then ``--set`` on top."""
+    """The study of ``--preset`` (or the ``--config`` file's ``preset:``), the file's keys, then ``--set`` on top
+    (:func:`robosuite_peg.overrides.resolve`)."""
     from robosuite_peg import overrides
 
-    layers = []
-    name = preset
-    if config_file is not None:
-        data = overrides.load_config_file(config_file)
-        file_preset = data.pop("preset", None)
-        name = name or file_preset
-        layers.append((f"--config {config_file}", overrides.flatten(data)))
-    layers.append(("--set", overrides.parse_set(sets)))
-    if name is None:
-        raise ValueError(f"give --preset ({', '.join(sorted(PRESETS))}), or a --config file that names one (preset: quick)")
-    config = get_study_preset(name)
-    for where, keys in layers:
-        config = overrides.apply_overrides(config, keys, where=where)
+    config, _ = overrides.resolve(get_study_preset, preset, config_file, sets, presets=PRESETS)
     return config
 
 
