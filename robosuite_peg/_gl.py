@@ -2,7 +2,9 @@
 
 Unless ``MUJOCO_GL`` is set, EGL is used when an EGL display can be initialised, else OSMesa when
 its library loads. ``PYOPENGL_PLATFORM`` follows. If neither works, ``MUJOCO_GL`` is left unset and
-:func:`require_backend` (called before any rendering) raises a clear error.
+:func:`select_backend` returns ``None`` (``robosuite_peg.GL_BACKEND``): install Debian's ``libegl1
+libegl-mesa0 libgl1-mesa-dri`` (or ``libosmesa6``), e.g. with ``make setup``, or set ``MUJOCO_GL`` to a
+backend that works here.
 
 Unless ``LP_NUM_THREADS`` is set, it is set to ``0``: Mesa's software rasteriser (llvmpipe) then
 draws in the calling thread. Its default worker threads keep running after ``mjr_render`` returns
@@ -15,9 +17,6 @@ from __future__ import annotations
 import ctypes
 import ctypes.util
 import os
-
-_CHOSEN: str | None = None
-_REASON = ""
 
 
 def _egl_works() -> bool:
@@ -60,30 +59,16 @@ def _osmesa_works() -> bool:
 
 def select_backend() -> str | None:
     """Pick and export the GL backend (see the module docstring); returns it, or None."""
-    global _CHOSEN, _REASON
     os.environ.setdefault("LP_NUM_THREADS", "0")  # before any GL library initialises (module docstring)
     if os.environ.get("MUJOCO_GL"):
-        _CHOSEN = os.environ["MUJOCO_GL"].lower()
+        chosen = os.environ["MUJOCO_GL"].lower()
     elif _egl_works():
-        _CHOSEN = "egl"
+        chosen = "egl"
     elif _osmesa_works():
-        _CHOSEN = "osmesa"
+        chosen = "osmesa"
     else:
-        _CHOSEN = None
-        _REASON = (
-            "no headless OpenGL backend works: EGL could not initialise a display and libOSMesa was not "
-            "found. Install Debian's 'libegl1 libegl-mesa0 libgl1-mesa-dri' (or 'libosmesa6'), e.g. with "
-            "'make setup', or set MUJOCO_GL to a backend that works here."
-        )
-        return None
-    os.environ["MUJOCO_GL"] = _CHOSEN
-    if _CHOSEN in ("egl", "osmesa"):
-        os.environ.setdefault("PYOPENGL_PLATFORM", _CHOSEN)
-    return _CHOSEN
-
-
-def require_backend() -> str:
-    """The chosen backend; raises ``RuntimeError`` with install instructions if there is none."""
-    if _CHOSEN is None:
-        raise RuntimeError(_REASON or "no OpenGL backend selected")
-    return _CHOSEN
+        return None  # neither works (module docstring)
+    os.environ["MUJOCO_GL"] = chosen
+    if chosen in ("egl", "osmesa"):
+        os.environ.setdefault("PYOPENGL_PLATFORM", chosen)
+    return chosen

@@ -701,10 +701,5 @@ class AdmittanceController(Controller):
         return np.minimum(np.maximum(torques, self.actuator_min), self.actuator_max)
 
     @property
-    def reference_pos(self) -> np.ndarray:
-        """Current compliant reference ``x_d + xc`` (world frame, m)."""
-        return self.trajectory.pos + self.offset_pos
-
-    @property
     def name(self) -> str:
         return PART_TYPE

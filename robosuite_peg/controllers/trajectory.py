@@ -150,8 +150,3 @@ class MinJerkTrajectory:
             if self._tick == self.n_ticks:  # land exactly, free of round-off
                 self.pos, self.vel, self.acc = self.goal.copy(), self._end_vel.copy(), np.zeros(self.ndim)
         return self.pos.copy(), self.vel.copy(), self.acc.copy()
-
-    @property
-    def finished(self) -> bool:
-        """Whether the current segment has reached its goal."""
-        return self._tick >= self.n_ticks

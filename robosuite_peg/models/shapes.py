@@ -295,21 +295,6 @@ def box_contains_xy(box: WallBox, xy: np.ndarray, tol: float = 0.0) -> bool:
     return bool(abs(local[0]) < box.half_size[0] - tol and abs(local[1]) < box.half_size[1] - tol)
 
 
-def box_contains_point(box: WallBox, point: np.ndarray, tol: float = 0.0) -> bool:
-    """Whether the 3-D ``point`` (block frame, m) lies inside ``box`` (strictly, by more than ``tol``)."""
-    cy, sy = math.cos(box.yaw), math.sin(box.yaw)
-    cp, sp = math.cos(box.pitch), math.sin(box.pitch)
-    rot = np.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]]) @ np.array([[cp, 0.0, sp], [0.0, 1.0, 0.0], [-sp, 0.0, cp]])
-    local = rot.T @ (np.asarray(point, dtype=float) - np.array(box.center))
-    return bool(np.all(np.abs(local) < np.array(box.half_size) - tol))
-
-
-def hole_apothem_at(shape: str, peg_size: float, clearance: float, chamfer: float, z: float) -> float:
-    """Apothem of the hole's opening at height ``z`` (block frame, entry at 0, m): the chamfer widens it
-    by ``chamfer + z`` for ``z`` in [-chamfer, 0]."""
-    return hole_apothem(shape, peg_size, clearance) + max(0.0, chamfer + min(z, 0.0))
-
-
 def peg_mesh_vertices(shape: str, peg_size: float, peg_length: float) -> np.ndarray:
     """(2n, 3) vertices of a polygonal peg prism, its tip face at z = peg_length, base at z = 0, m."""
     if shape == "circle":
