@@ -72,7 +72,6 @@ def run_study(out_dir: str | Path, config: str | StudyConfig = "quick", progress
         engine, ray_address: where the units run (:func:`robosuite_peg.engine.make_engine`).
     """
     from robosuite_peg.fusion.checkpoint import resolve_device
-    from robosuite_peg.pipeline import SAC_GPU_SHARE, trial_resources
 
     config = get_study_preset(config) if isinstance(config, str) else config
     resolve_device(device)
@@ -88,6 +87,22 @@ def run_study(out_dir: str | Path, config: str | StudyConfig = "quick", progress
     if progress:
         print(f"[study] {format_estimate(config, estimate(config, workers=workers))}", flush=True)
 
+    with open_engine(engine, workers, ray_address) as eng:
+        _datasets_and_encoders(run, config, state, eng, device, progress)
+        tasks = _trial_tasks(run, config, sha, eng, device)
+        if progress and tasks:
+            print(f"[study] {len(tasks)} trials to run ({len(config.trials()) - len(tasks)} finished earlier)", flush=True)
+        _run_trials(run, config, state, eng, tasks, progress, kill_after)
+    study = aggregate(run, config)
+    _write_json(run / "study.json", study)
+    write_study_report(run, config, study, state)
+    return study
+
+
+def _datasets_and_encoders(run: Path, config: StudyConfig, state: dict, eng: Engine, device: str, progress: bool) -> None:
+    """Each condition's dataset, then its encoders (units of ``eng``); each one recorded in the state file when done."""
+    from robosuite_peg.pipeline import trial_resources
+
     def stage(key: str, fn) -> None:
         if state["stages"].get(key, {}).get("done"):
             return
@@ -98,53 +113,58 @@ def run_study(out_dir: str | Path, config: str | StudyConfig = "quick", progress
         state["stages"][key] = {"done": True, "wall_s": round(time.perf_counter() - t0, 1), **({"summary": info} if info else {})}
         _write_json(run / "study_state.json", state)
 
-    with open_engine(engine, workers, ray_address) as eng:
-        for cond in config.conditions:
-            data = run / cond / "data"
-            collect_cfg = replace(config.collect, condition=cond, task_kwargs={})
+    for cond in config.conditions:
+        data = run / cond / "data"
+        collect_cfg = replace(config.collect, condition=cond, task_kwargs={})
 
-            def do_collect(data=data, collect_cfg=collect_cfg):
-                s = _collect_unit(str(data), collect_cfg, eng, progress)
-                return {"samples": s["samples"], "episodes": s["episodes"]}
+        def do_collect(data=data, collect_cfg=collect_cfg):
+            s = _collect_unit(str(data), collect_cfg, eng, progress)
+            return {"samples": s["samples"], "episodes": s["episodes"]}
 
-            stage(f"data/{cond}", do_collect)
-            kinds = config.encoder_kinds()
-            todo = [k for k in kinds if not state["stages"].get(f"encoder/{cond}/{k}", {}).get("done")]
-            tasks = [Task(_encoder_unit, (str(data.resolve()), str((run / cond / f"encoder-{k}").resolve()),
-                                          replace(config.fusion, device=device), k, cond),
-                          key=f"encoder/{cond}/{k}", resources=trial_resources(eng, device, 1)) for k in todo]
-            t0 = time.perf_counter()
-            for task, info in eng.run(tasks, desc=f"encoders {cond}", unit="encoder", progress=False):
-                state["stages"][task.key] = {"done": True, "wall_s": round(time.perf_counter() - t0, 1), "summary": info}
-                _write_json(run / "study_state.json", state)
-                t0 = time.perf_counter()
-        tasks = []
-        for cond, st, seed in config.trials():
-            folder = trial_dir(run, cond, st, seed)
-            key = trial_key(cond, st, seed)
-            if _finished_trial(folder, key, sha) is not None:
-                continue
-            spec = get_state(st)
-            enc = str((run / cond / f"encoder-{spec.encoder}" / "fusion.pt").resolve()) if spec.needs_encoder else None
-            probes = [(p, *PROBES[p].settings(cond)) for p in config.probes]
-            tasks.append(Task(run_trial, (str(folder.resolve()), key, sha, config.sac_config(cond, st, seed).to_dict(), enc,
-                                          config.scenarios, config.eval_episodes, probes, config.probe_episodes,
-                                          config.eval_seed, device, config.checkpoint),
-                              key=key, resources=trial_resources(eng, device, 1, SAC_GPU_SHARE)))
-        if progress and tasks:
-            print(f"[study] {len(tasks)} trials to run ({len(config.trials()) - len(tasks)} finished earlier)", flush=True)
-        ran = 0
-        for task, result in eng.run(tasks, desc="study trials", unit="trial", progress=progress):
-            state["trial_runs"].append({"key": task.key, "run_id": result["run_id"], "wall_s": result["wall_s"]["total"]})
+        stage(f"data/{cond}", do_collect)
+        kinds = config.encoder_kinds()
+        todo = [k for k in kinds if not state["stages"].get(f"encoder/{cond}/{k}", {}).get("done")]
+        tasks = [Task(_encoder_unit, (str(data.resolve()), str((run / cond / f"encoder-{k}").resolve()),
+                                      replace(config.fusion, device=device), k, cond),
+                      key=f"encoder/{cond}/{k}", resources=trial_resources(eng, device, 1)) for k in todo]
+        t0 = time.perf_counter()
+        for task, info in eng.run(tasks, desc=f"encoders {cond}", unit="encoder", progress=False):
+            state["stages"][task.key] = {"done": True, "wall_s": round(time.perf_counter() - t0, 1), "summary": info}
             _write_json(run / "study_state.json", state)
-            ran += 1
-            if progress:
-                main = result["scenarios"][config.scenarios[0]]
-                print(f"[study] {task.key}: success {100 * main['success_rate']:.0f} % of {main['episodes']} "
-                      f"({result['wall_s']['total']:.0f} s)", flush=True)
-            if kill_after is not None and ran >= kill_after:
-                os._exit(KILL_EXIT_CODE)  # the test hook: as if the process were killed here
-    study = aggregate(run, config)
-    _write_json(run / "study.json", study)
-    write_study_report(run, config, study, state)
-    return study
+            t0 = time.perf_counter()
+
+
+def _trial_tasks(run: Path, config: StudyConfig, sha: str, eng: Engine, device: str) -> list[Task]:
+    """The trials not finished yet, as units of ``eng``."""
+    from robosuite_peg.pipeline import SAC_GPU_SHARE, trial_resources
+
+    tasks = []
+    for cond, st, seed in config.trials():
+        folder = trial_dir(run, cond, st, seed)
+        key = trial_key(cond, st, seed)
+        if _finished_trial(folder, key, sha) is not None:
+            continue
+        spec = get_state(st)
+        enc = str((run / cond / f"encoder-{spec.encoder}" / "fusion.pt").resolve()) if spec.needs_encoder else None
+        probes = [(p, *PROBES[p].settings(cond)) for p in config.probes]
+        tasks.append(Task(run_trial, (str(folder.resolve()), key, sha, config.sac_config(cond, st, seed).to_dict(), enc,
+                                      config.scenarios, config.eval_episodes, probes, config.probe_episodes,
+                                      config.eval_seed, device, config.checkpoint),
+                          key=key, resources=trial_resources(eng, device, 1, SAC_GPU_SHARE)))
+    return tasks
+
+
+def _run_trials(run: Path, config: StudyConfig, state: dict, eng: Engine, tasks: list[Task], progress: bool,
+                kill_after: int | None) -> None:
+    """Run ``tasks``, one line per finished trial in the state file; the test hook exits after ``kill_after``."""
+    ran = 0
+    for task, result in eng.run(tasks, desc="study trials", unit="trial", progress=progress):
+        state["trial_runs"].append({"key": task.key, "run_id": result["run_id"], "wall_s": result["wall_s"]["total"]})
+        _write_json(run / "study_state.json", state)
+        ran += 1
+        if progress:
+            main = result["scenarios"][config.scenarios[0]]
+            print(f"[study] {task.key}: success {100 * main['success_rate']:.0f} % of {main['episodes']} "
+                  f"({result['wall_s']['total']:.0f} s)", flush=True)
+        if kill_after is not None and ran >= kill_after:
+            os._exit(KILL_EXIT_CODE)  # the test hook: as if the process were killed here
