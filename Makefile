@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo scripted-demo test test-fast lint bench clean
+.PHONY: setup demo scripted-demo test test-all test-fast lint bench clean
 
 # Re-run when the metadata (pyproject.toml: ranges, extras) or the lock (constraints.txt: exact versions) changes.
 $(STAMP): pyproject.toml setup.py constraints.txt
@@ -36,8 +36,12 @@ demo: setup
 scripted-demo: setup
 	$(BIN)/python examples/scripted_demo.py --episodes 3 --out outputs/demo
 
-# Everything (what CI runs: .ci/run).
+# What CI runs (.ci/run): every tier but the heavy one (<= 20 min on 2 idle cores).
 test: setup
+	$(BIN)/python -m pytest -q -m "not heavy" tests
+
+# Everything: also the benchmark smoke runs, the Ray node-kill test and the wheel install.
+test-all: setup
 	$(BIN)/python -m pytest -q tests
 
 # The quick loop (< 2 min on 2 cores): no slow tests, no Ray cluster.

@@ -409,6 +409,7 @@ def test_embedded_ray_from_the_cli_gives_the_same_dataset(reference, tmp_path, m
     assert _digests(out) == _digests(reference)
 
 
+@pytest.mark.heavy
 @pytest.mark.ray
 def test_killing_a_worker_node_mid_collection_loses_and_repeats_nothing(cluster, reference, tmp_path):
     """Last of the cluster tests: it kills the worker node."""

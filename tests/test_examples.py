@@ -49,6 +49,7 @@ def test_admittance_demo_pushes_softer_than_osc(tmp_path):
     assert (out / "admittance_vs_osc.png").stat().st_size > 0
 
 
+@pytest.mark.heavy
 def test_env_speed_benchmark(tmp_path):
     proc = _run("benchmarks/env_speed.py", "--steps", "40", "--chunk", "20", cwd=tmp_path)
     assert _number(r"ratio camera / no camera :\s+([\d.]+)", proc.stdout) > 0
@@ -56,28 +57,33 @@ def test_env_speed_benchmark(tmp_path):
     assert _number(r"stock substep code:\s+([\d.]+)", proc.stdout) > 0
 
 
+@pytest.mark.heavy
 def test_controller_speed_benchmark(tmp_path):
     proc = _run("benchmarks/controller_speed.py", "--steps", "40", "--chunk", "20", cwd=tmp_path)
     assert _number(r"ratio controller cost admittance / OSC :\s+([\d.]+)", proc.stdout) > 0
 
 
+@pytest.mark.heavy
 def test_collect_speed_benchmark(tmp_path):
     proc = _run("benchmarks/collect_speed.py", "--samples", "40", cwd=tmp_path)
     assert _number(r"collector, 1 worker\s+:\s+([\d.]+) samples/s", proc.stdout) > 0
     assert _number(r"scaling 1 -> 2 workers, steady state\s+:\s+([\d.]+)x", proc.stdout) > 0
 
 
+@pytest.mark.heavy
 def test_fusion_speed_benchmark(tmp_path):
     proc = _run("benchmarks/fusion_speed.py", "--steps", "5", "--rounds", "1", cwd=tmp_path)
     assert _number(r"encoder latency, batch 1\s+:\s+([\d.]+) ms", proc.stdout) > 0
     assert _number(r"training, batch 32\s+:\s+([\d.]+) samples/s", proc.stdout) > 0
 
 
+@pytest.mark.heavy
 def test_sac_speed_benchmark(tmp_path):
     proc = _run("benchmarks/sac_speed.py", "--steps", "20", "--buffer", "300", "--state", "privileged", cwd=tmp_path)
     assert _number(r"env steps/s: old ([\d.]+)", proc.stdout) > 0
 
 
+@pytest.mark.heavy
 def test_fit_checks_benchmark(tmp_path):
     proc = _run("benchmarks/fit_checks.py", "--episodes", "1", "--clearances", "2", cwd=tmp_path)
     # The scripted inserter at 2 mm clearance: one episode per shape, all four succeed.
@@ -85,11 +91,13 @@ def test_fit_checks_benchmark(tmp_path):
     assert row.count("100 %") == 4, row
 
 
+@pytest.mark.heavy
 def test_force_realism_benchmark(tmp_path):
     proc = _run("benchmarks/force_realism.py", "--episodes", "1", "--speed-steps", "20", cwd=tmp_path)
     assert _number(r"controller cost per step / OSC's\s+<= 1.2\s+[\d.]+\s+([\d.]+)", proc.stdout) > 0
 
 
+@pytest.mark.heavy
 @pytest.mark.ray  # starts an embedded Ray (twice)
 def test_engine_speed_benchmark(tmp_path):
     # 1 500 s: Ray's workers run niced, so on a loaded machine they starve (2026-12-17, three SAC runs on the
