@@ -18,16 +18,16 @@ import robosuite_peg  # noqa: F401  (first: it picks the GL backend and holds ro
 import numpy as np
 import robosuite
 from _timing import Stopwatch
+from controller_experiments import legacy_arm
 from robosuite.controllers import load_composite_controller_config
 
 from robosuite_peg.controllers import load_admittance_config
 from robosuite_peg.controllers.admittance import LEGACY_OVERRIDES
-from robosuite_peg.controllers.experiments import legacy_arm
 
 
 def make(controller: str, legacy: bool = False):
     """The task with ``controller`` (``"admittance"`` or ``"osc"``); ``legacy``: the admittance controller
-    and arm as before the contact-force fixes (``robosuite_peg.controllers.experiments.make_push_env``)."""
+    and arm as before the contact-force fixes (``controller_experiments.make_push_env``)."""
     kwargs = dict(robots="UR5e", use_camera_obs=False, has_offscreen_renderer=False, sensor_noise=None,
                   peg_shape="square", seed=0, horizon=10_000)
     if controller == "osc":

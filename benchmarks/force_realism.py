@@ -5,7 +5,7 @@ Run: ``python benchmarks/force_realism.py [--episodes 3 --speed-steps 300 --abla
 ``--scripted N`` the scripted inserter at 0.2 mm clearance: ~+10 s per episode and shape).
 "Today" is the controller and arm as they were before the contact-force fixes
 (``robosuite_peg.controllers.admittance.LEGACY_OVERRIDES`` and robosuite's joint armature); "new" is
-the packaged default. Both run the same experiments (``robosuite_peg.controllers.experiments``):
+the packaged default. Both run the same experiments (``benchmarks/controller_experiments.py``):
 
 * full-speed descent: action z = -1 from 60-100 mm above the block top, 60 mm beside the hole; the
   per-episode peak single-substep force (``info["peak_force_n"]``) and of the 10 Hz step mean;
@@ -23,15 +23,15 @@ import math
 import time
 
 import numpy as np
-from controller_speed import make, measure
-
-import robosuite_peg  # noqa: F401
-from robosuite_peg.controllers.experiments import (
+from controller_experiments import (
     PUSH_25N_OVERRIDES,
     fast_descent,
     make_push_env,
     top_push,
 )
+from controller_speed import make, measure
+
+import robosuite_peg  # noqa: F401
 
 CONFIGS = {"today": True, "new": False}
 """Column name -> ``legacy`` flag of ``make_push_env``."""

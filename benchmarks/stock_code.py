@@ -30,7 +30,7 @@ def stock_substep_code():
     from robosuite.environments.robot_env import RobotEnv
     from robosuite.utils import control_utils
 
-    from robosuite_peg.controllers import admittance
+    from robosuite_peg.controllers import admittance, admittance_law
     from robosuite_peg.environments import peg_in_hole
 
     def numpy_norm(v):
@@ -44,6 +44,7 @@ def stock_substep_code():
         (admittance.AdmittanceController, "clip_torques", Controller.clip_torques),
         (admittance, "orientation_error", control_utils.orientation_error),
         (admittance, "_norm", numpy_norm),
+        (admittance_law, "_norm", numpy_norm),  # the per-tick law math (speed cap, force limit, admittance)
         # The task's per-substep F/T bookkeeping (``PegInHoleMultiShape._update_observables``) reads ``_norm``.
         (peg_in_hole, "_norm", numpy_norm),
     ]

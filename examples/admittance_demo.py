@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 import matplotlib
@@ -16,7 +17,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 import robosuite_peg  # noqa: E402, F401  (registers the task and the controller)
-from robosuite_peg.controllers.experiments import CONTROLLERS, block_push  # noqa: E402
+
+# The push experiment lives with the benchmarks (``benchmarks/controller_experiments.py``, not installed).
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+from controller_experiments import CONTROLLERS, block_push  # noqa: E402
 
 LABELS = {"admittance": "ADMITTANCE (this package)", "osc": "OSC_POSITION (robosuite, stock gains)"}
 

@@ -1,5 +1,10 @@
 """Minimum-jerk trajectory alone, and the admittance controller's registration and validation."""
 
+import inspect
+import json
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import robosuite
@@ -7,6 +12,11 @@ from robosuite.controllers import ALL_PART_CONTROLLERS, load_composite_controlle
 from robosuite.controllers.composite.composite_controller import REGISTERED_COMPOSITE_CONTROLLERS_DICT
 
 from robosuite_peg.controllers import CONFIG_PATH, MinJerkTrajectory, load_admittance_config
+
+# The push experiments (``benchmarks/controller_experiments.py``) are not in the installed package.
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+if str(BENCHMARKS) not in sys.path:
+    sys.path.insert(0, str(BENCHMARKS))
 
 
 @pytest.mark.parametrize("n_ticks", [1, 7, 50, 333])
@@ -53,6 +63,29 @@ def test_registration_through_robosuite():
     config = load_composite_controller_config(controller=CONFIG_PATH)
     assert config["type"] == "ADMITTANCE" and config["body_parts"]["right"]["type"] == "ADMITTANCE_POSITION"
     assert load_admittance_config(robot="UR5e", admittance_stiffness=300)["body_parts"]["right"]["admittance_stiffness"] == 300
+
+
+def test_json_and_parameter_table_agree():
+    """The packaged JSON sets only robosuite's own keys (the part type, the gripper) and parameters at the
+    table's defaults; the controller's keywords and their defaults are the table's."""
+    from robosuite_peg.controllers import admittance
+    from robosuite_peg.controllers.parameters import _ROBOSUITE_KEYS, DEFAULTS, PARAMETER_TABLE, PARAMETERS
+
+    with open(CONFIG_PATH) as f:
+        raw = json.load(f)
+    arm = raw["body_parts"]["arms"]["right"]
+    assert raw["type"] == "ADMITTANCE" and arm["type"] == admittance.PART_TYPE and "gripper" in arm
+    assert set(arm) <= PARAMETERS | _ROBOSUITE_KEYS
+    for key in set(arm) & PARAMETERS:
+        assert arm[key] == DEFAULTS[key], key
+    admittance.validate_config(arm)
+    assert admittance.PARAMETERS == PARAMETERS == set(PARAMETER_TABLE)
+    signature = inspect.signature(admittance.AdmittanceController).parameters
+    assert {k: signature[k].default for k in PARAMETERS} == DEFAULTS
+    for param in PARAMETER_TABLE.values():  # every default passes its own check
+        if param.check is not None:
+            param.check(param.name, param.default, 3)
+        assert param.name in admittance.AdmittanceController.__doc__
 
 
 @pytest.mark.parametrize(
@@ -116,7 +149,7 @@ def test_stock_osc_still_works_for_lift():
 
 @pytest.fixture(scope="module")
 def adm_env():
-    from robosuite_peg.controllers.experiments import make_push_env
+    from controller_experiments import make_push_env
 
     env = make_push_env("admittance")
     yield env
@@ -164,9 +197,9 @@ def test_contact_force_settles_near_k_times_push_and_osc_pushes_harder(adm_env):
     0.3 N dead-band adds up to 0.3 N (the admittance yields only to the force above it), and the
     finite inner-loop stiffness takes a small share of the 10 mm (lowering it). Forces are the ``ft``
     observation (mean over each control period); per-substep impact spikes at contact onset are
-    reported by ``peak_n`` and discussed in ``robosuite_peg.controllers.experiments``.
+    reported by ``peak_n`` and discussed in ``benchmarks/controller_experiments.py``.
     """
-    from robosuite_peg.controllers.experiments import block_push
+    from controller_experiments import block_push
 
     adm = block_push("admittance", depth_m=0.010, hold_s=2.0, env=adm_env)
     expected = adm.stiffness * 0.010
@@ -180,7 +213,7 @@ def test_contact_force_settles_near_k_times_push_and_osc_pushes_harder(adm_env):
 
 def test_force_limit_holds_with_a_stiff_admittance():
     """K * d = 150 N, far over the 20 N limit: the force stays within the limit + 20 %."""
-    from robosuite_peg.controllers.experiments import block_push, make_push_env
+    from controller_experiments import block_push, make_push_env
 
     env = make_push_env("admittance", controller_configs=load_admittance_config(admittance_stiffness=5000,
                                                                                  max_tracking_error=0.1))
@@ -250,7 +283,7 @@ def test_stock_lift_unchanged_by_import(tmp_path):
 
 @pytest.fixture(scope="module")
 def push25_env():
-    from robosuite_peg.controllers.experiments import PUSH_25N_OVERRIDES, make_push_env
+    from controller_experiments import PUSH_25N_OVERRIDES, make_push_env
 
     env = make_push_env("admittance", overrides=PUSH_25N_OVERRIDES)
     yield env
@@ -260,7 +293,7 @@ def push25_env():
 def test_sustained_25n_push_neither_drifts_nor_chatters(push25_env):
     """Straight down on the block top at full action for 30 steps, held at the 25 N force limit:
     the tip moves <= 2 mm sideways and the end-of-step force is within 20 % of the step mean."""
-    from robosuite_peg.controllers.experiments import top_push
+    from controller_experiments import top_push
 
     res = top_push(push25_env, steps=30)
     assert res.mean_n[-10:].mean() > 20.0, f"it did not push: {res.mean_n[-10:].round(1)} N"
@@ -272,7 +305,7 @@ def test_sustained_25n_push_neither_drifts_nor_chatters(push25_env):
 
 def test_default_push_on_block_top_neither_drifts_nor_chatters(adm_env):
     """The same push with the packaged config (the set-point box bounds it near 11 N)."""
-    from robosuite_peg.controllers.experiments import top_push
+    from controller_experiments import top_push
 
     res = top_push(adm_env, steps=30)
     assert res.mean_n[-10:].mean() > 5.0
@@ -288,7 +321,7 @@ FAST_APPROACH_PEAK_N = 100.0
 def test_fast_approach_is_bounded_by_the_speed_limit(adm_env, limited):
     """A full-action descent onto the block top stays under the peak bound with the speed limits and
     exceeds it without them (same arm, same everything else): the limit is what bounds it."""
-    from robosuite_peg.controllers.experiments import fast_descent, make_push_env
+    from controller_experiments import fast_descent, make_push_env
 
     if limited:
         res = fast_descent(adm_env, episodes=1, steps=18)
@@ -359,7 +392,7 @@ def test_soft_force_limit_band(band, force_n, share):
     """Under a 20 N limit the set-point advances into the contact at the contact speed limit below the
     band, at the band's share inside it (18 N: halfway through [16, 20] N), not at all (it backs off)
     over the limit; a band of 1 is a hard switch at the limit."""
-    from robosuite_peg.controllers.experiments import make_push_env
+    from controller_experiments import make_push_env
 
     env = make_push_env("admittance", overrides={"force_limit_band": band})
     try:
@@ -378,7 +411,7 @@ def test_soft_force_limit_band(band, force_n, share):
 def test_limit_retreats_along_the_normal_not_the_friction():
     """Over the limit with a tilted force (friction 0.5 x the push across the tool axis), the "normal"
     retreat moves the set-point along the tool axis only; "force" follows the friction sideways."""
-    from robosuite_peg.controllers.experiments import make_push_env
+    from controller_experiments import make_push_env
 
     moved = {}
     for direction in ("normal", "force"):
@@ -407,9 +440,8 @@ def test_limit_retreats_along_the_normal_not_the_friction():
 def test_position_yaw_turns_about_z_and_holds_roll_pitch():
     """4-d actions: the yaw increments (0.05 rad at full action by default) turn the peg about the
     world z axis; roll, pitch and the tip position are held."""
+    from controller_experiments import make_push_env
     from scipy.spatial.transform import Rotation
-
-    from robosuite_peg.controllers.experiments import make_push_env
 
     for output_max, step in ((0.01, 0.05), ([0.01, 0.01, 0.01, 0.02], 0.02)):
         out_min = -np.asarray(output_max)
@@ -438,7 +470,7 @@ def test_position_yaw_turns_about_z_and_holds_roll_pitch():
 def test_legacy_overrides_restore_the_old_failure():
     """The old behaviour is reachable: with LEGACY_OVERRIDES and robosuite's armature the block-top push
     bounces (end-of-step force 0 N in contact steps) and walks sideways, as the issue reports."""
-    from robosuite_peg.controllers.experiments import make_push_env, top_push
+    from controller_experiments import make_push_env, top_push
 
     env = make_push_env("admittance", legacy=True)
     try:
@@ -452,7 +484,7 @@ def test_legacy_overrides_restore_the_old_failure():
 def _push_then_pull(env, push_steps: int = 40, pull_steps: int = 20) -> tuple[float, float, int | None]:
     """Push down on the block top for ``push_steps``, then command full up: (mean force of the last 10
     push steps N, the reference's lead below the tool mm, pull steps until the tip rose 1 mm)."""
-    from robosuite_peg.controllers.experiments import top_push
+    from controller_experiments import top_push
 
     res = top_push(env, steps=push_steps)
     ctrl = env.controller
@@ -470,7 +502,7 @@ def test_reference_lead_bounds_the_windup_of_a_blocked_tool():
     needs >= 10 steps of full reverse action to move; with the 20 mm leash the lead stays within the leash
     plus one slow-zone step (3 mm), the push settles near K * lead (200 N/m * 23 mm = 4.6 N) and one step
     of reverse action lifts the tool."""
-    from robosuite_peg.controllers.experiments import make_push_env
+    from controller_experiments import make_push_env
 
     results = {}
     for lead in (None, 0.02):
@@ -489,7 +521,7 @@ def test_reference_lead_bounds_the_windup_of_a_blocked_tool():
 
 def test_reference_lead_changes_nothing_in_free_space():
     """Free motion never lags the reference by the leash: the same states bit for bit with and without it."""
-    from robosuite_peg.controllers.experiments import make_push_env
+    from controller_experiments import make_push_env
 
     actions = np.random.default_rng(0).uniform(-1.0, 1.0, size=(12, 3))
     states = []

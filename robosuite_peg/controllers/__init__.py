@@ -6,8 +6,13 @@ After ``import robosuite_peg``:
   ``robosuite.controllers.composite.composite_controller.register_composite_controller``;
 * the part type ``"ADMITTANCE_POSITION"`` is listed in ``robosuite.controllers.ALL_PART_CONTROLLERS``;
 * :data:`CONFIG_PATH` (``admittance.json``, shipped in this package) loads with
-  ``robosuite.controllers.load_composite_controller_config(controller=CONFIG_PATH)``;
+  ``robosuite.controllers.load_composite_controller_config(controller=CONFIG_PATH)``; it holds only what
+  robosuite's loader needs, every parameter's default is in :data:`PARAMETER_TABLE`
+  (``robosuite_peg.controllers.parameters``);
 * :func:`load_admittance_config` returns that config with overrides applied and validated.
+
+Modules: ``admittance`` (the part controller), ``admittance_law`` (its per-tick math), ``parameters``
+(the parameter table and validation), ``trajectory`` (the minimum-jerk generator).
 
 Nothing else in robosuite changes: stock controllers and tasks behave as before.
 """
@@ -22,6 +27,7 @@ from robosuite.controllers import PART_CONTROLLER_INFO, controller_factory
 from robosuite.controllers.composite.composite_controller import CompositeController, register_composite_controller
 
 from robosuite_peg.controllers.admittance import PARAMETERS, PART_TYPE, AdmittanceController, validate_config
+from robosuite_peg.controllers.parameters import PARAMETER_TABLE, Parameter
 from robosuite_peg.controllers.trajectory import MinJerkTrajectory
 
 COMPOSITE_TYPE = "ADMITTANCE"
@@ -76,7 +82,7 @@ def load_admittance_config(robot: str = "UR5e", **overrides) -> dict:
 
     Args:
         robot: robosuite robot name; only single-arm robots are supported.
-        **overrides: any key of :data:`robosuite_peg.controllers.admittance.PARAMETERS`.
+        **overrides: any key of :data:`PARAMETER_TABLE` (keys left out take its defaults).
 
     Returns:
         A composite controller config for ``robosuite.make(..., controller_configs=...)``.
@@ -103,6 +109,9 @@ __all__ = [
     "CONFIG_PATH",
     "MinJerkTrajectory",
     "PARAMETERS",
+    "PARAMETER_TABLE",
     "PART_TYPE",
+    "Parameter",
     "load_admittance_config",
+    "validate_config",
 ]

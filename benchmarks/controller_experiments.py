@@ -2,7 +2,9 @@
 
 Shared by ``examples/admittance_demo.py`` (plots), ``tests/test_controller.py`` (assertions) and
 ``benchmarks/controller_speed.py``, so the figures in the README and the tested numbers come from one
-piece of code.
+piece of code. Not part of the installed package (it was ``robosuite_peg.controllers.experiments``):
+benchmarks import it as ``controller_experiments`` (their folder is first on ``sys.path``), the tests and
+the example put ``benchmarks/`` on ``sys.path`` first.
 
 The push: the peg tip starts at rest ``approach_m`` above the block top, 60 mm beside the hole; the
 commanded tip position then descends at ``speed_m_per_step`` per policy step to ``depth_m`` *below*
