@@ -135,7 +135,10 @@ PRESETS = {
         fusion=TrainConfig(epochs=10, batch_size=32, seed=0),
         # Serial SAC runs (no overlap): two runs already hold the two cores, and overlapped runs sharing
         # them took 1.2x longer (README, "Training throughput").
-        sac=SACConfig(state="fusion", total_steps=40_000, seed=0, eval_freq=10_000, eval_episodes=5,
+        # 20K steps with the `demos` recipe (README "Reliable learning", docs/reliable-learning.md): with these
+        # settings the benchmark's seeds reached 100 % training success by ~10K steps and 100 % on every scenario
+        # at 20K; the paper recipe had 40K here and still failed on some seeds (seed 0: 24-30 %).
+        sac=SACConfig(state="fusion", total_steps=20_000, seed=0, eval_freq=5_000, eval_episodes=5,
                       checkpoint_freq=5_000),
         # The 12-d baselines learn faster and share the second core: 20K steps each.
         sac_steps={"privileged": 20_000, "pose_ft": 20_000},
