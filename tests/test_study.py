@@ -160,7 +160,7 @@ def test_study_config_bad_fields_name_the_valid_values(sets, match):
 
 
 def test_study_presets_unknown_and_file(tmp_path):
-    with pytest.raises(ValueError, match=r"study preset='huge'; valid presets are \['full', 'quick', 'smoke'\]"):
+    with pytest.raises(ValueError, match=r"study preset='huge'; valid presets are \['full', 'quick', 'reliable-paper', 'reliable-uncertain', 'smoke'\]"):
         resolve_study_config("huge")
     f = tmp_path / "s.yaml"
     f.write_text("preset: quick\nseeds: [3, 4, 5]\nsac: {total_steps: 8000}\n")
@@ -310,3 +310,13 @@ def test_pipeline_and_study_take_recipe(capsys):
     assert main(["study", "--preset", "smoke", "--recipe", "demos", "--print-config"]) == 0
     out = capsys.readouterr().out  # the config, then the wall-time estimate
     assert json.loads(out[: out.index("\n}\n") + 2])["sac"]["recipe"] == "demos"
+
+
+def test_reliable_presets_carry_the_demos_recipe_and_the_hole_state():
+    from robosuite_peg.study import get_study_preset
+
+    paper, unc = get_study_preset("reliable-paper"), get_study_preset("reliable-uncertain")
+    assert paper.sac.recipe == unc.sac.recipe == "demos" and paper.sac.total_steps == unc.sac.total_steps == 20_000
+    assert paper.conditions == ("paper",) and paper.seeds == (0, 1, 2, 3, 4) and len(paper.scenarios) == 5
+    assert unc.conditions == ("uncertain",) and unc.states == ("fusion_hole", "pose_ft") and unc.fusion.hole_weight == 1.0
+    assert {s for _, s, _ in unc.trials()} == {"fusion_hole", "pose_ft"} and len(unc.trials()) == 6

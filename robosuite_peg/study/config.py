@@ -197,6 +197,16 @@ class StudyConfig:
         return [(c, s, seed) for c in self.conditions for s in self.states for seed in self.seeds]
 
 
+def encoder_config(config: TrainConfig, condition: str) -> TrainConfig:
+    """The fusion settings for ``condition``'s encoders: ``fusion.hole_weight`` (the auxiliary hole loss) applies
+    only where the condition's hole moves; under a fixed hole (``paper``, ``tight_fit``) it is 0."""
+    from robosuite_peg.environments.peg_in_hole import resolve_condition
+
+    if config.hole_weight > 0 and resolve_condition(condition)["hole_pose_range"] is None:
+        return replace(config, hole_weight=0.0)
+    return config
+
+
 # 30K steps: at 10K (50 episodes) the fused-state policy had no success at all under ``paper`` (0/10 for each of
 # seeds 0 and 1, no training success; measured 2026-12-15), and the pipeline's 40K-step fused run had its first
 # success at episode 73. At this budget the quick study exceeds 2 h on 2 cores at today's SAC rate (--estimate).
@@ -217,6 +227,27 @@ PRESETS: dict[str, StudyConfig] = {
         sac=_QUICK_SAC,
         eval_episodes=10, probes=("hole_5mm", "hole_15mm", "clearance_1mm", "clearance_0.2mm", "ft_noise_x4", "far_start"),
         probe_episodes=4, workers=2, checkpoint="best",
+    ),
+    # The reliability measurements of the `demos` recipe (README "Reliable learning"): the settings of
+    # benchmarks/learning_reliability.py's runs, as studies (same trial code, run_trial; eval_seed 777).
+    "reliable-paper": StudyConfig(
+        name="reliable-paper", description="the paper's task: the fused state x 5 seeds, demos recipe, 20K SAC steps, "
+                                           "the paper's protocol with 50 episodes per scenario; ~2 h on 2 cores",
+        collect=CollectConfig(samples=3_000, seed=0, shard_size=500),
+        fusion=TrainConfig(epochs=10, batch_size=32, seed=0),
+        sac=SACConfig(total_steps=20_000, eval_freq=5_000, eval_episodes=5, checkpoint_freq=5_000),
+        conditions=("paper",), states=("fusion",), seeds=(0, 1, 2, 3, 4),
+        scenarios=("random", *(s for s in PAPER_SCENARIOS if s != "random")), eval_episodes=50, probes=(),
+        eval_seed=777, workers=2,
+    ),
+    "reliable-uncertain": StudyConfig(
+        name="reliable-uncertain", description="uncertain: fusion_hole (the camera's hole estimate) against pose_ft x 3 "
+                                               "seeds, demos recipe, 20K SAC steps, 50 random-start episodes",
+        collect=CollectConfig(samples=6_000, seed=0, shard_size=500),
+        fusion=TrainConfig(epochs=10, batch_size=32, seed=0, hole_weight=1.0),
+        sac=SACConfig(total_steps=20_000, eval_freq=5_000, eval_episodes=5, checkpoint_freq=5_000),
+        conditions=("uncertain",), states=("fusion_hole", "pose_ft"), seeds=(0, 1, 2), scenarios=("random",),
+        eval_episodes=50, probes=(), eval_seed=777, workers=2,
     ),
     "full": StudyConfig(
         name="full", description="every state, 5 seeds, the paper's budgets and 50 episodes: for a cluster or a GPU",
@@ -242,14 +273,4 @@ def resolve_study_config(preset: str | None, config_file: str | Path | None = No
     from robosuite_peg import overrides
 
     config, _ = overrides.resolve(get_study_preset, preset, config_file, sets, presets=PRESETS)
-    return config
-
-
-def encoder_config(config: TrainConfig, condition: str) -> TrainConfig:
-    """The fusion settings for ``condition``'s encoders: ``fusion.hole_weight`` (the auxiliary hole loss) applies
-    only where the condition's hole moves; under a fixed hole (``paper``, ``tight_fit``) it is 0."""
-    from robosuite_peg.environments.peg_in_hole import resolve_condition
-
-    if config.hole_weight > 0 and resolve_condition(condition)["hole_pose_range"] is None:
-        return replace(config, hole_weight=0.0)
     return config
