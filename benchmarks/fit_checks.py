@@ -18,7 +18,7 @@ import robosuite_peg  # noqa: F401
 import numpy as np
 import robosuite
 
-from robosuite_peg.environments import fit_checks
+import contact_fit as fit_checks  # benchmarks/contact_fit.py, beside this script
 from robosuite_peg.policies import ScriptedInserter
 
 SHAPES = ("circle", "triangle", "square", "hexagon")

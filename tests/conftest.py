@@ -1,5 +1,9 @@
 """Shared fixtures: environments are expensive to build (~2 s), so tests reuse them per module."""
 
+import importlib
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 import robosuite
@@ -7,6 +11,14 @@ import robosuite
 import robosuite_peg  # noqa: F401  (registers the task)
 
 SHAPES = ("circle", "triangle", "square", "hexagon")
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def benchmark_module(name: str):
+    """A helper module of ``benchmarks/`` (not in the installed package), e.g. ``contact_fit``."""
+    if str(BENCHMARKS) not in sys.path:
+        sys.path.insert(0, str(BENCHMARKS))
+    return importlib.import_module(name)
 
 
 def make_env(**kwargs):

@@ -1,27 +1,19 @@
 """Contract tests of PegInHoleMultiShape, parametrized over the four shapes."""
 
-import sys
-from pathlib import Path
 
 import mujoco
 import numpy as np
 import pytest
 import robosuite
-from conftest import SHAPES, make_env, push_down, run_scripted
+from conftest import SHAPES, benchmark_module, make_env, push_down, run_scripted
 
 from robosuite_peg.environments.peg_in_hole import CAMERA_GEOMGROUPS
 from robosuite_peg.policies import RandomPolicy, ScriptedInserter
 
-BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
-
 
 def stock_substep_code():
     """The fast path's reference, ``benchmarks/stock_code.py`` (benchmarks are not in the installed package)."""
-    if str(BENCHMARKS) not in sys.path:
-        sys.path.insert(0, str(BENCHMARKS))
-    from stock_code import stock_substep_code as stock
-
-    return stock()
+    return benchmark_module("stock_code").stock_substep_code()
 
 
 @pytest.fixture(scope="module")

@@ -8,7 +8,7 @@ import h5py
 import numpy as np
 import pytest
 
-from robosuite_peg.data import export as ex
+from robosuite_peg.export import robomimic as ex
 from robosuite_peg.data.shards import DatasetError
 
 

@@ -17,7 +17,8 @@ import pytest
 
 from robosuite_peg.rl import SCENARIOS, SACConfig, evaluate, summarize, train_sac, wilson_interval
 from robosuite_peg.rl.evaluate import episode_force_metrics, episode_seed, scenario_shape, validate_scenario
-from robosuite_peg.rl.report import force_table
+from robosuite_peg.rl.metrics import METRICS, EpisodeMetric, record_fields, register_metric, unregister_metric
+from robosuite_peg.rl.report import force_table, metrics_table
 from robosuite_peg.rl.train import TrainingReward, force_penalty, read_episodes, read_run_config
 
 evaluate_module = importlib.import_module("robosuite_peg.rl.evaluate")  # the package's ``evaluate`` is the function
@@ -108,6 +109,27 @@ def test_force_table_of_the_report():
     assert len(lines) == 3  # header, rule, one row: the summary without force metrics is skipped
     assert lines[2] == ("| SAC, fused state (paper's method) | random | 30.0 | 84.0 | 21.0 | 0.017 | 0 % | 100 % |")
     assert force_table({"old": {"random": {"success_rate": 1.0}}}, ["random"]) == []
+
+
+def test_a_registered_metric_is_recorded_summarised_and_reported(request):
+    """docs/extending.md's example: one register_metric call; the evaluator's per-episode metrics, the summary
+    and the report's "Other metrics" table take it."""
+    assert "steps_in_contact" not in METRICS and metrics_table({"x": {"random": {}}}, ["random"]) == []
+    register_metric(EpisodeMetric("steps_in_contact", lambda infos: sum(i["peak_force_n"] > 0 for i in infos),
+                                  label="steps in contact"))
+    request.addfinalizer(lambda: unregister_metric("steps_in_contact"))
+    with pytest.raises(ValueError, match="already registered"):
+        register_metric(EpisodeMetric("steps_in_contact", len))
+    assert record_fields()[-1] == "steps_in_contact"
+    trace = [_info(0.0, 0.0, (0, 0, 0), 0.0), _info(12.0, 5.0, (0.01, 0, 0), 0.5), _info(3.0, 2.0, (0, 0, 0), 0.1)]
+    assert episode_force_metrics(trace)["steps_in_contact"] == 2
+    recs = [dict(_record(), steps_in_contact=k) for k in (1, 2, 6)]
+    r = summarize(recs)
+    assert r["steps_in_contact"]["median"] == 2.0 and r["steps_in_contact"]["max"] == 6.0
+    assert r["peak_force_n"]["median"] == 1.0  # the built-ins unchanged
+    lines = metrics_table({"fusion_sac": {"random": r}, "old": {"random": summarize([_record()] * 2)}}, ["random"])
+    assert lines[0] == "| policy | scenario | steps in contact, median |"
+    assert lines[2:] == ["| SAC, fused state (paper's method) | random | 2 |"]
 
 
 def test_force_penalty_is_a_relu_above_the_threshold():

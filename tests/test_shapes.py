@@ -75,3 +75,46 @@ def test_bad_dimensions_raise(kwargs, match):
     args.update(kwargs)
     with pytest.raises(ValueError, match=match):
         shapes.validate_dimensions(**args)
+
+
+# ------------------------------------------------------------------------------------------ registry
+
+
+def test_every_shape_has_one_name():
+    assert shapes.get_shape("ngon:6") is shapes.get_shape("hexagon")
+    assert shapes.get_shape("ngon:11") == shapes.Shape("ngon:11", 11)
+    assert shapes.registered_shapes()[:1] == ("circle",) and set(shapes.SHAPES) <= set(shapes.registered_shapes())
+    with pytest.raises(ValueError, match=r"ngon:3x.*valid shapes are .*'ngon:N' with 3 <= N <= 12"):
+        shapes.get_shape("ngon:3x")
+    with pytest.raises(ValueError, match="sides=2 must be an int >= 3"):
+        shapes.Shape("digon", 2)
+
+
+def test_a_shape_registered_from_outside_builds_and_inserts(request):
+    """docs/extending.md's example: one register_shape call, then the task, the collector's shape list and
+    the scripted inserter take the new name."""
+    import robosuite
+
+    from robosuite_peg.policies import ScriptedInserter
+
+    decagon = shapes.register_shape(shapes.Shape("decagon", 10))
+    request.addfinalizer(lambda: shapes.unregister_shape("decagon"))
+    assert shapes.validate_shape("ngon:10") == "decagon"
+    with pytest.raises(ValueError, match="already registered"):
+        shapes.register_shape(shapes.Shape("decagon", 9))
+    assert decagon.symmetry_angle == pytest.approx(math.pi / 5)
+    env = robosuite.make("PegInHoleMultiShape", robots="UR5e", peg_shape="decagon", condition="paper",
+                         use_camera_obs=False, has_offscreen_renderer=False, sensor_noise=None, seed=4)
+    try:
+        policy = ScriptedInserter()
+        obs = env.reset()
+        assert env.peg_shape == "decagon"
+        names = [env.sim.model.geom_id2name(i) for i in range(env.sim.model.ngeom)]
+        assert "peg_decagon" in names and sum(n is not None and n.startswith("hole_") for n in names) > 10
+        for _ in range(200):
+            obs, _, done, info = env.step(policy(env, obs["ft"]))
+            if info["is_success"] or done:
+                break
+        assert info["outcome"] == "success"
+    finally:
+        env.close()

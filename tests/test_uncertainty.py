@@ -6,14 +6,16 @@ import math
 import gymnasium
 import numpy as np
 import pytest
-from conftest import SHAPES, make_env
+from conftest import SHAPES, benchmark_module, make_env
 
-from robosuite_peg.environments import fit_checks, placement
+from robosuite_peg.environments import placement
 from robosuite_peg.environments.gym_env import GYM_IDS
 from robosuite_peg.environments.peg_in_hole import CONDITIONS
 from robosuite_peg.models import shapes
 from robosuite_peg.models.arenas import HOLE_XY
 from robosuite_peg.policies import ScriptedInserter
+
+fit_checks = benchmark_module("contact_fit")  # benchmarks/contact_fit.py: the contact self-tests
 
 
 def run_episode(env, policy, max_steps=200):

@@ -16,7 +16,7 @@ Subcommands:
 * ``study --preset quick|full --out DIR [--config FILE --set KEY=VALUE --estimate]``: the multi-seed ablation
   study (:mod:`robosuite_peg.study`): ``DIR/study.md``, ``DIR/study.json``, resumable trial by trial.
 * ``export --data DIR --format robomimic --out FILE.hdf5 [--verify K]``: the dataset in robomimic's layout
-  (:mod:`robosuite_peg.data.export`); ``--verify`` replays K demos from their model and first state.
+  (:mod:`robosuite_peg.export.robomimic`); ``--verify`` replays K demos from their model and first state.
 
 The long commands (``collect``, ``evaluate``, ``pipeline``, ``study``) take ``--engine local|ray`` and
 ``--ray-address ADDR`` (or ``RAY_ADDRESS``; :mod:`robosuite_peg.engine`); every command takes
@@ -51,7 +51,7 @@ COMMANDS = (collect, fusion, sac, evaluate, pipeline, study, export)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from robosuite_peg import __version__
+    from robosuite_peg._version import __version__
 
     parser = argparse.ArgumentParser(prog="robosuite-peg", description="robosuite_peg: peg-in-hole benchmark tools")
     parser.add_argument("--version", action="version", version=f"robosuite-peg {__version__}")

@@ -27,7 +27,7 @@ def add_parser(sub) -> None:
 
 
 def handle_export(args: argparse.Namespace) -> int:
-    from robosuite_peg.data.export import export, verify
+    from robosuite_peg.export import export, verify
 
     summary = export(args.data, args.out, fmt=args.format, progress=not args.quiet)
     print(f"exported {args.data} -> {args.out} ({args.format}): {summary['demos']} demos, {summary['samples']} samples "

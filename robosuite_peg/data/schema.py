@@ -32,7 +32,7 @@ dataset                shape               dtype     meaning
 =====================  ==================  ========  ==========================================
 
 Version 3 added the MuJoCo states and the episode models: ``(model_xml, sim_state of the episode's
-first frame, samples/command)`` replays the episode bit for bit (:mod:`robosuite_peg.data.export`
+first frame, samples/command)`` replays the episode bit for bit (:mod:`robosuite_peg.export.robomimic`
 writes robomimic's layout from them). Version 2 added ``samples/hole_pose`` (the hole moves per episode under the ``uncertain`` and ``tight``
 conditions; the manifest's ``config.condition`` names the condition).
 

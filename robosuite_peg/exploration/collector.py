@@ -161,7 +161,6 @@ def make_collection_env(config: CollectConfig):
     """The task as the collector runs it: camera on, the configured noise, all configured shapes."""
     import robosuite
 
-    import robosuite_peg  # noqa: F401  (registers the task)
 
     return robosuite.make("PegInHoleMultiShape", **collection_env_kwargs(config))
 

@@ -261,22 +261,131 @@ def dataset_condition(dataset) -> tuple[str, dict]:
     return str(config.get("condition", LEGACY_CONDITION)), dict(config.get("task_kwargs") or {})
 
 
+def _open_dataset(data_dir: str | Path, condition: str | None, task_kwargs: dict | None):
+    """The train and test splits and the dataset's ``{"condition", "task_kwargs"}``, checked against what was asked."""
+    from robosuite_peg.data import load_dataset
+
+    train_set, test_set = load_dataset(data_dir, "train"), load_dataset(data_dir, "test")
+    if len(train_set) == 0 or len(test_set) == 0:
+        raise ValueError(f"dataset {data_dir} has {len(train_set)} train and {len(test_set)} test samples; both must be > 0")
+    data_condition, data_task_kwargs = dataset_condition(train_set)
+    if condition is not None and condition != data_condition:
+        raise ValueError(f"dataset {data_dir} was collected under condition {data_condition!r}, not {condition!r} "
+                         f"(drop --condition, or collect a dataset with --condition {condition})")
+    if task_kwargs is not None and json.loads(json.dumps(task_kwargs)) != data_task_kwargs:
+        raise ValueError(f"dataset {data_dir} was collected with task kwargs {data_task_kwargs}, not {task_kwargs}")
+    return train_set, test_set, {"condition": data_condition, "task_kwargs": data_task_kwargs}
+
+
+def _resume_from(last: Path, run: Path, resolved: dict, data_dir, head, config, device, scale, tag) -> dict:
+    """The state of an interrupted run from ``last.pt`` (same settings and condition checked); ``fusion.pt`` rewritten
+    from it. Returns ``{"model", "optimizer", "history", "best", "best_epoch", "best_head", "stats", "rng_state"}``."""
+    ckpt = read_checkpoint(last)
+    # Extending the run (more epochs, other patience, device or loader workers) is allowed.
+    free = ("epochs", "patience", "device", "num_workers")
+    # A run from before the hole loss existed was one without it.
+    same = {k: v for k, v in {"hole_weight": 0.0, **ckpt.get("resolved", {}).get("train", {})}.items() if k not in free}
+    if same != {k: v for k, v in resolved["train"].items() if k not in free} or {"use_pose": True, "use_skips": True, **ckpt["arch"]} != resolved["arch"]:
+        raise ValueError(f"{last} was trained with other settings; resume with the same ones or use another --out")
+    if ckpt.get("condition", tag["condition"]) != tag["condition"]:
+        raise ValueError(f"{last} was trained on a dataset of condition {ckpt['condition']!r}, but {data_dir} is of "
+                         f"condition {tag['condition']!r}; use another --out")
+    model = build_model(ckpt).to(device)
+    if head is not None:
+        head.load_state_dict(ckpt["hole_head"])
+    optimizer = torch.optim.Adam([*model.parameters(), *(head.parameters() if head is not None else ())],
+                                 lr=config.lr, weight_decay=config.weight_decay)
+    optimizer.load_state_dict(ckpt["optimizer"])
+    history, best_epoch = ckpt["history"], ckpt["best_epoch"]
+    if best_epoch >= 0 and "best_model" in ckpt:
+        # fusion.pt is rewritten from last.pt, which is the one written last: a crash between the
+        # two writes cannot leave fusion.pt describing another epoch than best_epoch.
+        best_model = FusionModel(model.arch)
+        best_model.load_state_dict(ckpt["best_model"])
+        save_checkpoint(run / "fusion.pt", best_model, ckpt["stats"], scale,
+                        {"epoch": best_epoch, "test_losses": next(h["test"] for h in history if h["epoch"] == best_epoch),
+                         **_head_extra(ckpt.get("best_hole_head")), **tag})
+    return {"model": model, "optimizer": optimizer, "history": history, "best": ckpt["best"], "best_epoch": best_epoch,
+            "best_head": ckpt.get("best_hole_head"), "stats": ckpt["stats"], "rng_state": ckpt.get("shuffle_rng")}
+
+
+def _train_epoch(model, loader, device, stats: dict, scale: float, config, head, optimizer, keys, epoch: int,
+                 progress: bool) -> tuple[dict, int]:
+    """One pass over ``loader`` (at most ``config.max_batches`` batches); returns the mean of each loss over the
+    samples and their number."""
+    n_batches = len(loader) if config.max_batches is None else min(len(loader), config.max_batches)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_batches, desc=f"epoch {epoch}/{config.epochs}", unit="batch", leave=False)
+    model.train()
+    t0 = time.perf_counter()
+    sums, n = dict.fromkeys(keys, 0.0), 0
+    for i, (raw, x) in enumerate(_batches(loader, device, stats, scale)):
+        if i >= n_batches:
+            break
+        losses = _losses(model, raw, x, config.weights, head, config.hole_weight)
+        optimizer.zero_grad(set_to_none=True)
+        losses["total"].backward()
+        optimizer.step()
+        b = x["rgb"].shape[0]
+        for k in keys:
+            sums[k] += float(losses[k].detach()) * b
+        n += b
+        if bar:
+            bar.update(1)
+            bar.set_postfix(loss=f"{float(losses['total'].detach()):.4f}", sps=f"{n / (time.perf_counter() - t0):.0f}")
+    if bar:
+        bar.close()
+    return {k: v / max(n, 1) for k, v in sums.items()}, n
+
+
+def _log_epoch(writer, epoch: int, config, train_losses: dict, test_losses: dict, with_hole: bool, n: int,
+               seconds: float, progress: bool) -> None:
+    """The epoch's losses to TensorBoard (and the log); ``ValueError`` if they diverged."""
+    for split, losses in (("train", train_losses), ("test", test_losses)):
+        for k, v in losses.items():
+            writer.add_scalar(f"{split}/{k}", v, epoch)
+    if not all(math.isfinite(v) for v in train_losses.values()) or not math.isfinite(test_losses["total"]):
+        raise ValueError(f"epoch {epoch} diverged (train {train_losses}, test {test_losses}); "
+                         "lower --lr or check the dataset")
+    if progress:
+        logger.info("epoch %d/%d: train %.4f  test %.4f (rgb %.4f depth %.4f pose %.4f%s)  %.0f samples/s", epoch,
+                    config.epochs, train_losses["total"], test_losses["total"], test_losses["rgb"],
+                    test_losses["depth"], test_losses["pose"],
+                    f" hole {test_losses[HOLE_LOSS_KEY]:.4f}" if with_hole else "", n / seconds)
+
+
+def _initial_pose_stats(train_set, labels: dict | None) -> dict:
+    """Pose standardisation from the training split (no images read: labels only)."""
+    frames = torch.as_tensor((labels or train_set.labels())["pose"], dtype=torch.float32)
+    stats = pose_stats(frames)
+    if not all(math.isfinite(v) for v in stats["pose_mean"] + stats["pose_std"]):
+        raise ValueError(f"pose statistics of {len(frames)} training samples are not finite: {stats}")
+    return stats
+
+
+def _loaders(train_set, test_set, config, rng_state):
+    """``(shuffle generator, train loader, test loader)``; a resumed run's generator state continues its shuffling."""
+    gen = torch.Generator().manual_seed(config.seed)
+    if rng_state is not None:
+        gen.set_state(rng_state)  # the resumed epochs shuffle as the uninterrupted run would
+    train_loader = DataLoader(train_set, batch_size=config.batch_size, shuffle=True, generator=gen,
+                              num_workers=config.num_workers, drop_last=len(train_set) > config.batch_size)
+    test_loader = DataLoader(test_set, batch_size=64, shuffle=False, num_workers=config.num_workers)
+    return gen, train_loader, test_loader
+
+
 def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig | None = None,
                  arch: ArchConfig | None = None, resume: bool = False, progress: bool = True,
                  condition: str | None = None, task_kwargs: dict | None = None) -> dict:
-    """Train on ``data_dir``'s train split, early-stop on its test split, write ``run_dir`` (module docstring).
+    """Train on ``data_dir``'s train split, early-stop on its test split, write ``run_dir`` (module docstring); returns
+    the metrics written to ``metrics.json``.
 
-    Args:
-        condition, task_kwargs: what the dataset must have been collected under (``None``: whatever it
-            was); the dataset's own values are recorded in ``config.json`` and ``fusion.pt`` either way.
-
-    Returns the metrics written to ``metrics.json``.
-
-    Raises:
-        ValueError: among others, the dataset was collected under another ``condition`` / ``task_kwargs``.
+    ``condition``, ``task_kwargs``: what the dataset must have been collected under (``None``: whatever it was;
+    ``ValueError`` otherwise); the dataset's own values are recorded in ``config.json`` and ``fusion.pt`` either way.
     """
-    from robosuite_peg.data import load_dataset
-
     config = config or TrainConfig()
     arch = arch or ArchConfig()
     run = Path(run_dir)
@@ -284,17 +393,8 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
         raise ValueError(f"--out {run} is a file; give a directory for the run")
     run.mkdir(parents=True, exist_ok=True)
     device = resolve_device(config.device)
-    train_set, test_set = load_dataset(data_dir, "train"), load_dataset(data_dir, "test")
-    if len(train_set) == 0 or len(test_set) == 0:
-        raise ValueError(f"dataset {data_dir} has {len(train_set)} train and {len(test_set)} test samples; both must be > 0")
+    train_set, test_set, tag = _open_dataset(data_dir, condition, task_kwargs)
     scale = train_set.action_scale_m
-    data_condition, data_task_kwargs = dataset_condition(train_set)
-    if condition is not None and condition != data_condition:
-        raise ValueError(f"dataset {data_dir} was collected under condition {data_condition!r}, not {condition!r} "
-                         f"(drop --condition, or collect a dataset with --condition {condition})")
-    if task_kwargs is not None and json.loads(json.dumps(task_kwargs)) != data_task_kwargs:
-        raise ValueError(f"dataset {data_dir} was collected with task kwargs {data_task_kwargs}, not {task_kwargs}")
-    tag = {"condition": data_condition, "task_kwargs": data_task_kwargs}
     resolved = {"train": asdict(config), "arch": arch.to_dict(), "data": str(Path(data_dir).resolve()),
                 "train_samples": len(train_set), "test_samples": len(test_set), "device": str(device),
                 "arch_version": ARCH_VERSION, "preprocess_version": PREPROCESS_VERSION, **tag}
@@ -304,109 +404,43 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
     # Built after the model, so that the model's initial weights do not depend on the hole loss.
     labels = train_set.labels() if config.hole_weight > 0 else None  # read once: the head's and the pose stats'
     head = hole_head_for(labels, data_dir).to(device) if labels is not None else None
-
-    def params():
-        return [*model.parameters(), *(head.parameters() if head is not None else ())]
-
-    optimizer = torch.optim.Adam(params(), lr=config.lr, weight_decay=config.weight_decay)
+    optimizer = torch.optim.Adam([*model.parameters(), *(head.parameters() if head is not None else ())],
+                                 lr=config.lr, weight_decay=config.weight_decay)
     history: list[dict] = []
     best, best_epoch, start_epoch = math.inf, -1, 0
     best_head = None  # the hole head of the best epoch (with the hole loss)
     if resume and last.exists():
-        ckpt = read_checkpoint(last)
-        # Extending the run (more epochs, other patience, device or loader workers) is allowed.
-        free = ("epochs", "patience", "device", "num_workers")
-        # A run from before the hole loss existed was one without it.
-        same = {k: v for k, v in {"hole_weight": 0.0, **ckpt.get("resolved", {}).get("train", {})}.items() if k not in free}
-        if same != {k: v for k, v in resolved["train"].items() if k not in free} or {"use_pose": True, "use_skips": True, **ckpt["arch"]} != resolved["arch"]:
-            raise ValueError(f"{last} was trained with other settings; resume with the same ones or use another --out")
-        if ckpt.get("condition", data_condition) != data_condition:
-            raise ValueError(f"{last} was trained on a dataset of condition {ckpt['condition']!r}, but {data_dir} is of "
-                             f"condition {data_condition!r}; use another --out")
-        model = build_model(ckpt).to(device)
-        if head is not None:
-            head.load_state_dict(ckpt["hole_head"])
-        optimizer = torch.optim.Adam(params(), lr=config.lr, weight_decay=config.weight_decay)
-        optimizer.load_state_dict(ckpt["optimizer"])
-        history, best, best_epoch = ckpt["history"], ckpt["best"], ckpt["best_epoch"]
-        best_head = ckpt.get("best_hole_head")
+        r = _resume_from(last, run, resolved, data_dir, head, config, device, scale, tag)
+        model, optimizer, history, best, best_epoch = r["model"], r["optimizer"], r["history"], r["best"], r["best_epoch"]
+        best_head, stats, rng_state = r["best_head"], r["stats"], r["rng_state"]
         start_epoch = len(history)
-        stats = ckpt["stats"]
-        rng_state = ckpt.get("shuffle_rng")
-        if best_epoch >= 0 and "best_model" in ckpt:
-            # fusion.pt is rewritten from last.pt, which is the one written last: a crash between the
-            # two writes cannot leave fusion.pt describing another epoch than best_epoch.
-            best_model = FusionModel(model.arch)
-            best_model.load_state_dict(ckpt["best_model"])
-            save_checkpoint(run / "fusion.pt", best_model, stats, scale,
-                            {"epoch": best_epoch, "test_losses": next(h["test"] for h in history if h["epoch"] == best_epoch),
-                             **_head_extra(ckpt.get("best_hole_head")), **tag})
     else:
-        rng_state = None
-        # Pose standardisation from the training split (no images read: labels only).
-        frames = torch.as_tensor((labels or train_set.labels())["pose"], dtype=torch.float32)
-        stats = pose_stats(frames)
-        if not all(math.isfinite(v) for v in stats["pose_mean"] + stats["pose_std"]):
-            raise ValueError(f"pose statistics of {len(frames)} training samples are not finite: {stats}")
+        rng_state, stats = None, _initial_pose_stats(train_set, labels)
     (run / "config.json").write_text(json.dumps(resolved, indent=2) + "\n")
 
-    gen = torch.Generator().manual_seed(config.seed)
-    if rng_state is not None:
-        gen.set_state(rng_state)  # the resumed epochs shuffle as the uninterrupted run would
-    train_loader = DataLoader(train_set, batch_size=config.batch_size, shuffle=True, generator=gen,
-                              num_workers=config.num_workers, drop_last=len(train_set) > config.batch_size)
-    test_loader = DataLoader(test_set, batch_size=64, shuffle=False, num_workers=config.num_workers)
+    gen, train_loader, test_loader = _loaders(train_set, test_set, config, rng_state)
     from torch.utils.tensorboard import SummaryWriter
 
     writer = SummaryWriter(str(run / "tb"))
     if not history:  # epoch 0 = the untrained network, so the curves show the drop
-        history.append({"epoch": 0, "train": evaluate(model, train_loader, device, stats, scale, config.weights, head,
-                                                      config.hole_weight),
-                        "test": evaluate(model, test_loader, device, stats, scale, config.weights, head,
-                                         config.hole_weight), "seconds": 0.0})
+        history.append({"epoch": 0, **{split: evaluate(model, loader, device, stats, scale, config.weights, head,
+                                                       config.hole_weight)
+                                       for split, loader in (("train", train_loader), ("test", test_loader))},
+                        "seconds": 0.0})
         start_epoch = 1
-    stale = (len(history) - 1 - best_epoch) if best_epoch >= 0 else 0
-    best_state = None
+    stale, best_state = ((len(history) - 1 - best_epoch) if best_epoch >= 0 else 0), None
     keys = LOSS_KEYS + ((HOLE_LOSS_KEY,) if head is not None else ())
     for epoch in range(max(start_epoch, 1), config.epochs + 1):
         if best_epoch >= 0 and stale >= config.patience:
             break
-        model.train()
         t0 = time.perf_counter()
-        sums, n = dict.fromkeys(keys, 0.0), 0
-        n_batches = len(train_loader) if config.max_batches is None else min(len(train_loader), config.max_batches)
-        bar = None
-        if progress:
-            from tqdm import tqdm
-
-            bar = tqdm(total=n_batches, desc=f"epoch {epoch}/{config.epochs}", unit="batch", leave=False)
-        for i, (raw, x) in enumerate(_batches(train_loader, device, stats, scale)):
-            if i >= n_batches:
-                break
-            losses = _losses(model, raw, x, config.weights, head, config.hole_weight)
-            optimizer.zero_grad(set_to_none=True)
-            losses["total"].backward()
-            optimizer.step()
-            b = x["rgb"].shape[0]
-            for k in keys:
-                sums[k] += float(losses[k].detach()) * b
-            n += b
-            if bar:
-                bar.update(1)
-                bar.set_postfix(loss=f"{float(losses['total'].detach()):.4f}", sps=f"{n / (time.perf_counter() - t0):.0f}")
-        if bar:
-            bar.close()
-        train_losses = {k: v / max(n, 1) for k, v in sums.items()}
+        train_losses, n = _train_epoch(model, train_loader, device, stats, scale, config, head, optimizer, keys, epoch,
+                                       progress)
         test_losses = evaluate(model, test_loader, device, stats, scale, config.weights, head, config.hole_weight)
         seconds = time.perf_counter() - t0
         history.append({"epoch": epoch, "train": train_losses, "test": test_losses, "seconds": seconds,
                         "train_samples_per_s": n / seconds})
-        for split, losses in (("train", train_losses), ("test", test_losses)):
-            for k, v in losses.items():
-                writer.add_scalar(f"{split}/{k}", v, epoch)
-        if not all(math.isfinite(v) for v in train_losses.values()) or not math.isfinite(test_losses["total"]):
-            raise ValueError(f"epoch {epoch} diverged (train {train_losses}, test {test_losses}); "
-                             "lower --lr or check the dataset")
+        _log_epoch(writer, epoch, config, train_losses, test_losses, head is not None, n, seconds, progress)
         if test_losses["total"] < best:
             best, best_epoch, stale = test_losses["total"], epoch, 0
             best_state, best_head = _cpu_state(model), _cpu_state(head)
@@ -415,16 +449,10 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
         else:
             stale += 1
             best_state = best_state if best_state is not None else _read_best(run)
-        save_checkpoint(last, model, stats, scale, {"optimizer": optimizer.state_dict(), "history": history,
-                                                     "best": best, "best_epoch": best_epoch, "resolved": resolved,
-                                                     "best_model": best_state, "shuffle_rng": gen.get_state(),
-                                                     **({"hole_head": _cpu_state(head), "best_hole_head": best_head}
-                                                        if head is not None else {}), **tag})
-        if progress:
-            logger.info("epoch %d/%d: train %.4f  test %.4f (rgb %.4f depth %.4f pose %.4f%s)  %.0f samples/s", epoch,
-                        config.epochs, train_losses["total"], test_losses["total"], test_losses["rgb"],
-                        test_losses["depth"], test_losses["pose"],
-                        f" hole {test_losses[HOLE_LOSS_KEY]:.4f}" if head is not None else "", n / seconds)
+        heads = {"hole_head": _cpu_state(head), "best_hole_head": best_head} if head is not None else {}
+        save_checkpoint(last, model, stats, scale, {"optimizer": optimizer.state_dict(), "history": history, "best": best,
+                                                     "best_epoch": best_epoch, "resolved": resolved, "best_model": best_state,
+                                                     "shuffle_rng": gen.get_state(), **heads, **tag})
     writer.close()
     if best_epoch < 0:
         raise ValueError("no epoch was trained (epochs already reached?)")

@@ -94,24 +94,15 @@ def build_tool(
     for shape in shape_names:
         name = "peg_" + shape.replace(":", "")
         names[shape] = name
-        if shape == "circle":
-            ET.SubElement(
-                peg, "geom", name=name, type="cylinder",
-                size=array_to_string([peg_size / 2, peg_length / 2]),
-                pos=array_to_string([0, 0, peg_length / 2]), **common,
-            )
-        elif shape == "square":
-            half = shapes.peg_apothem(shape, peg_size)
-            ET.SubElement(
-                peg, "geom", name=name, type="box",
-                size=array_to_string([half, half, peg_length / 2]),
-                pos=array_to_string([0, 0, peg_length / 2]), **common,
-            )
-        else:
+        geom = shapes.get_shape(shape).peg_geom(peg_size, peg_length)
+        if geom["type"] == "mesh":
             mesh_name = f"{name}_mesh"
-            verts = shapes.peg_mesh_vertices(shape, peg_size, peg_length)
-            ET.SubElement(robot_model.asset, "mesh", name=mesh_name, vertex=" ".join(f"{v:.6f}" for v in verts.ravel()))
+            ET.SubElement(robot_model.asset, "mesh", name=mesh_name,
+                          vertex=" ".join(f"{v:.6f}" for v in geom["vertices"].ravel()))
             ET.SubElement(peg, "geom", name=name, type="mesh", mesh=mesh_name, **common)
+        else:
+            ET.SubElement(peg, "geom", name=name, type=geom["type"], size=array_to_string(geom["size"]),
+                          pos=array_to_string(geom["pos"]), **common)
     ET.SubElement(peg, "site", name=names["tip_site"], pos=array_to_string([0, 0, peg_length]), size="0.002",
                   rgba="1 0 0 0", group="5")
     ET.SubElement(sensor_body, "site", name=names["nominal_tip_site"],

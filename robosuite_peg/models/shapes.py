@@ -56,61 +56,191 @@ HOLE_DEPTH_M = 0.050
 """Default hole depth, m (paper Section 3.1)."""
 
 
-def validate_shape(shape: str) -> str:
-    """The canonical name of ``shape``, or ``ValueError`` naming the valid shapes.
+@dataclass(frozen=True)
+class Shape:
+    """A peg cross-section and its hole: a regular polygon of ``sides`` sides, or the circle (``sides=None``).
 
-    Accepted: the four paper shapes (:data:`SHAPES`), ``"pentagon"``, ``"octagon"`` and ``"ngon:N"``
-    for any regular N-gon with N in :data:`NGON_SIDES`. ``"ngon:N"`` with a named N gets its name
-    (``"ngon:4"`` is ``"square"``), so one shape has one name everywhere.
+    Everything the task needs of a shape: its cross-section and apothem (the peg), its symmetry (the
+    scripted inserter's yaw), the hole's polygon (the wall boxes, :func:`hole_wall_boxes`) and the
+    containment test (the outcome classes), and the peg's MJCF geom (:meth:`peg_geom`). A new shape is one
+    :func:`register_shape` call (see ``docs/extending.md``); a subclass can override any of these.
     """
-    if isinstance(shape, str) and shape in SHAPES or shape in SIDES:
+
+    name: str
+    sides: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.sides is not None and not (isinstance(self.sides, int) and self.sides >= 3):
+            raise ValueError(f"Shape {self.name!r}: sides={self.sides!r} must be an int >= 3 (or None: the circle)")
+
+    def apothem(self, peg_size: float) -> float:
+        """Distance from the peg axis to the middle of a side (circle: its radius), m."""
+        radius = peg_size / 2.0
+        return radius if self.sides is None else radius * math.cos(math.pi / self.sides)
+
+    def width(self, peg_size: float) -> float:
+        """Smallest width of the peg cross-section (the narrowest slot it fits through), m.
+
+        Circle: its diameter; even polygons: across-flats; odd polygons: apothem + circumradius (a side
+        to the opposite vertex).
+        """
+        if self.sides is not None and self.sides % 2 == 1:
+            return self.apothem(peg_size) + peg_size / 2.0
+        return 2.0 * self.apothem(peg_size)
+
+    @property
+    def symmetry_angle(self) -> float:
+        """Smallest rotation about the axis that maps the shape onto itself, rad (circle: 0, any yaw fits)."""
+        return 0.0 if self.sides is None else 2.0 * math.pi / self.sides
+
+    @property
+    def hole_sides(self) -> int:
+        """Sides of the hole's polygon (the circle's hole: a :data:`CIRCLE_SEGMENTS`-gon around it)."""
+        return CIRCLE_SEGMENTS if self.sides is None else self.sides
+
+    def cross_section(self, peg_size: float) -> np.ndarray:
+        """(n, 2) vertices of the peg's cross-section (circle: a 64-gon, for plotting only), m."""
+        if self.sides is None:
+            angles = np.linspace(0.0, 2 * math.pi, 64, endpoint=False)
+            return np.stack([np.cos(angles), np.sin(angles)], axis=1) * peg_size / 2.0
+        return polygon_vertices(self.sides, self.apothem(peg_size))
+
+    def hole_apothem(self, peg_size: float, clearance: float) -> float:
+        """Distance from the hole axis to each wall face, m (peg apothem + clearance / 2)."""
+        return self.apothem(peg_size) + clearance / 2.0
+
+    def contains(self, peg_size: float, clearance: float, xy: np.ndarray) -> bool:
+        """Whether the point ``xy`` (block frame, m) lies inside the hole's cross-section."""
+        angles = side_normal_angles(self.hole_sides)
+        normals = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+        return bool(np.all(normals @ np.asarray(xy, dtype=float) <= self.hole_apothem(peg_size, clearance)))
+
+    def peg_geom(self, peg_size: float, peg_length: float) -> dict:
+        """The peg's MJCF geom, base at z = 0 and tip at z = ``peg_length`` of the peg body.
+
+        Returns ``{"type": "cylinder" | "box", "size": (...), "pos": (...)}`` for the primitives (the circle, the
+        square), ``{"type": "mesh", "vertices": (2n, 3) array}`` for a prism mesh (the other polygons).
+        """
+        centre = (0, 0, peg_length / 2.0)
+        if self.sides is None:
+            return {"type": "cylinder", "size": (peg_size / 2.0, peg_length / 2.0), "pos": centre}
+        if self.sides == 4:
+            half = self.apothem(peg_size)
+            return {"type": "box", "size": (half, half, peg_length / 2.0), "pos": centre}
+        xy = self.cross_section(peg_size)
+        bottom = np.concatenate([xy, np.zeros((len(xy), 1))], axis=1)
+        top = np.concatenate([xy, np.full((len(xy), 1), peg_length)], axis=1)
+        return {"type": "mesh", "vertices": np.concatenate([bottom, top], axis=0)}
+
+
+_REGISTRY: dict[str, Shape] = {}
+_FAMILIES: dict[str, tuple] = {}
+
+
+def register_shape(shape: Shape, overwrite: bool = False) -> Shape:
+    """Make ``shape`` a valid ``peg_shape`` everywhere (the task, the collector, evaluation scenarios); returns it.
+
+    ``overwrite`` replaces a shape of the same name (else ``ValueError``). Worker processes (the local
+    engine's, Ray's) see it when the module that registers it is imported there too (e.g. a plugin imported
+    at the top of the script that builds the env).
+    """
+    if not isinstance(shape, Shape):
+        raise TypeError(f"register_shape needs a Shape, got {type(shape).__name__}")
+    if ":" in shape.name or not shape.name:
+        raise ValueError(f"shape name {shape.name!r} must be non-empty without ':' (reserved for families like 'ngon:N')")
+    if shape.name in _REGISTRY and not overwrite:
+        raise ValueError(f"peg shape {shape.name!r} is already registered as {_REGISTRY[shape.name]} "
+                         "(pass overwrite=True to replace it)")
+    _REGISTRY[shape.name] = shape
+    return shape
+
+
+def unregister_shape(name: str) -> None:
+    """Remove a registered shape (tests that register one clean up with this)."""
+    if name not in _REGISTRY:
+        raise ValueError(f"peg shape {name!r} is not registered; registered shapes are {list(_REGISTRY)}")
+    del _REGISTRY[name]
+
+
+def register_shape_family(prefix: str, factory, valid: str) -> None:
+    """Names ``"<prefix>:<arg>"`` made by ``factory(arg) -> Shape`` (``ValueError`` for a bad ``arg``); ``valid``
+    describes the accepted names in error messages (e.g. ``"'ngon:N' with 3 <= N <= 12"``)."""
+    _FAMILIES[prefix] = (factory, valid)
+
+
+def registered_shapes() -> tuple[str, ...]:
+    """The registered shape names, in registration order (the circle, the named polygons of :data:`SIDES`, then yours)."""
+    return tuple(_REGISTRY)
+
+
+def _valid_text() -> str:
+    return ", ".join([repr(list(_REGISTRY)), *(v for _, v in _FAMILIES.values())])
+
+
+def get_shape(shape: str | Shape) -> Shape:
+    """The :class:`Shape` of a name (``"circle"``, ``"ngon:7"``, a registered name), or ``ValueError`` naming the valid ones.
+
+    A family name that matches a registered shape gets that shape (``"ngon:4"`` is ``"square"``), so one
+    shape has one name everywhere.
+    """
+    if isinstance(shape, Shape):
         return shape
-    valid = f"{list(SHAPES)}, 'pentagon', 'octagon' or 'ngon:N' with {NGON_SIDES[0]} <= N <= {NGON_SIDES[1]}"
-    if isinstance(shape, str) and shape.startswith("ngon:"):
+    if isinstance(shape, str) and shape in _REGISTRY:
+        return _REGISTRY[shape]
+    if isinstance(shape, str) and ":" in shape and shape.split(":", 1)[0] in _FAMILIES:
+        prefix, arg = shape.split(":", 1)
         try:
-            n = int(shape[5:])
-        except ValueError:
-            raise ValueError(f"unknown peg shape {shape!r}; valid shapes are {valid}") from None
-        if not NGON_SIDES[0] <= n <= NGON_SIDES[1]:
-            raise ValueError(f"peg shape {shape!r} has {n} sides; valid shapes are {valid}")
-        named = {v: k for k, v in SIDES.items()}
-        return named.get(n, f"ngon:{n}")
-    raise ValueError(f"unknown peg shape {shape!r}; valid shapes are {valid}")
+            made = _FAMILIES[prefix][0](arg)
+        except ValueError as e:
+            raise ValueError(f"peg shape {shape!r}: {e}; valid shapes are {_valid_text()}") from None
+        same = [s for s in _REGISTRY.values() if s.sides == made.sides and type(s) is type(made)]
+        return same[0] if same else made
+    raise ValueError(f"unknown peg shape {shape!r}; valid shapes are {_valid_text()}")
+
+
+def validate_shape(shape: str) -> str:
+    """The canonical name of ``shape`` (:func:`get_shape`), or ``ValueError`` naming the valid shapes.
+
+    Accepted: the four paper shapes (:data:`SHAPES`), ``"pentagon"``, ``"octagon"``, any shape registered with
+    :func:`register_shape`, and ``"ngon:N"`` for any regular N-gon with N in :data:`NGON_SIDES`.
+    """
+    return get_shape(shape).name
+
+
+def _ngon(arg: str) -> Shape:
+    try:
+        n = int(arg)
+    except ValueError:
+        raise ValueError(f"{arg!r} is not a number of sides") from None
+    if not NGON_SIDES[0] <= n <= NGON_SIDES[1]:
+        raise ValueError(f"{n} sides is outside [{NGON_SIDES[0]}, {NGON_SIDES[1]}]")
+    return Shape(f"ngon:{n}", n)
+
+
+register_shape(Shape("circle"))
+for _name, _n in SIDES.items():
+    register_shape(Shape(_name, _n))
+register_shape_family("ngon", _ngon, f"'ngon:N' with {NGON_SIDES[0]} <= N <= {NGON_SIDES[1]}")
 
 
 def n_sides(shape: str) -> int | None:
     """Number of sides of a polygonal shape (``None`` for the circle)."""
-    shape = validate_shape(shape)
-    if shape == "circle":
-        return None
-    return SIDES[shape] if shape in SIDES else int(shape[5:])
+    return get_shape(shape).sides
 
 
 def symmetry_angle(shape: str) -> float:
     """Smallest rotation about the axis that maps the shape onto itself, rad (circle: 0, any yaw fits)."""
-    n = n_sides(shape)
-    return 0.0 if n is None else 2.0 * math.pi / n
+    return get_shape(shape).symmetry_angle
 
 
 def peg_apothem(shape: str, peg_size: float) -> float:
     """Distance from the peg axis to the middle of a side (circle: its radius), m."""
-    n = n_sides(shape)
-    radius = peg_size / 2.0
-    if n is None:
-        return radius
-    return radius * math.cos(math.pi / n)
+    return get_shape(shape).apothem(peg_size)
 
 
 def peg_width(shape: str, peg_size: float) -> float:
-    """Smallest width of the peg cross-section (the narrowest slot it fits through), m.
-
-    Circle: its diameter; even polygons: across-flats; odd polygons (triangle, pentagon ...): apothem +
-    circumradius (a side to the opposite vertex).
-    """
-    n = n_sides(shape)
-    if n is not None and n % 2 == 1:
-        return peg_apothem(shape, peg_size) + peg_size / 2.0
-    return 2.0 * peg_apothem(shape, peg_size)
+    """Smallest width of the peg cross-section (:meth:`Shape.width`), m."""
+    return get_shape(shape).width(peg_size)
 
 
 def validate_dimensions(
@@ -144,8 +274,7 @@ def validate_dimensions(
 
 def polygon_sides(shape: str) -> int:
     """Number of sides of the polygon used for the hole of ``shape`` (circle: ``CIRCLE_SEGMENTS``)."""
-    n = n_sides(shape)
-    return CIRCLE_SEGMENTS if n is None else n
+    return get_shape(shape).hole_sides
 
 
 def side_normal_angles(n_sides: int) -> np.ndarray:
@@ -162,24 +291,17 @@ def polygon_vertices(n_sides: int, apothem: float) -> np.ndarray:
 
 def peg_cross_section(shape: str, peg_size: float) -> np.ndarray:
     """(n, 2) vertices of a polygonal peg's cross-section (circle: a 64-gon for plotting only), m."""
-    n = n_sides(shape)
-    if n is None:
-        angles = np.linspace(0.0, 2 * math.pi, 64, endpoint=False)
-        return np.stack([np.cos(angles), np.sin(angles)], axis=1) * peg_size / 2.0
-    return polygon_vertices(n, peg_apothem(shape, peg_size))
+    return get_shape(shape).cross_section(peg_size)
 
 
 def hole_apothem(shape: str, peg_size: float, clearance: float) -> float:
     """Distance from the hole axis to each wall face, m (peg apothem + clearance / 2)."""
-    return peg_apothem(shape, peg_size) + clearance / 2.0
+    return get_shape(shape).hole_apothem(peg_size, clearance)
 
 
 def point_in_hole(shape: str, peg_size: float, clearance: float, xy: np.ndarray) -> bool:
     """Whether the point ``xy`` (block frame, m) lies inside the hole's cross-section."""
-    xy = np.asarray(xy, dtype=float)
-    angles = side_normal_angles(polygon_sides(shape))
-    normals = np.stack([np.cos(angles), np.sin(angles)], axis=1)
-    return bool(np.all(normals @ xy <= hole_apothem(shape, peg_size, clearance)))
+    return get_shape(shape).contains(peg_size, clearance, xy)
 
 
 @dataclass(frozen=True)
@@ -297,9 +419,7 @@ def box_contains_xy(box: WallBox, xy: np.ndarray, tol: float = 0.0) -> bool:
 
 def peg_mesh_vertices(shape: str, peg_size: float, peg_length: float) -> np.ndarray:
     """(2n, 3) vertices of a polygonal peg prism, its tip face at z = peg_length, base at z = 0, m."""
-    if shape == "circle":
-        raise ValueError("the circular peg is a cylinder primitive, not a mesh")
-    xy = peg_cross_section(shape, peg_size)
-    bottom = np.concatenate([xy, np.zeros((len(xy), 1))], axis=1)
-    top = np.concatenate([xy, np.full((len(xy), 1), peg_length)], axis=1)
-    return np.concatenate([bottom, top], axis=0)
+    geom = get_shape(shape).peg_geom(peg_size, peg_length)
+    if geom["type"] != "mesh":
+        raise ValueError(f"the {shape} peg is a {geom['type']} primitive, not a mesh")
+    return geom["vertices"]

@@ -41,7 +41,7 @@ import math
 import os
 import time
 import zlib
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -49,7 +49,16 @@ import numpy as np
 
 from robosuite_peg.environments.peg_in_hole import SUCCESS_FORCE_RULES
 from robosuite_peg.models.shapes import validate_shape
-from robosuite_peg.rl.metrics import RECORD_FORCE_FIELDS, _stats, episode_force_metrics, summarize  # noqa: F401  (this module's names before the split)
+from robosuite_peg.rl.agents import (  # noqa: F401  (this module's names before the split)
+    BASELINE_POLICIES,
+    CHECKPOINTS,
+    Agent,
+    BaselineAgent,
+    PolicySpec,
+    SACAgent,
+    variant_suffix,
+)
+from robosuite_peg.rl.metrics import RECORD_FORCE_FIELDS, _stats, episode_force_metrics, record_fields, summarize  # noqa: F401  (this module's names before the split)
 from robosuite_peg.rl.stats import wilson_interval  # noqa: F401  (one implementation; re-exported here)
 
 if TYPE_CHECKING:
@@ -63,8 +72,6 @@ START_SCENARIOS = ("fixed", "random")
 """Scenarios on the policy's training shape; every other scenario names a peg shape."""
 PAPER_SCENARIOS = ("fixed", "random", "circle", "triangle", "hexagon")
 """The scenarios of the paper's Section 3.2 (and of ``results.json``)."""
-BASELINE_POLICIES = ("scripted", "random")
-"""Policies that need no training (``--policy scripted|random``)."""
 EVAL_HORIZON = 200
 """Steps per evaluation episode at most (paper)."""
 DEFAULT_SUCCESS_FORCE = "end"
@@ -121,151 +128,6 @@ def episode_seed(seed: int, scenario: str, i: int) -> int:
 def scenario_shape(scenario: str, train_shape: str) -> str:
     """The peg shape of ``scenario`` for a policy trained on ``train_shape``."""
     return train_shape if scenario in START_SCENARIOS else validate_shape(validate_scenario(scenario))
-
-
-# ---------------------------------------------------------------------------------------- policies
-
-CHECKPOINTS = {"final": "policy.zip", "best": "best/best_model.zip"}
-"""The models of a SAC run an evaluation can load: the final one, or the best periodic evaluation's."""
-
-
-@dataclass(frozen=True)
-class PolicySpec:
-    """What to evaluate: a SAC run directory, or ``"scripted"`` / ``"random"``, and under which task condition."""
-
-    policy: str
-    device: str = "auto"
-    shape: str | None = None
-    """Training shape of a baseline policy (default square); a SAC run's own shape otherwise."""
-    condition: str = "paper"
-    """Task condition of the evaluation episodes."""
-    task_kwargs: dict = field(default_factory=dict)
-    """Explicit task kwargs of the evaluation episodes (on top of ``condition``)."""
-    checkpoint: str = "final"
-    """Which model of a SAC run: ``"final"`` (``RUN/policy.zip``) or ``"best"`` (``RUN/best/best_model.zip``, the
-    periodic evaluation with the highest success rate, ties broken by reward; needs ``eval_freq`` > 0)."""
-    stochastic: bool = False
-    """A SAC policy samples its actions (seeded per episode: the same episodes give the same actions) instead
-    of acting with the mean action."""
-    probe: dict = field(default_factory=dict)
-    """A robustness probe's episode settings (the ablation study's): ``sensor_noise`` (an env kwarg beside
-    the task kwargs) and ``hole_offset_m`` (``(dx, dy)`` m: every episode's hole at that offset from the
-    nominal hole, yaw 0, a held-out pose). Empty: none."""
-
-    def open(self) -> Agent:
-        if self.policy in BASELINE_POLICIES:
-            if self.stochastic or self.checkpoint != "final":
-                raise ValueError(f"stochastic actions and checkpoints are for SAC runs; {self.policy!r} has neither")
-            return BaselineAgent(self.policy, self.shape or "square")
-        return SACAgent(self.policy, self.device, stochastic=self.stochastic, checkpoint=self.checkpoint)
-
-
-class Agent:
-    """An evaluated policy: ``name``, ``state``, ``shape`` and ``condition`` it was trained on, ``reset()`` and ``act()``.
-
-    ``condition`` is ``None`` for the baselines (they are not trained); ``task_kwargs`` its training task kwargs.
-    """
-
-    name: str
-    state: str
-    shape: str
-    encoder: str | None = None
-    condition: str | None = None
-    task_kwargs: dict | None = None
-    allow_condition_mismatch: bool = False
-
-    def make_env(self, **env_kwargs):
-        from robosuite_peg.rl.states import make_state_env
-
-        # Evaluating under another condition than the training one is a deliberate generalisation probe,
-        # so the fused state's encoder may then see a condition it was not trained under.
-        probe = self.condition is not None and env_kwargs.get("condition", "paper") != self.condition
-        return make_state_env(self.state, self.encoder, device=getattr(self, "device", "cpu"),
-                              allow_condition_mismatch=self.allow_condition_mismatch or probe, **env_kwargs)
-
-    def reset(self, seed: int) -> None:
-        pass
-
-    def act(self, obs: np.ndarray, task) -> np.ndarray:
-        raise NotImplementedError
-
-
-class SACAgent(Agent):
-    """A trained SAC run (``RUN/policy.zip`` + ``RUN/config.json``), acting with its mean action, or with
-    ``stochastic`` sampling its actions as in training (torch's generator seeded with each episode's seed)."""
-
-    def __init__(self, run_dir: str | Path, device: str = "auto", stochastic: bool = False, checkpoint: str = "final"):
-        from stable_baselines3 import SAC
-
-        from robosuite_peg.fusion.checkpoint import resolve_device
-        from robosuite_peg.rl.train import check_encoder, read_run_config
-
-        run = Path(run_dir)
-        if checkpoint not in CHECKPOINTS:
-            raise ValueError(f"checkpoint={checkpoint!r}; valid checkpoints are {list(CHECKPOINTS)}")
-        record = read_run_config(run)
-        if not (run / "policy.zip").is_file():
-            raise ValueError(f"{run} has no policy.zip (training did not finish; resume it with robosuite-peg train-sac --resume)")
-        path = run / CHECKPOINTS[checkpoint]
-        if not path.is_file():
-            raise ValueError(f"{run} has no {CHECKPOINTS[checkpoint]}: the run made no periodic evaluation (eval_freq 0), "
-                             "so it has no best model; evaluate checkpoint 'final'")
-        self.config = record["config"]
-        self.encoder = check_encoder(record, run)
-        self.condition, self.task_kwargs = self.config.condition, dict(self.config.task_kwargs)
-        self.allow_condition_mismatch = self.config.allow_condition_mismatch
-        self.device = str(resolve_device(device))
-        try:
-            self.model = SAC.load(path, device=self.device)
-        except Exception as exc:  # noqa: BLE001  (SB3/zipfile/torch raise many types for a bad file)
-            raise ValueError(f"{path} is not a loadable SB3 SAC model ({type(exc).__name__}: {exc})") from exc
-        self.state, self.shape = self.config.state, self.config.shape
-        self.stochastic = bool(stochastic)
-        self.checkpoint = checkpoint
-        self.name = f"{self.state}_sac" + variant_suffix(checkpoint, self.stochastic, "_")
-        self.run = run
-
-    def reset(self, seed: int) -> None:
-        if self.stochastic:
-            import torch
-
-            torch.manual_seed(seed)
-
-    def act(self, obs, task):
-        return self.model.predict(obs, deterministic=not self.stochastic)[0]
-
-
-class BaselineAgent(Agent):
-    """The scripted inserter (privileged tip and hole positions, noisy F/T) or uniform random actions."""
-
-    def __init__(self, name: str, shape: str):
-        from robosuite_peg.fusion.preprocess import FORCE_SCALE_N
-        from robosuite_peg.policies import RandomPolicy, ScriptedInserter
-
-        validate_shape(shape)
-        self.name, self.shape, self.state = name, shape, "pose_ft"
-        self._force_scale = FORCE_SCALE_N
-        self._scripted = ScriptedInserter() if name == "scripted" else None
-        self._random = RandomPolicy
-        self._policy = None
-        self._action_dim = None
-
-    def make_env(self, **env_kwargs):
-        env = super().make_env(**env_kwargs)
-        self._action_dim = int(env.action_space.shape[0])  # 3, or 4 with the yaw increment
-        return env
-
-    def reset(self, seed: int) -> None:
-        if self._action_dim is None:
-            raise RuntimeError("BaselineAgent.make_env must build the env before the first episode")
-        self._policy = self._scripted if self._scripted is not None else self._random(seed, dim=self._action_dim)
-        self._policy.reset()
-
-    def act(self, obs, task):
-        from robosuite_peg.rl.states import force_reading_n
-
-        # The state's noisy force reading (where the registry says it sits), in N.
-        return self._policy(task, force_reading_n(self.state, obs))
 
 
 # ---------------------------------------------------------------------------------------- episodes
@@ -441,12 +303,7 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
     """
     scenarios = validate_scenarios(scenarios)
     validate_success_force(success_force)
-    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
-        raise ValueError(f"episodes={episodes!r} must be an integer >= 1")
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
-        raise ValueError(f"workers={workers!r} must be an integer >= 1")
-    if chunk_episodes is not None:
-        episode_chunks(1, 1, 1, chunk_episodes)  # validated before any worker starts
+    _validate_counts(episodes, workers, chunk_episodes)
     spec = PolicySpec(str(policy), device, shape, checkpoint=checkpoint, stochastic=bool(stochastic))
     agent = spec.open()  # validates the policy (and its encoder) before any worker starts
     cond, kwargs = resolve_task(agent, condition, task_kwargs)
@@ -466,18 +323,8 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
     out.mkdir(parents=True, exist_ok=True)
     del agent
 
-    records, todo = {}, []
-    for sc in scenarios:
-        path = out / sc / "episodes.json"
-        saved = _read_episodes(path)
-        if saved.get("policy", name) != name:  # one policy's records per folder: refuse to overwrite another's
-            raise ValueError(f"{path} holds the episodes of {saved['policy']!r}; evaluating {name!r} there "
-                             f"would overwrite them: give it another --out (out_dir)")
-        done = _finished(saved, name, seed, episodes, success_force, task)
-        if done is not None:
-            records[sc] = done
-        else:
-            todo.append(sc)
+    records = _saved_records(out, scenarios, name, seed, episodes, success_force, task)
+    todo = [sc for sc in scenarios if sc not in records]
     first = scenarios[0]
     from robosuite_peg.engine import open_engine
 
@@ -494,6 +341,30 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
                      f"{name}: per-episode peak contact force", limit_n=FORCE_LIMIT_N)
     merge_results(out / "results.json", {name: ordered})
     return ordered
+
+
+def _validate_counts(episodes, workers, chunk_episodes) -> None:
+    if isinstance(episodes, bool) or not isinstance(episodes, int) or episodes < 1:
+        raise ValueError(f"episodes={episodes!r} must be an integer >= 1")
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ValueError(f"workers={workers!r} must be an integer >= 1")
+    if chunk_episodes is not None:
+        episode_chunks(1, 1, 1, chunk_episodes)  # validated before any worker starts
+
+
+def _saved_records(out: Path, scenarios, name: str, seed: int, episodes: int, success_force: str, task: dict) -> dict:
+    """``{scenario: records}`` of the scenarios already finished in ``out`` with these settings (not re-run)."""
+    records = {}
+    for sc in scenarios:
+        path = out / sc / "episodes.json"
+        saved = _read_episodes(path)
+        if saved.get("policy", name) != name:  # one policy's records per folder: refuse to overwrite another's
+            raise ValueError(f"{path} holds the episodes of {saved['policy']!r}; evaluating {name!r} there "
+                             f"would overwrite them: give it another --out (out_dir)")
+        done = _finished(saved, name, seed, episodes, success_force, task)
+        if done is not None:
+            records[sc] = done
+    return records
 
 
 def _episode_tasks(spec: PolicySpec, todo: list[str], first: str, episodes: int, seed: int, video_episodes: int,
@@ -532,11 +403,6 @@ def default_eval_dir(condition: str, train_condition: str, checkpoint: str = "fi
     return "eval" + ("" if condition == train_condition else f"-{condition}") + variant_suffix(checkpoint, stochastic, "-")
 
 
-def variant_suffix(checkpoint: str, stochastic: bool, sep: str) -> str:
-    """What a result name (``sep`` ``_``) and its default folder (``-``) add for the best checkpoint and sampled actions."""
-    return (f"{sep}best" if checkpoint == "best" else "") + (f"{sep}stochastic" if stochastic else "")
-
-
 def _read_episodes(path: Path) -> dict:
     """A scenario's ``episodes.json`` (``{}`` where there is none)."""
     return json.loads(path.read_text()) if path.exists() else {}
@@ -552,7 +418,7 @@ def _finished(saved: dict, name: str, seed: int, episodes: int, success_force: s
             # Records written before conditions existed are of the paper condition, without task kwargs.
             and saved.get("condition", "paper") == task["condition"] and saved.get("task_kwargs", {}) == task["task_kwargs"]
             and saved.get("probe") == task.get("probe"))
-    if not same or not all(k in r for r in records for k in RECORD_FORCE_FIELDS):
+    if not same or not all(k in r for r in records for k in record_fields()):
         return None  # other settings, or written before the force metrics existed
     return records
 

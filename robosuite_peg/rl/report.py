@@ -69,6 +69,24 @@ def force_table(results: dict, scenarios: list[str], limit_n: float = FORCE_LIMI
     return lines if len(lines) > 2 else []
 
 
+def metrics_table(results: dict, scenarios: list[str]) -> list[str]:
+    """Markdown rows of the registered metrics with a ``label`` (:func:`robosuite_peg.rl.metrics.register_metric`):
+    the median of each per policy x scenario (summaries without them are skipped); no rows, no table."""
+    from robosuite_peg.rl.metrics import METRICS
+
+    shown = [m for m in METRICS.values() if m.label is not None]
+    if not shown:
+        return []
+    lines = ["| policy | scenario | " + " | ".join(f"{m.label}, median" for m in shown) + " |",
+             "|---|---|" + "---:|" * len(shown)]
+    for name, per in results.items():
+        for s in scenarios:
+            r = per.get(s)
+            if r and all(isinstance(r.get(m.name), dict) and "median" in r[m.name] for m in shown):
+                lines.append(f"| {policy_label(name)} | {s} | " + " | ".join(f"{r[m.name]['median']:.3g}" for m in shown) + " |")
+    return lines if len(lines) > 2 else []
+
+
 def _episode_peaks(run: Path, results: dict, scenarios: list[str]) -> dict:
     """``{policy: {scenario: [peak force per episode]}}`` from the evaluation records under ``run/eval``."""
     peaks = {}
@@ -100,13 +118,10 @@ def _task_flags(preset) -> str:
     return flags
 
 
-def write_report(run: str | Path, preset, state: dict) -> Path:
-    """Write ``run/report.md`` from ``results.json``, the stage records and the run's configs."""
+def _header(run: Path, preset, state: dict) -> list[str]:
+    """The title, how the run was made, the machine and the stages' wall times."""
     import torch
 
-    run = Path(run)
-    results = json.loads((run / "results.json").read_text())
-    scenarios = list(preset.scenarios)
     flags = _task_flags(preset)
     lines = [f"# robosuite_peg pipeline report: preset `{preset.name}`, condition `{preset.condition}`", ""]
     lines += [f"{preset.description}. Made by `robosuite-peg pipeline --preset {preset.name}{flags} --out {run}`; "
@@ -127,8 +142,12 @@ def write_report(run: str | Path, preset, state: dict) -> Path:
             note = ", ".join(f"{s}: {m['timesteps']} steps in {m['wall_s'] / 60:.1f} min" for s, m in entry["summary"].items())
         lines.append(f"| {stage} | {entry['wall_s'] / 60:.1f} min | {note} |")
     lines += [f"| **total** (before this report) | **{total / 60:.1f} min** | |", ""]
+    return lines
 
-    lines += ["## Success rate per scenario (95 % Wilson interval)", "",
+
+def _success_section(results: dict, preset, scenarios: list[str]) -> list[str]:
+    """Success per policy x scenario beside the paper's, then each policy's outcome table."""
+    lines = ["## Success rate per scenario (95 % Wilson interval)", "",
               f"{preset.eval_episodes} episodes per scenario"
               + (f" ({preset.reference_eval_episodes} for the scripted and random references)"
                  if preset.episodes_of("random") != preset.eval_episodes else "")
@@ -157,6 +176,12 @@ def write_report(run: str | Path, preset, state: dict) -> Path:
                          f"{r['peak_force_n']['mean']:.1f} / {r['peak_force_n']['max']:.1f} | {r['mean_force_n']['mean']:.2f} |")
         lines.append("")
 
+    return lines
+
+
+def _forces_section(run: Path, results: dict, scenarios: list[str]) -> list[str]:
+    """The contact-force table, the registered metrics' table and the peak-force plot."""
+    lines = []
     table = force_table(results, scenarios)
     if table:
         rules = sorted({r.get("success_force", "end") for per in results.values() for r in per.values()})
@@ -174,7 +199,17 @@ def write_report(run: str | Path, preset, state: dict) -> Path:
 
             plot_peak_forces(peaks, run / "force_peaks.png", "per-episode peak contact force", limit_n=FORCE_LIMIT_N)
             lines += ["![peak forces](force_peaks.png)", ""]
+    other = metrics_table(results, scenarios)
+    if other:
+        lines += ["## Other metrics", "", "Registered with `robosuite_peg.rl.metrics.register_metric` (docs/extending.md).", ""]
+        lines += other + [""]
 
+    return lines
+
+
+def _figures_section(run: Path, scenarios: list[str]) -> list[str]:
+    """The fused-state policy's episode figures, F/T trace and rollout video."""
+    lines = []
     name = "fusion_sac"
     ev = run / "eval" / name
     if ev.exists():
@@ -190,7 +225,12 @@ def write_report(run: str | Path, preset, state: dict) -> Path:
             if (ev / "rollouts.mp4").exists():
                 lines += [f"The same as MP4: [rollouts.mp4]({_rel(run, ev / 'rollouts.mp4')})", ""]
 
-    lines += ["## Training (paper Fig. 6)", "", "| state | recipe | steps | episodes | first success (episode) | "
+    return lines
+
+
+def _training_section(run: Path) -> list[str]:
+    """One row per SAC run (recipe, first success, periodic evaluations) and its curves."""
+    lines = ["## Training (paper Fig. 6)", "", "| state | recipe | steps | episodes | first success (episode) | "
               "training success, last 20 episodes | periodic evaluations (success, %) | wall time | updates/s |",
               "|---|---|---:|---:|---:|---:|---|---:|---:|"]
     for sac in sorted((run / "sac").glob("*/metrics.json")):
@@ -207,6 +247,12 @@ def write_report(run: str | Path, preset, state: dict) -> Path:
         lines += [f"![{sac.parent.name}]({_rel(run, sac)})", ""]
     lines += ["The paper's policy first succeeded at training episode ~50 and converged after ~220 episodes.", ""]
 
+    return lines
+
+
+def _fusion_section(run: Path) -> list[str]:
+    """The fusion network's test losses beside the paper's Table 1, and its probes."""
+    lines = []
     fm = run / "fusion" / "metrics.json"
     if fm.exists():
         m = json.loads(fm.read_text())
@@ -226,6 +272,13 @@ def write_report(run: str | Path, preset, state: dict) -> Path:
                 lines += [hole, ""]
         lines += [f"![fusion losses]({_rel(run, run / 'fusion' / 'loss_curves.png')})", ""]
 
+    return lines
+
+
+def _commands_section(run: Path, preset, results: dict, scenarios: list[str]) -> list[str]:
+    """The configuration and the command of each stage."""
+    lines = []
+    flags = _task_flags(preset)
     lines += ["## Configuration", "", "```json", json.dumps(preset.to_dict(), indent=2), "```", ""]
     from robosuite_peg.rl.states import get_state
 
@@ -247,6 +300,17 @@ def write_report(run: str | Path, preset, state: dict) -> Path:
     missing = [s for s in PAPER_SCENARIOS if s not in scenarios]
     if missing:
         lines += [f"Not evaluated in this preset: {', '.join(missing)}.", ""]
+    return lines
+
+
+def write_report(run: str | Path, preset, state: dict) -> Path:
+    """Write ``run/report.md`` from ``results.json``, the stage records and the run's configs."""
+    run = Path(run)
+    results = json.loads((run / "results.json").read_text())
+    scenarios = list(preset.scenarios)
+    lines = (_header(run, preset, state) + _success_section(results, preset, scenarios)
+             + _forces_section(run, results, scenarios) + _figures_section(run, scenarios) + _training_section(run)
+             + _fusion_section(run) + _commands_section(run, preset, results, scenarios))
     path = run / "report.md"
     path.write_text("\n".join(lines))
     return path

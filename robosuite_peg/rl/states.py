@@ -198,7 +198,6 @@ class PoseFTObservation(gymnasium.ObservationWrapper):
 
 
 def _task_env(obs_mode: str, env_kwargs: dict, **extra) -> gymnasium.Env:
-    import robosuite_peg  # noqa: F401  (registers the Gymnasium id)
     from robosuite_peg.environments.gym_env import PegInHoleGymEnv
 
     return PegInHoleGymEnv(obs_mode=obs_mode, **extra, **env_kwargs)

@@ -135,44 +135,32 @@ def _seed_with_demonstrations(model, config: SACConfig, encoder: str | None) -> 
 
 
 
-def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str | Path | None = None,
-              resume: bool = False, progress: bool = False) -> dict:
-    """Train (or, with ``resume``, continue) a SAC policy; returns ``metrics.json``'s content.
-
-    Raises:
-        ValueError: the state needs an encoder and none is given (or the encoder is not a fusion
-            checkpoint), ``run_dir`` already holds a run and ``resume`` is off, or ``resume`` is on and
-            the saved run has other settings than ``config`` (beyond :data:`RESUMABLE_FIELDS`).
-    """
-    from stable_baselines3.common.callbacks import CallbackList
-
-    from robosuite_peg.fusion.checkpoint import check_condition, checkpoint_condition, read_checkpoint, resolve_device
-    from robosuite_peg.rl.overlap import LeanSAC, OverlapSAC
+def _check_encoder(config: SACConfig, encoder: str | Path | None) -> str | None:
+    """The encoder's condition (``None`` without one); a clear error for a missing, incompatible or unasked-for encoder
+    before any env is built."""
+    from robosuite_peg.fusion.checkpoint import check_condition, checkpoint_condition, read_checkpoint
     from robosuite_peg.rl.states import ENCODER_KINDS, get_state
 
-    config = config or SACConfig()
-    run = Path(run_dir)
-    encoder_condition = None
     spec = get_state(config.state)
-    if spec.needs_encoder:
-        if encoder is None:
-            raise ValueError(f"state={config.state!r} needs --encoder RUN/fusion.pt (robosuite-peg train-fusion) of a "
-                             f"{spec.encoder!r} encoder")
-        # A clear error for a missing or incompatible file, or one of another condition or kind, before any env is built.
-        ckpt = read_checkpoint(encoder)
-        use_pose = bool(ckpt["arch"].get("use_pose", True))
-        if use_pose != ENCODER_KINDS[spec.encoder]["use_pose"]:
-            raise ValueError(f"state {config.state!r} needs a {spec.encoder!r} encoder (use_pose="
-                             f"{ENCODER_KINDS[spec.encoder]['use_pose']}), but {encoder} was trained with use_pose={use_pose}")
-        encoder_condition = checkpoint_condition(ckpt)[0]
-        check_condition(encoder_condition, config.condition, config.allow_condition_mismatch,
-                        f"the fusion encoder {encoder}")
-    elif encoder is not None:
-        raise ValueError(f"state={config.state!r} does not use an encoder; drop --encoder {encoder}")
-    resolve_device(config.device)
-    record = _run_record(config, encoder, encoder_condition)
-    ckpt_dir = run / "checkpoints"
-    saved = None
+    if not spec.needs_encoder:
+        if encoder is not None:
+            raise ValueError(f"state={config.state!r} does not use an encoder; drop --encoder {encoder}")
+        return None
+    if encoder is None:
+        raise ValueError(f"state={config.state!r} needs --encoder RUN/fusion.pt (robosuite-peg train-fusion) of a "
+                         f"{spec.encoder!r} encoder")
+    ckpt = read_checkpoint(encoder)
+    use_pose = bool(ckpt["arch"].get("use_pose", True))
+    if use_pose != ENCODER_KINDS[spec.encoder]["use_pose"]:
+        raise ValueError(f"state {config.state!r} needs a {spec.encoder!r} encoder (use_pose="
+                         f"{ENCODER_KINDS[spec.encoder]['use_pose']}), but {encoder} was trained with use_pose={use_pose}")
+    encoder_condition = checkpoint_condition(ckpt)[0]
+    check_condition(encoder_condition, config.condition, config.allow_condition_mismatch, f"the fusion encoder {encoder}")
+    return encoder_condition
+
+
+def _open_run(run: Path, config: SACConfig, record: dict, resume: bool) -> dict:
+    """Write ``config.json`` (checking a resumed run's settings first); returns the previous ``metrics.json`` ({} if none)."""
     if (run / "config.json").exists():
         if not resume:
             raise ValueError(f"{run} already holds a SAC run; pass --resume to continue it or choose another --out")
@@ -186,103 +174,144 @@ def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str
     run.mkdir(parents=True, exist_ok=True)
     (run / "config.json").write_text(json.dumps(record, indent=2) + "\n")
     metrics_path = run / "metrics.json"
-    previous = json.loads(metrics_path.read_text()) if (resume and metrics_path.exists()) else {}
+    return json.loads(metrics_path.read_text()) if (resume and metrics_path.exists()) else {}
 
-    torch.set_num_threads(config.torch_threads)
-    enc = None if encoder is None else str(Path(encoder).resolve())
-    env = make_vec_env(config, enc, training=True)
-    eval_env = make_vec_env(replace(config, n_envs=1), enc, training=False, n_envs=1, subprocess=False) if config.eval_freq else None
+
+def _build_model(run: Path, config: SACConfig, env, enc: str | None, resume: bool):
+    """The SAC model: loaded from the run's latest checkpoint (``resume``), or new (seeded with demonstrations when the
+    recipe asks); returns ``(model, steps already done)``."""
+    from robosuite_peg.rl.overlap import LeanSAC, OverlapSAC
+
     algo = OverlapSAC if config.overlap else LeanSAC  # LeanSAC: SB3's SAC, exactly, with a cheaper update
+    ckpt_dir = run / "checkpoints"
     state_path = ckpt_dir / "state.json"
     done_steps = 0
-    try:
-        if resume and state_path.exists():
-            state = json.loads(state_path.read_text())
-            done_steps = int(state["timesteps"])
-            model = algo.load(ckpt_dir / "model.zip", env=env, device=config.device,
-                             tensorboard_log=str(run / "tb"), custom_objects={"learning_starts": config.learning_starts})
-            if state.get("replay_buffer") and (ckpt_dir / "replay_buffer.pkl").exists():
-                model.load_replay_buffer(ckpt_dir / "replay_buffer.pkl")
-            _truncate_episodes(run / "train_episodes.csv", done_steps)
-        else:
-            (run / "train_episodes.csv").unlink(missing_ok=True)  # a fresh start: no rows of an unsaved attempt
-            model = algo(
-                "MlpPolicy", env, learning_rate=config.learning_rate, buffer_size=config.resolved_buffer_size,
-                learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau, gamma=config.gamma,
-                train_freq=config.train_freq, gradient_steps=config.gradient_steps, ent_coef="auto", target_entropy="auto",
-                policy_kwargs={"net_arch": list(config.net_arch)}, tensorboard_log=str(run / "tb"), seed=config.seed,
-                device=config.device, verbose=0, **_replay_buffer_args(config),
-            )
-            if config.resolved_demo_episodes:
-                demo_record = _seed_with_demonstrations(model, config, enc)
-                (run / "demos.json").write_text(json.dumps(demo_record, indent=2) + "\n")
-        if config.resolved_bc_weight:
-            from robosuite_peg.rl.demos import BehaviourCloningTerm
+    if resume and state_path.exists():
+        state = json.loads(state_path.read_text())
+        done_steps = int(state["timesteps"])
+        model = algo.load(ckpt_dir / "model.zip", env=env, device=config.device,
+                          tensorboard_log=str(run / "tb"), custom_objects={"learning_starts": config.learning_starts})
+        if state.get("replay_buffer") and (ckpt_dir / "replay_buffer.pkl").exists():
+            model.load_replay_buffer(ckpt_dir / "replay_buffer.pkl")
+        _truncate_episodes(run / "train_episodes.csv", done_steps)
+    else:
+        (run / "train_episodes.csv").unlink(missing_ok=True)  # a fresh start: no rows of an unsaved attempt
+        model = algo(
+            "MlpPolicy", env, learning_rate=config.learning_rate, buffer_size=config.resolved_buffer_size,
+            learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau, gamma=config.gamma,
+            train_freq=config.train_freq, gradient_steps=config.gradient_steps, ent_coef="auto", target_entropy="auto",
+            policy_kwargs={"net_arch": list(config.net_arch)}, tensorboard_log=str(run / "tb"), seed=config.seed,
+            device=config.device, verbose=0, **_replay_buffer_args(config),
+        )
+        if config.resolved_demo_episodes:
+            demo_record = _seed_with_demonstrations(model, config, enc)
+            (run / "demos.json").write_text(json.dumps(demo_record, indent=2) + "\n")
+    if config.resolved_bc_weight:
+        from robosuite_peg.rl.demos import BehaviourCloningTerm
 
-            n_demo = json.loads((run / "demos.json").read_text())["transitions"]
-            BehaviourCloningTerm(model, n_demo, config.resolved_bc_weight, config.batch_size, config.seed).install()
-        if eval_env is not None:
-            eval_env.seed(config.seed + EVAL_SEED_OFFSET)
-        remaining = config.total_steps - done_steps
-        t0 = time.perf_counter()
-        if remaining > 0:
-            log = EpisodeLog(run / "train_episodes.csv", config.total_steps, progress, config.state)
-            callbacks = [log]
-            if progress:
-                callbacks.append(TqdmProgress(config.total_steps, config.state, log))
-            if config.checkpoint_freq:
-                callbacks.append(LatestCheckpoint(ckpt_dir, config.checkpoint_freq, config.save_replay_buffer, log))
-            if eval_env is not None:
-                callbacks.append(SuccessEvalCallback(eval_env, n_eval_episodes=config.eval_episodes,
-                                              eval_freq=max(config.eval_freq // config.n_envs, 1),
-                                              log_path=str(run / "eval"), best_model_save_path=str(run / "best"),
-                                              seed=config.seed,
-                                              deterministic=config.eval_deterministic, verbose=0))
-            model.learn(remaining, callback=CallbackList(callbacks), reset_num_timesteps=done_steps == 0,
-                        tb_log_name="sac", progress_bar=False)
-            if config.checkpoint_freq:
-                save_checkpoint(model, ckpt_dir, config.save_replay_buffer)
-        wall = time.perf_counter() - t0
-        tmp = run / "policy.tmp.zip"
-        model.save(tmp)
-        tmp.replace(run / "policy.zip")
-        updates = int(model._n_updates)
-        overlap_stats = dict(getattr(model, "overlap_stats", {}))
-    finally:
-        env.close()
-        if eval_env is not None:
-            eval_env.close()
+        n_demo = json.loads((run / "demos.json").read_text())["transitions"]
+        BehaviourCloningTerm(model, n_demo, config.resolved_bc_weight, config.batch_size, config.seed).install()
+    return model, done_steps
 
+
+def _callbacks(run: Path, config: SACConfig, eval_env, progress: bool) -> list:
+    """The training callbacks: the episode log, the progress bar, the latest checkpoint, the periodic evaluation."""
+    log = EpisodeLog(run / "train_episodes.csv", config.total_steps, progress, config.state)
+    callbacks = [log]
+    if progress:
+        callbacks.append(TqdmProgress(config.total_steps, config.state, log))
+    if config.checkpoint_freq:
+        callbacks.append(LatestCheckpoint(run / "checkpoints", config.checkpoint_freq, config.save_replay_buffer, log))
+    if eval_env is not None:
+        callbacks.append(SuccessEvalCallback(eval_env, n_eval_episodes=config.eval_episodes,
+                                             eval_freq=max(config.eval_freq // config.n_envs, 1),
+                                             log_path=str(run / "eval"), best_model_save_path=str(run / "best"),
+                                             seed=config.seed, deterministic=config.eval_deterministic, verbose=0))
+    return callbacks
+
+
+def _run_metrics(run: Path, config: SACConfig, model, session: dict, previous: dict, periodic: bool) -> dict:
+    """``metrics.json``'s content after training (``session``: this call's wall time, steps, updates, overlap stats)."""
     episodes = read_episodes(run / "train_episodes.csv") if (run / "train_episodes.csv").exists() else []
+    wall, remaining = session["wall_s"], session["remaining"]
     metrics = {
         "state": config.state,
         "shape": config.shape,
         "condition": config.condition,
         "timesteps": int(model.num_timesteps),
-        "gradient_updates": updates,
+        "gradient_updates": session["updates"],
         "wall_s": round(previous.get("wall_s", 0.0) + wall, 2),
         "steps_per_s_this_session": round(remaining / wall, 2) if remaining > 0 and wall > 0 else None,
         "episodes": len(episodes),
         "train_success_rate_last20": float(np.mean([e["success"] for e in episodes[-20:]])) if episodes else None,
         "first_success_episode": next((int(e["episode"]) for e in episodes if e["success"]), None),
         "device": str(model.device),
-        "resumed_from_step": done_steps if resume else None,
+        "resumed_from_step": session["resumed_from_step"],
         "overlap": config.overlap,
         "recipe": config.recipe,
     }
     if (run / "demos.json").exists():
         metrics["demonstrations"] = json.loads((run / "demos.json").read_text())
-    if overlap_stats:
-        metrics["overlap_updates"] = overlap_stats  # updates run during the env step ("ahead") / that waited for it
-    if eval_env is not None and (run / "eval" / "evaluations.npz").exists():
+    if session["overlap_stats"]:
+        metrics["overlap_updates"] = session["overlap_stats"]  # updates run during the env step ("ahead") / that waited for it
+    if periodic and (run / "eval" / "evaluations.npz").exists():
         ev = np.load(run / "eval" / "evaluations.npz")
         metrics["periodic_eval"] = {"timesteps": ev["timesteps"].tolist(),
                                     "mean_reward": ev["results"].mean(axis=1).round(3).tolist()}
         if "successes" in ev.files and ev["successes"].size:
             metrics["periodic_eval"]["success_rate"] = ev["successes"].mean(axis=1).round(3).tolist()
-    metrics_path.write_text(json.dumps(metrics, indent=2) + "\n")
     if episodes:
         from robosuite_peg.rl.plots import plot_training_curves
 
         plot_training_curves(episodes, run / "training_curves.png", title=f"SAC on {config.state} state, {config.shape}, {config.condition}")
+    return metrics
+
+
+def train_sac(run_dir: str | Path, config: SACConfig | None = None, encoder: str | Path | None = None,
+              resume: bool = False, progress: bool = False) -> dict:
+    """Train (or, with ``resume``, continue) a SAC policy; returns ``metrics.json``'s content.
+
+    Raises:
+        ValueError: the state needs an encoder and none is given (or the encoder is not a fusion
+            checkpoint), ``run_dir`` already holds a run and ``resume`` is off, or ``resume`` is on and
+            the saved run has other settings than ``config`` (beyond :data:`RESUMABLE_FIELDS`).
+    """
+    from stable_baselines3.common.callbacks import CallbackList
+
+    from robosuite_peg.fusion.checkpoint import resolve_device
+
+    config = config or SACConfig()
+    run = Path(run_dir)
+    encoder_condition = _check_encoder(config, encoder)
+    resolve_device(config.device)
+    previous = _open_run(run, config, _run_record(config, encoder, encoder_condition), resume)
+
+    torch.set_num_threads(config.torch_threads)
+    enc = None if encoder is None else str(Path(encoder).resolve())
+    env = make_vec_env(config, enc, training=True)
+    eval_env = make_vec_env(replace(config, n_envs=1), enc, training=False, n_envs=1, subprocess=False) if config.eval_freq else None
+    try:
+        model, done_steps = _build_model(run, config, env, enc, resume)
+        if eval_env is not None:
+            eval_env.seed(config.seed + EVAL_SEED_OFFSET)
+        remaining = config.total_steps - done_steps
+        t0 = time.perf_counter()
+        if remaining > 0:
+            model.learn(remaining, callback=CallbackList(_callbacks(run, config, eval_env, progress)),
+                        reset_num_timesteps=done_steps == 0, tb_log_name="sac", progress_bar=False)
+            if config.checkpoint_freq:
+                save_checkpoint(model, run / "checkpoints", config.save_replay_buffer)
+        wall = time.perf_counter() - t0
+        tmp = run / "policy.tmp.zip"
+        model.save(tmp)
+        tmp.replace(run / "policy.zip")
+        session = {"wall_s": wall, "remaining": remaining, "updates": int(model._n_updates),
+                   "overlap_stats": dict(getattr(model, "overlap_stats", {})),
+                   "resumed_from_step": done_steps if resume else None}
+    finally:
+        env.close()
+        if eval_env is not None:
+            eval_env.close()
+    metrics = _run_metrics(run, config, model, session, previous, periodic=eval_env is not None)
+    (run / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     return metrics

@@ -114,7 +114,6 @@ def make_fusion_env(checkpoint: str | Path | FrozenEncoder, device: str = "auto"
         allow_condition_mismatch: accept an encoder trained under another condition than ``condition``.
         **env_kwargs: task kwargs; ``condition`` defaults to the encoder's (its dataset's) condition.
     """
-    import robosuite_peg  # noqa: F401  (registers the Gymnasium ids)
     from robosuite_peg.environments.gym_env import GYM_IDS
 
     encoder = checkpoint if isinstance(checkpoint, FrozenEncoder) else load_encoder(checkpoint, device=device)

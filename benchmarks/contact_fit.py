@@ -1,5 +1,6 @@
 """Self-tests of the contact model at tight fits, shared by ``tests/test_uncertainty.py`` and
-``benchmarks/fit_checks.py`` so the tested and the reported figures come from one piece of code.
+``benchmarks/fit_checks.py`` so the tested and the reported figures come from one piece of code (a
+benchmark helper, not in the installed package: the tests import it from ``benchmarks/``).
 
 * :func:`press_block_top`: the square peg pressed flat on the block top beside the hole; how far it
   sinks into the "rigid" block per newton (MuJoCo contacts are soft: the fit must be larger than this);
@@ -22,7 +23,6 @@ def make_fit_env(clearance: float, chamfer_m: float, peg_shape: str = "square", 
     """A camera-free, noise-free env with a fixed hole and fixed friction at the given fit."""
     import robosuite
 
-    import robosuite_peg  # noqa: F401
 
     kwargs = dict(use_camera_obs=False, has_offscreen_renderer=False, sensor_noise=None, friction_range=None,
                   seed=0, **kwargs)

@@ -45,6 +45,33 @@ def env_kwargs_of(manifest: dict) -> dict:
     return collection_env_kwargs(config_from_dict(manifest["config"]))
 
 
+def _write_demo(demo: h5py.Group, episode: int, rows: np.ndarray, samples: dict, frames: dict, model_xml: bytes,
+                shapes: list[str]) -> None:
+    """One collected episode (its sample ``rows``, in step order) as ``demo``: attrs, states, actions, obs, next_obs."""
+    fr = samples["frame"][rows]
+    demo.attrs["num_samples"] = len(rows)
+    demo.attrs["model_file"] = zlib.decompress(bytes(model_xml)).decode()
+    demo.attrs["episode_id"] = episode
+    demo.attrs["shape"] = shapes[int(samples["shape"][rows[0]])]
+    demo.attrs["scenario"] = SCENARIOS[int(samples["scenario"][rows[0]])]
+    demo.attrs["hole_pose"] = samples["hole_pose"][rows[0]].astype(float)
+    # Frames of one episode are consecutive: read its block once.
+    lo, hi = int(fr[0]), int(fr[-1]) + 2
+    block = {key: frames[key][lo:hi] for key in frames}
+    idx = fr - lo
+    demo.create_dataset("states", data=block[STATE_KEY][idx])
+    demo.create_dataset("actions", data=samples["command"][rows].astype(np.float32))
+    demo.create_dataset("rewards", data=samples["reward"][rows].astype(np.float32))
+    dones = np.zeros(len(rows), dtype=np.int64)
+    dones[-1] = 1
+    demo.create_dataset("dones", data=dones)
+    for obs_group, offset in (("obs", 0), ("next_obs", 1)):
+        g = demo.create_group(obs_group)
+        for key, src in OBS_KEYS.items():
+            arr = block[src][idx + offset]
+            g.create_dataset(key, data=arr, compression="gzip" if arr.ndim == 4 else None)
+
+
 def export(data: str | Path, out: str | Path, fmt: str = "robomimic", progress: bool = False) -> dict:
     """Write the dataset at ``data`` as ``fmt`` to ``out`` (atomically); returns a summary dict.
 
@@ -92,29 +119,8 @@ def export(data: str | Path, out: str | Path, fmt: str = "robomimic", progress: 
                     for episode in sorted(np.unique(samples["episode"]).tolist()):
                         rows = np.flatnonzero(samples["episode"] == episode)
                         rows = rows[np.argsort(samples["step"][rows], kind="stable")]
-                        fr = samples["frame"][rows]
-                        demo = group.create_group(f"demo_{k}")
-                        demo.attrs["num_samples"] = len(rows)
-                        demo.attrs["model_file"] = zlib.decompress(bytes(xml_of[episode])).decode()
-                        demo.attrs["episode_id"] = int(episode)
-                        demo.attrs["shape"] = shapes[int(samples["shape"][rows[0]])]
-                        demo.attrs["scenario"] = SCENARIOS[int(samples["scenario"][rows[0]])]
-                        demo.attrs["hole_pose"] = samples["hole_pose"][rows[0]].astype(float)
-                        # Frames of one episode are consecutive: read its block once.
-                        lo, hi = int(fr[0]), int(fr[-1]) + 2
-                        block = {key: frames[key][lo:hi] for key in frames}
-                        idx = fr - lo
-                        demo.create_dataset("states", data=block[STATE_KEY][idx])
-                        demo.create_dataset("actions", data=samples["command"][rows].astype(np.float32))
-                        demo.create_dataset("rewards", data=samples["reward"][rows].astype(np.float32))
-                        dones = np.zeros(len(rows), dtype=np.int64)
-                        dones[-1] = 1
-                        demo.create_dataset("dones", data=dones)
-                        for obs_group, offset in (("obs", 0), ("next_obs", 1)):
-                            g = demo.create_group(obs_group)
-                            for key, src in OBS_KEYS.items():
-                                arr = block[src][idx + offset]
-                                g.create_dataset(key, data=arr, compression="gzip" if arr.ndim == 4 else None)
+                        _write_demo(group.create_group(f"demo_{k}"), int(episode), rows, samples, frames,
+                                    xml_of[episode], shapes)
                         (names["train"] if episode in train else names["valid"]).append(f"demo_{k}")
                         total += len(rows)
                         k += 1
@@ -159,7 +165,6 @@ def verify(path: str | Path, demos: int = 3) -> list[dict]:
     """Replay the first ``demos`` demos of an exported file in an env made from its ``env_args``."""
     import robosuite
 
-    import robosuite_peg  # noqa: F401  (registers the task)
 
     with h5py.File(path, "r") as f:
         meta = json.loads(f["data"].attrs["env_args"])
