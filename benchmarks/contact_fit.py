@@ -90,3 +90,30 @@ def insert_from(env, offset_m: float, steps: int = 40, speed: float = 0.2) -> In
         _, _, _, info = env.step(np.append(action, np.zeros(env.action_dim - 3)))
         peak, peak_10hz = max(peak, info["peak_force_n"]), max(peak_10hz, info["mean_force_n"])
     return InsertResult(float(info["insertion_depth_mm"]), float(peak), float(peak_10hz))
+
+
+def press_drag_insert(env, offset_m: float = 0.0, angle_rad: float = 0.0, start_m: float = 0.02,
+                      drag_speed: float = 1.0, press_m: float = 0.01) -> InsertResult:
+    """Press the peg on the block top ``start_m`` from the hole axis (towards ``angle_rad``), drag it at
+    ``drag_speed`` of full scale across the top to ``offset_m`` beside the axis while pressing (the set-point
+    ``press_m`` below the top), lift it 2 mm over the entry there (the compliant controller leaves the dragged
+    tip a few mm short, held by friction), then insert (the set-point 20 mm below the entry): what a learned
+    policy does (issue 32's single-substep contact spikes showed in these motions, not in a slow aligned descent)."""
+    env.reset()
+    entry = env.hole_entry_pos
+    direction = np.array([np.cos(angle_rad), np.sin(angle_rad)])
+    start = entry[:2] + start_m * direction
+    env.place_tip(np.array([start[0], start[1], entry[2] + 0.003]))
+    ctrl = env.controller
+    target = entry[:2] + offset_m * direction
+    phases = ((start, entry[2] - press_m, 0.15, 12), (target, entry[2] - press_m, drag_speed, 12),
+              (target, entry[2] + 0.002, 0.3, 10), (target, entry[2] - 0.02, 0.3, 25))
+    peak = peak_10hz = 0.0
+    info = {}
+    for xy, z, speed, steps in phases:
+        goal = np.array([xy[0], xy[1], z])
+        for _ in range(steps):
+            action = np.clip((goal - ctrl.goal_pos) / env.action_scale_m, -speed, speed)
+            _, _, _, info = env.step(np.append(action, np.zeros(env.action_dim - 3)))
+            peak, peak_10hz = max(peak, info["peak_force_n"]), max(peak_10hz, info["mean_force_n"])
+    return InsertResult(float(info["insertion_depth_mm"]), float(peak), float(peak_10hz))

@@ -17,6 +17,19 @@ MULTICCD = True
 """MuJoCo's ``multiccd`` flag: convex-convex pairs (the mesh pegs, the cylinder against the wall boxes)
 get several contact points per pair instead of one, so a peg face resting on a wall does not rock."""
 
+NATIVECCD = False
+"""MuJoCo's ``nativeccd`` flag (its own GJK/EPA, the default since MuJoCo 3.2); ``False``: libccd's, MuJoCo's
+collider before that. Read when the model is built (a benchmark sets it before making the env).
+
+Why off (issue 32, ``benchmarks/contact_spikes.py``): with native CCD, a convex peg (the circle's cylinder most
+often, the hexagon's mesh rarely) resting on or sliding across the block top against the large outer slab boxes
+(100+ mm) now and then gets a contact 51 mm deep with a sideways normal, a single 2 ms substep of 500-4 800 N; the
+10 Hz reading of the same step is ~15-40 N. It is the known native-CCD trouble with boxes much larger than the
+other geom (google-deepmind/mujoco_warp#1430: the C collider with ``nativeccd`` off stays correct). With libccd
+the circle's per-episode single-substep peak is within 1.1-1.4x of the square's on the same motions, and no
+episode of any shape goes above 100 N. Box-box (the square peg, the default training shape) never used CCD: its
+contacts are unchanged."""
+
 
 CONTACT_SOLREF = (0.02, 1.0)
 """``solref`` (time constant s, damping ratio) of the peg and hole-block geoms: MuJoCo's default. A
@@ -46,6 +59,7 @@ def configure_contacts(root: ET.Element) -> None:
         flag = ET.SubElement(option, "flag")
     if MULTICCD:
         flag.set("multiccd", "enable")
+    flag.set("nativeccd", "enable" if NATIVECCD else "disable")
     for geom in root.iter("geom"):
         if geom.get("name", "").startswith(TASK_GEOM_PREFIXES):
             geom.set("solref", " ".join(f"{v:g}" for v in CONTACT_SOLREF))
