@@ -15,7 +15,8 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "robosuite_peg"
 
 LAYERS = (
-    ("_version", "_gl", "logging_utils", "sensors", "overrides", "video", "engine"),  # foundations, no MuJoCo task
+    ("_version", "_gl", "logging_utils", "sensors", "overrides", "video", "registry"),  # foundations
+    ("engine",),                                                               # local / Ray executors
     ("_setup", "models"),                                                      # set-up; MJCF models and pure geometry
     ("controllers",),                                                          # the admittance controller
     ("environments", "policies", "data"),                                      # the task; scripted policies; datasets

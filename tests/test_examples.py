@@ -92,6 +92,13 @@ def test_fit_checks_benchmark(tmp_path):
 
 
 @pytest.mark.heavy
+def test_contact_spikes_benchmark(tmp_path):
+    proc = _run("benchmarks/contact_spikes.py", "--episodes", "1", "--shapes", "circle,square", cwd=tmp_path)
+    ratios = re.findall(r"circle max / square max: impact ([\d.]+)x", proc.stdout)
+    assert len(ratios) == 2 and float(ratios[1]) < 1.5, proc.stdout  # native CCD first, then libccd (the model's)
+
+
+@pytest.mark.heavy
 def test_force_realism_benchmark(tmp_path):
     proc = _run("benchmarks/force_realism.py", "--episodes", "1", "--speed-steps", "20", cwd=tmp_path)
     assert _number(r"controller cost per step / OSC's\s+<= 1.2\s+[\d.]+\s+([\d.]+)", proc.stdout) > 0

@@ -8,8 +8,8 @@ import h5py
 import numpy as np
 import pytest
 
-from robosuite_peg.export import robomimic as ex
 from robosuite_peg.data.shards import DatasetError
+from robosuite_peg.export import robomimic as ex
 
 
 @pytest.fixture(scope="module")

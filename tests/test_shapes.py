@@ -10,6 +10,23 @@ from robosuite_peg.models import shapes
 SHAPES = shapes.SHAPES
 
 
+def box_corners_xy(box: shapes.WallBox) -> np.ndarray:
+    """(4, 2) corners of a wall box's footprint in the block frame, m."""
+    c, s = math.cos(box.yaw), math.sin(box.yaw)
+    hx, hy = box.half_size[0], box.half_size[1]
+    local = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]])
+    rot = np.array([[c, -s], [s, c]])
+    return local @ rot.T + np.array(box.center[:2])
+
+
+def box_contains_xy(box: shapes.WallBox, xy: np.ndarray, tol: float = 0.0) -> bool:
+    """Whether the point ``xy`` lies inside the footprint of ``box`` (strictly, by more than ``tol``)."""
+    c, s = math.cos(box.yaw), math.sin(box.yaw)
+    d = np.asarray(xy, dtype=float) - np.array(box.center[:2])
+    local = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
+    return bool(abs(local[0]) < box.half_size[0] - tol and abs(local[1]) < box.half_size[1] - tol)
+
+
 @pytest.mark.parametrize("shape", SHAPES)
 def test_clearance_is_exact(shape):
     size, clearance = 0.030, 0.002
@@ -39,15 +56,15 @@ def test_walls_leave_hole_open_and_block_closed(shape):
     inside = [p for p in pts if shapes.point_in_hole(shape, size, clearance, p)]
     assert len(inside) > 500
     for p in inside:
-        assert not any(shapes.box_contains_xy(b, p, tol=1e-9) for b in boxes)
+        assert not any(box_contains_xy(b, p, tol=1e-9) for b in boxes)
     # Every point of the block outside the hole is covered by some box (no gaps in the walls).
     outside = rng.uniform(-half * 0.999, half * 0.999, size=(4000, 2))
     for p in outside:
         if not shapes.point_in_hole(shape, size, clearance, p * 1.0) and np.linalg.norm(p) > apo / math.cos(math.pi / shapes.polygon_sides(shape)) + 1e-4:
-            assert any(shapes.box_contains_xy(b, p) for b in boxes), p
+            assert any(box_contains_xy(b, p) for b in boxes), p
     # Nothing sticks out of the block's footprint, and the top is flat at z = 0.
     for b in boxes:
-        assert np.all(np.abs(shapes.box_corners_xy(b)) <= half + 1e-9)
+        assert np.all(np.abs(box_corners_xy(b)) <= half + 1e-9)
         assert b.center[2] + b.half_size[2] == pytest.approx(0.0)
         assert b.center[2] - b.half_size[2] == pytest.approx(-depth)
 

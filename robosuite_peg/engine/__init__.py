@@ -49,21 +49,19 @@ from robosuite_peg.engine.base import (
 )
 from robosuite_peg.engine.local import LocalEngine, _worker_init
 from robosuite_peg.engine.ray import RayEngine, resolve_address
+from robosuite_peg.registry import Registry
 
 EngineFactory = Callable[[int | None, str | None], Engine]
 """What :func:`register_engine` takes: ``factory(workers, address)`` -> an :class:`Engine` (an Engine subclass
 whose constructor takes those two is one; its class attribute :attr:`Engine.distributed` is then read by name)."""
-ENGINES: dict[str, EngineFactory] = {}
+ENGINES: Registry = Registry("engine")
 """The engines by name (``--engine``): :func:`register_engine` adds one."""
 DEFAULT_ENGINE = "local"
 
 
 def register_engine(name: str, factory: EngineFactory, overwrite: bool = False) -> EngineFactory:
     """Make ``factory`` the engine called ``name`` (``make_engine(name, workers, address)``, ``--engine name``)."""
-    if name in ENGINES and not overwrite:
-        raise ValueError(f"engine {name!r} is already registered (pass overwrite=True to replace it)")
-    ENGINES[name] = factory
-    return factory
+    return ENGINES.register(name, factory, overwrite)
 
 
 register_engine("local", LocalEngine)
@@ -71,9 +69,7 @@ register_engine("ray", RayEngine)
 
 
 def _factory(engine: str) -> EngineFactory:
-    if engine not in ENGINES:
-        raise ValueError(f"engine={engine!r}; valid engines are {list(ENGINES)}")
-    return ENGINES[engine]
+    return ENGINES.get_checked(engine)
 
 
 def engine_is_distributed(engine: str | Engine) -> bool:

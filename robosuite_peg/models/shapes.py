@@ -28,6 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from robosuite_peg.registry import Registry
+
 SHAPES: tuple[str, ...] = ("circle", "triangle", "square", "hexagon")
 """The peg cross-sections the task supports, in a fixed order (the order of the shape one-hot)."""
 
@@ -133,7 +135,7 @@ class Shape:
         return {"type": "mesh", "vertices": np.concatenate([bottom, top], axis=0)}
 
 
-_REGISTRY: dict[str, Shape] = {}
+_REGISTRY: Registry = Registry("peg shape", "shapes", item_type=Shape)
 _FAMILIES: dict[str, tuple] = {}
 
 
@@ -144,22 +146,15 @@ def register_shape(shape: Shape, overwrite: bool = False) -> Shape:
     engine's, Ray's) see it when the module that registers it is imported there too (e.g. a plugin imported
     at the top of the script that builds the env).
     """
-    if not isinstance(shape, Shape):
-        raise TypeError(f"register_shape needs a Shape, got {type(shape).__name__}")
-    if ":" in shape.name or not shape.name:
-        raise ValueError(f"shape name {shape.name!r} must be non-empty without ':' (reserved for families like 'ngon:N')")
-    if shape.name in _REGISTRY and not overwrite:
-        raise ValueError(f"peg shape {shape.name!r} is already registered as {_REGISTRY[shape.name]} "
-                         "(pass overwrite=True to replace it)")
-    _REGISTRY[shape.name] = shape
-    return shape
+    name = getattr(shape, "name", None)
+    if isinstance(name, str) and (":" in name or not name):
+        raise ValueError(f"shape name {name!r} must be non-empty without ':' (reserved for families like 'ngon:N')")
+    return _REGISTRY.register(name, shape, overwrite)
 
 
 def unregister_shape(name: str) -> None:
     """Remove a registered shape (tests that register one clean up with this)."""
-    if name not in _REGISTRY:
-        raise ValueError(f"peg shape {name!r} is not registered; registered shapes are {list(_REGISTRY)}")
-    del _REGISTRY[name]
+    _REGISTRY.unregister(name)
 
 
 def register_shape_family(prefix: str, factory, valid: str) -> None:
@@ -398,28 +393,3 @@ def hole_wall_boxes(
         boxes.append(WallBox((sign * mid, 0.0, -half_z), (outer, block_half_width, half_z), 0.0))
         boxes.append(WallBox((0.0, sign * mid, -half_z), (ring_half_width, outer, half_z), 0.0))
     return boxes
-
-
-def box_corners_xy(box: WallBox) -> np.ndarray:
-    """(4, 2) corners of a wall box's footprint in the block frame, m."""
-    c, s = math.cos(box.yaw), math.sin(box.yaw)
-    hx, hy = box.half_size[0], box.half_size[1]
-    local = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]])
-    rot = np.array([[c, -s], [s, c]])
-    return local @ rot.T + np.array(box.center[:2])
-
-
-def box_contains_xy(box: WallBox, xy: np.ndarray, tol: float = 0.0) -> bool:
-    """Whether the point ``xy`` lies inside the footprint of ``box`` (strictly, by more than ``tol``)."""
-    c, s = math.cos(box.yaw), math.sin(box.yaw)
-    d = np.asarray(xy, dtype=float) - np.array(box.center[:2])
-    local = np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
-    return bool(abs(local[0]) < box.half_size[0] - tol and abs(local[1]) < box.half_size[1] - tol)
-
-
-def peg_mesh_vertices(shape: str, peg_size: float, peg_length: float) -> np.ndarray:
-    """(2n, 3) vertices of a polygonal peg prism, its tip face at z = peg_length, base at z = 0, m."""
-    geom = get_shape(shape).peg_geom(peg_size, peg_length)
-    if geom["type"] != "mesh":
-        raise ValueError(f"the {shape} peg is a {geom['type']} primitive, not a mesh")
-    return geom["vertices"]

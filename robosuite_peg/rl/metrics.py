@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from robosuite_peg.environments.peg_in_hole import OUTCOMES
+from robosuite_peg.registry import Registry
 from robosuite_peg.rl.stats import wilson_interval
 
 
@@ -45,26 +46,19 @@ class EpisodeMetric:
         return {self.name: _stats(values)} if self.summarize is None else self.summarize(values)
 
 
-METRICS: dict[str, EpisodeMetric] = {}
+METRICS: Registry = Registry("metric", item_type=EpisodeMetric)
 """The per-episode metrics by record field, in the order they are recorded and summarised."""
 
 
 def register_metric(metric: EpisodeMetric, overwrite: bool = False) -> EpisodeMetric:
     """Add a metric: the evaluator records it per episode, :func:`summarize` adds its fields, the report shows a
     labelled one (docs/extending.md). ``overwrite`` replaces one of the same name (else ``ValueError``)."""
-    if not isinstance(metric, EpisodeMetric):
-        raise TypeError(f"register_metric needs an EpisodeMetric, got {type(metric).__name__}")
-    if metric.name in METRICS and not overwrite:
-        raise ValueError(f"metric {metric.name!r} is already registered (pass overwrite=True to replace it)")
-    METRICS[metric.name] = metric
-    return metric
+    return METRICS.register(getattr(metric, "name", None), metric, overwrite)
 
 
 def unregister_metric(name: str) -> None:
     """Remove a registered metric (tests that register one clean up with this)."""
-    if name not in METRICS:
-        raise ValueError(f"metric {name!r} is not registered; registered metrics are {list(METRICS)}")
-    del METRICS[name]
+    METRICS.unregister(name)
 
 
 def record_fields() -> tuple[str, ...]:

@@ -45,6 +45,7 @@ import gymnasium
 import numpy as np
 
 from robosuite_peg.fusion.preprocess import FORCE_SCALE_N, TORQUE_SCALE_NM
+from robosuite_peg.registry import Registry
 
 POS_SCALE_M = 0.1
 """Positions in the low-dimensional states are divided by this (the start offsets are 60-100 mm)."""
@@ -100,7 +101,7 @@ class StateSpec:
         return self.encoder is not None
 
 
-_REGISTRY: dict[str, StateSpec] = {}
+_REGISTRY: Registry = Registry("state", item_type=StateSpec)
 
 
 class _Names(Sequence):
@@ -130,23 +131,16 @@ STATES: Sequence[str] = _Names()
 
 def register_state(spec: StateSpec, overwrite: bool = False) -> StateSpec:
     """Add a state to the registry (every consumer then accepts it); ``overwrite`` replaces one of the same name."""
-    if not isinstance(spec, StateSpec):
-        raise TypeError(f"register_state needs a StateSpec, got {type(spec).__name__}")
-    if spec.name in _REGISTRY and not overwrite:
-        raise ValueError(f"state {spec.name!r} is already registered (pass overwrite=True to replace it)")
-    _REGISTRY[spec.name] = spec
-    return spec
+    return _REGISTRY.register(getattr(spec, "name", None), spec, overwrite)
 
 
 def unregister_state(name: str) -> None:
     """Remove a registered state (tests that register one clean up with this)."""
-    validate_state(name)
-    del _REGISTRY[name]
+    del _REGISTRY[validate_state(name)]
 
 
 def validate_state(state: str) -> str:
-    if not isinstance(state, str) or state not in _REGISTRY:
-        raise ValueError(f"state={state!r}; valid states are {list(_REGISTRY)}")
+    _REGISTRY.get_checked(state)
     return state
 
 
