@@ -23,12 +23,12 @@ collider before that. Read when the model is built (a benchmark sets it before m
 
 Why off (issue 32, ``benchmarks/contact_spikes.py``): with native CCD, a convex peg (the circle's cylinder most
 often, the hexagon's mesh rarely) resting on or sliding across the block top against the large outer slab boxes
-(100+ mm) now and then gets a contact 51 mm deep with a sideways normal, a single 2 ms substep of 500-4 800 N; the
-10 Hz reading of the same step is ~15-40 N. It is the known native-CCD trouble with boxes much larger than the
+(100+ mm) now and then gets a contact 51 mm deep with a sideways normal, a single 2 ms substep of 500-6 000 N; the
+10 Hz reading of the same step is ~15-120 N. It is the known native-CCD trouble with boxes much larger than the
 other geom (google-deepmind/mujoco_warp#1430: the C collider with ``nativeccd`` off stays correct). With libccd
-the circle's per-episode single-substep peak is within 1.1-1.4x of the square's on the same motions, and no
-episode of any shape goes above 100 N. Box-box (the square peg, the default training shape) never used CCD: its
-contacts are unchanged."""
+the circle's worst per-episode single-substep peak is 0.97-1.04x the square's on the same motions (1.14x in a
+trained policy's rollouts), no episode of any shape goes above 100 N, and a step costs the same (0.93-1.00x).
+Box-box (the square peg, the default training shape) never used CCD: its contacts are unchanged."""
 
 
 CONTACT_SOLREF = (0.02, 1.0)
