@@ -16,6 +16,7 @@ import imageio.v2 as imageio
 import numpy as np
 import robosuite
 
+from robosuite_peg.environments.observations import upright_images
 from robosuite_peg.policies import ScriptedInserter
 
 SHAPES = ("circle", "triangle", "square", "hexagon")
@@ -37,13 +38,15 @@ def main() -> None:
         for ep in range(args.episodes):
             obs = env.reset()
             policy.reset()
-            frames = [obs["workspace_image"]]
-            first_depth = obs["workspace_depth"][..., 0]
+            # The images upright whatever robosuite's IMAGE_CONVENTION ("opengl", its default, is upside down).
+            up = upright_images(obs, env.image_convention)
+            frames = [up["workspace_image"]]
+            first_depth = up["workspace_depth"][..., 0]
             total = 0.0
             for _ in range(env.horizon):
                 obs, reward, done, info = env.step(policy(env, obs["ft"]))
                 total += reward
-                frames.append(obs["workspace_image"])
+                frames.append(upright_images(obs, env.image_convention)["workspace_image"])
                 if info["is_success"] or done:
                     break
             rows.append(

@@ -7,6 +7,7 @@ import pytest
 import robosuite
 from conftest import SHAPES, benchmark_module, make_env, push_down, run_scripted
 
+from robosuite_peg.environments.observations import upright_images
 from robosuite_peg.environments.peg_in_hole import CAMERA_GEOMGROUPS
 from robosuite_peg.policies import RandomPolicy, ScriptedInserter
 
@@ -40,7 +41,9 @@ def test_observation_contract(camera_env):
         assert np.all(np.isfinite(obs[key])), key
     assert "robot0_joint_pos" in obs
     # Depth is metric: the block top is ~0.4-0.8 m from the camera, nothing is beyond the far plane.
-    depth = obs["workspace_depth"][..., 0]
+    # robosuite's default IMAGE_CONVENTION ("opengl") is upside down, like every robosuite camera's.
+    assert camera_env.image_convention == "opengl"
+    depth = upright_images(obs, camera_env.image_convention)["workspace_depth"][..., 0]
     assert 0.2 < np.median(depth) < 3.0
     # Upright image: the table (bottom rows) is nearer than the background (top rows).
     assert depth[-10:].mean() < depth[:10].mean()

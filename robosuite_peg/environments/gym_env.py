@@ -10,7 +10,8 @@ those once:
 * ``reset(seed=s)`` re-seeds the task's generator (start, shape, friction, noise) *and* the global
   ``np.random`` robosuite still uses, so the same seed gives the same episode;
 * ``obs_mode="flat"`` (default): a Box of ``keys`` (default ``peg_pose`` and ``ft``, 12-d);
-  ``obs_mode="dict"``: a Dict of ``peg_pose``, ``ft``, ``{camera}_image`` and ``{camera}_depth``.
+  ``obs_mode="dict"``: a Dict of ``peg_pose``, ``ft``, ``{camera}_image`` and ``{camera}_depth``, the images
+  upright whatever robosuite's ``macros.IMAGE_CONVENTION`` (the robosuite env itself follows the macro).
 
 Example:
     >>> import gymnasium, robosuite_peg
@@ -27,6 +28,7 @@ import numpy as np
 from gymnasium import spaces
 from robosuite.wrappers import GymWrapper, Wrapper
 
+from robosuite_peg.environments.observations import upright_images
 from robosuite_peg.environments.peg_in_hole import PegInHoleMultiShape
 
 GYM_ID = "robosuite_peg/PegInHole-v0"
@@ -120,6 +122,8 @@ class PegInHoleGymEnv(GymWrapper):
     def _convert(self, ob_dict):
         if self.flatten_obs:
             return self._flatten_obs(ob_dict).astype(np.float32)
+        # Images upright whatever robosuite's IMAGE_CONVENTION (the fusion network's and the datasets' convention).
+        ob_dict = upright_images(ob_dict, self.env.image_convention, self.env.camera_names)
         out = {}
         for k in self.keys:
             v = np.asarray(ob_dict[k])

@@ -7,6 +7,17 @@
 * the camera: RGB and metric depth from one lean render per sample (:func:`render_camera`). What it draws
   is the task's choice, made for speed: the robot's collision meshes instead of its visual meshes, no
   shadows, reflections, MSAA or background. Cameras with segmentation use robosuite's own sensors.
+
+Image convention: like every robosuite camera, the camera observables follow ``robosuite.macros.IMAGE_CONVENTION``
+(read when the env builds its observables): ``"opengl"`` (robosuite's default) gives images bottom row first
+(upside down), ``"opencv"`` gives them upright. Everything in robosuite_peg that *consumes* images works upright:
+the Gymnasium env's dict observations (:class:`~robosuite_peg.environments.gym_env.PegInHoleGymEnv`), the
+collector's datasets (upright whatever the macro, so datasets of every version read the same), the fusion
+network, the exports. :func:`upright_images` turns a robosuite observation dict into that convention; robomimic's
+``EnvRobosuite`` flips robosuite's ``"opengl"`` images the same way, so a robomimic rollout sees the dataset's images.
+* for robomimic's env wrapper (which passes only image, ``object-state`` and ``robot0_*`` keys to a policy):
+  ``robot0_peg_pose`` and ``robot0_ft``, the same values as ``peg_pose`` and ``ft`` (the same noise sample; modality
+  ``robomimic``), so a robomimic policy trained on an export rolls out on the task's own observations.
 """
 
 from __future__ import annotations
@@ -15,6 +26,7 @@ import xml.etree.ElementTree as ET
 
 import mujoco
 import numpy as np
+from robosuite import macros
 from robosuite.utils.observables import sensor
 
 from robosuite_peg.environments import transforms
@@ -24,6 +36,10 @@ CAMERA_GEOMGROUPS = (1, 0, 1, 0, 0, 0)
 (2), not the robot's ~160k-triangle visual meshes (1). See :func:`render_camera`."""
 # Colour of the robot's collision meshes in camera images (they stand in for the visual meshes).
 ROBOT_PROXY_RGBA = (0.55, 0.62, 0.7, 1.0)
+IMAGE_CONVENTIONS = ("opengl", "opencv")
+"""Values of ``robosuite.macros.IMAGE_CONVENTION``: ``"opengl"`` (bottom row first) or ``"opencv"`` (upright)."""
+ROBOMIMIC_ALIASES = {"robot0_peg_pose": "peg_pose", "robot0_ft": "ft"}
+"""Observables under the robot's prefix (what robomimic's ``EnvRobosuite.get_observation`` passes on) -> the task's own."""
 DEPTH_MAX_RANGE_M = 3.0
 """Depth beyond this (no surface in range: the background) reads this value, like a depth sensor's
 maximum range (a Kinect v1 reaches ~4 m)."""
@@ -60,7 +76,51 @@ def task_sensors(env) -> list:
             return (rot.T @ (env.peg_tip_pos - env.hole_target_pos)).astype(np.float32)
 
         sensors += [("hole_pos", hole_pos), ("hole_yaw", hole_yaw), ("peg_to_target", peg_to_target)]
+    for alias, name in ROBOMIMIC_ALIASES.items():
+        sensors.append((alias, _alias_sensor(name)))
     return sensors
+
+
+def _alias_sensor(name: str, dim: int = 6):
+    """A sensor that reads observable ``name``'s current value: robosuite updates observables in order and caches
+    each one's corrupted value under its name, and the alias comes after it (the same sample, noise included).
+
+    Without ``name`` in the cache (robosuite's shape check calls every sensor once with an empty cache when the
+    observable is made; or ``name`` disabled) it reads zeros: it never draws noise itself, so the env's random
+    stream, and with it every episode, is what it is without the alias. Disable an alias with its source."""
+
+    @sensor(modality="robomimic")
+    def alias(obs_cache):
+        return np.array(obs_cache[name]) if name in obs_cache else np.zeros(dim, dtype=np.float32)
+
+    return alias
+
+
+def image_convention() -> str:
+    """robosuite's current ``macros.IMAGE_CONVENTION``; raises ``ValueError`` for a value robosuite does not know."""
+    convention = macros.IMAGE_CONVENTION
+    if convention not in IMAGE_CONVENTIONS:
+        raise ValueError(f"robosuite.macros.IMAGE_CONVENTION={convention!r}; valid values are {list(IMAGE_CONVENTIONS)}")
+    return convention
+
+
+def to_convention(image: np.ndarray, convention: str) -> np.ndarray:
+    """An upright ``(H, W, ...)`` image in ``convention`` (``"opengl"``: rows flipped; ``"opencv"``: as is). The
+    flip is its own inverse, so this also turns an image *of* ``convention`` upright."""
+    if convention not in IMAGE_CONVENTIONS:
+        raise ValueError(f"image convention {convention!r}; valid values are {list(IMAGE_CONVENTIONS)}")
+    return np.ascontiguousarray(image[::-1]) if convention == "opengl" else image
+
+
+def upright_images(obs: dict, convention: str, cameras=("workspace",)) -> dict:
+    """``obs`` (a robosuite observation dict of an env whose images follow ``convention``) with the ``{camera}_image``
+    and ``{camera}_depth`` entries of ``cameras`` upright (a new dict; the other entries are the same objects)."""
+    out = dict(obs)
+    for cam in cameras:
+        for key in (f"{cam}_image", f"{cam}_depth"):
+            if key in out:
+                out[key] = to_convention(np.asarray(out[key]), convention)
+    return out
 
 
 def peg_pose(d, base_body: int, nominal_tip_site: int) -> np.ndarray:
@@ -98,16 +158,20 @@ def configure_offscreen(root: ET.Element, side: int) -> None:
 
 def camera_sensors(env, cam_name: str, cam_w: int, cam_h: int, cam_d: bool, modality: str):
     """The RGB (and with ``cam_d`` depth) sensors of one camera through the env's ``_render_camera``, with the
-    env's sensor noise: ``(sensors, names)`` as robosuite's ``_create_camera_sensors`` returns them."""
+    env's sensor noise, in robosuite's ``macros.IMAGE_CONVENTION`` (:func:`image_convention`): ``(sensors, names)``
+    as robosuite's ``_create_camera_sensors`` returns them."""
     rgb_name, depth_name = f"{cam_name}_image", f"{cam_name}_depth"
+    # As robosuite's _create_camera_sensors: the convention is the macro's when the sensors are made. The noise is
+    # drawn on the upright image, so both conventions see the same noise (and the same episode) flipped.
+    convention = image_convention()
 
     @sensor(modality=modality)
     def camera_rgb(obs_cache):
         rgb, depth = env._render_camera(cam_name, cam_w, cam_h)
         # As robosuite's: the RGB sensor renders both and leaves the depth for the depth sensor (next in order).
         if cam_d:
-            obs_cache[depth_name] = env.noise.apply_depth(depth, env.rng)[..., None]
-        return env.noise.apply_rgb(rgb, env.rng)
+            obs_cache[depth_name] = to_convention(env.noise.apply_depth(depth, env.rng)[..., None], convention)
+        return to_convention(env.noise.apply_rgb(rgb, env.rng), convention)
 
     sensors, names = [camera_rgb], [rgb_name]
     if cam_d:

@@ -337,6 +337,10 @@ class PegInHoleMultiShape(ManipulationEnv):
 
     # ------------------------------------------------------------------ observables
     def _setup_observables(self):
+        # The camera sensors (made by super()) follow robosuite's macro as it is now, as robosuite's own do.
+        self.image_convention = observations.image_convention()
+        """``robosuite.macros.IMAGE_CONVENTION`` of this env's camera observables (``"opengl"``: upside down,
+        robosuite's default; ``"opencv"``: upright); :func:`~robosuite_peg.environments.observations.upright_images`."""
         observables = super()._setup_observables()
         for name, fn in observations.task_sensors(self):
             observables[name] = Observable(name=name, sensor=fn, sampling_rate=self.control_freq)

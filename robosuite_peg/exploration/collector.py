@@ -44,6 +44,7 @@ from robosuite_peg.data.shards import (
     write_manifest,
     write_shard,
 )
+from robosuite_peg.environments.observations import upright_images
 from robosuite_peg.exploration.strategy import ExplorationConfig, RewardExplorer
 from robosuite_peg.models.shapes import SHAPES
 
@@ -206,6 +207,8 @@ def collect_shard(env, config: CollectConfig, index: int, n_samples: int,
         episodes["model_xml"].append(zlib.compress(env.episode_xml().encode(), 6))
 
         def add_frame(o):
+            # Datasets hold upright images whatever robosuite's IMAGE_CONVENTION (those of every version do).
+            o = upright_images(o, env.image_convention, (CAMERA,))
             frames["rgb"].append(o[f"{CAMERA}_image"])
             frames["depth"].append(o[f"{CAMERA}_depth"])
             frames["pose"].append(o["peg_pose"])

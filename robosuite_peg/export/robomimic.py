@@ -8,7 +8,8 @@ robomimic's layout (``robomimic/scripts/conversion``, ``robomimic/utils/env_util
       states            (N, 1 + nq + nv)  float64  MuJoCo state before each action
       actions           (N, action_dim)   float32  the commanded actions (what ``env.step`` took)
       rewards, dones    (N,)                       task reward after the step; 1 on the demo's last step
-      obs/KEY           (N, ...)                   workspace_image, workspace_depth, peg_pose, ft at t
+      obs/KEY           (N, ...)                   workspace_image, workspace_depth, robot0_peg_pose, robot0_ft at t
+                                                   (peg_pose, ft: HDF5 soft links to the robot0_ names)
       next_obs/KEY      (N, ...)                   the same at t + 1
     mask/train, mask/valid                         demo names of the dataset's episode split
 
@@ -16,6 +17,15 @@ One demo is one collected episode. ``reset_from_xml_string(model_file)``, ``set_
 states[0])`` and the actions replay ``states`` bit for bit (:func:`replay_demo` checks it; robomimic's
 ``EnvRobosuite.reset_to`` does those same calls). robomimic creates the env from ``env_args`` with
 ``robosuite.make``: ``import robosuite_peg`` first, so that the task is registered.
+
+Rolling a robomimic policy out on the task (``robomimic/scripts/run_trained_agent.py``): robomimic's
+``EnvRobosuite.get_observation`` (0.3.0) hands a policy only the RGB image keys (flipped upside down from
+robosuite's ``"opengl"`` convention), ``object`` (``object-state``) and the keys under the robot's prefix. So the
+low-dimensional observations are exported under the names the task also observes them by for robomimic,
+``robot0_peg_pose`` and ``robot0_ft`` (the same values as ``peg_pose`` and ``ft``,
+:data:`~robosuite_peg.environments.observations.ROBOMIMIC_ALIASES`); the images are stored upright, which is what
+robomimic makes of the task's ``"opengl"`` images. robomimic 0.3.0 forces ``camera_depths=False`` and drops depth
+keys: a policy that rolls out in robomimic cannot use ``workspace_depth`` (it is exported for training only).
 """
 
 from __future__ import annotations
@@ -34,8 +44,10 @@ from robosuite_peg.data.shards import DatasetError, read_manifest, validate_shar
 
 FORMATS = ("robomimic",)
 CAMERA = "workspace"
-OBS_KEYS = {f"{CAMERA}_image": "rgb", f"{CAMERA}_depth": "depth", "peg_pose": "pose", "ft": "ft"}
-"""robomimic observation key -> the dataset's frame key (the env's own observation names)."""
+OBS_KEYS = {f"{CAMERA}_image": "rgb", f"{CAMERA}_depth": "depth", "robot0_peg_pose": "pose", "robot0_ft": "ft"}
+"""robomimic observation key -> the dataset's frame key (the env's observation names robomimic's env wrapper passes on)."""
+LEGACY_KEYS = {"peg_pose": "robot0_peg_pose", "ft": "robot0_ft"}
+"""Keys of exports before the ``robot0_`` names -> the key they link to (HDF5 soft links: no second copy)."""
 
 
 def env_kwargs_of(manifest: dict) -> dict:
@@ -70,6 +82,8 @@ def _write_demo(demo: h5py.Group, episode: int, rows: np.ndarray, samples: dict,
         for key, src in OBS_KEYS.items():
             arr = block[src][idx + offset]
             g.create_dataset(key, data=arr, compression="gzip" if arr.ndim == 4 else None)
+        for key, target in LEGACY_KEYS.items():
+            g[key] = h5py.SoftLink(f"{g.name}/{target}")
 
 
 def export(data: str | Path, out: str | Path, fmt: str = "robomimic", progress: bool = False) -> dict:

@@ -161,7 +161,9 @@ class OnnxPolicy:
     """An exported policy run by onnxruntime (CPU, one thread by default) on the task's observations.
 
     ``policy(obs)`` with the task's observation dict (``workspace_image``, ``workspace_depth``, ``peg_pose``,
-    ``ft``) returns the action, (A,) float32."""
+    ``ft``) returns the action, (A,) float32. The images upright, as the Gymnasium env's dict observations are;
+    a robosuite env's own dict follows ``macros.IMAGE_CONVENTION`` (upside down by default): pass it through
+    :func:`robosuite_peg.environments.observations.upright_images` with the env's ``image_convention`` first."""
 
     def __init__(self, path: str | Path, threads: int = 1):
         import onnxruntime
