@@ -1,5 +1,7 @@
-"""Packaging: one metadata source, ranges for users and a lock for make setup, one cv2, a wheel that installs."""
+"""Packaging: one metadata source, ranges for users and a lock for make setup, one cv2, a wheel that installs,
+ranges that resolve from the registry to what was tested."""
 
+import json
 import os
 import subprocess
 import sys
@@ -11,6 +13,7 @@ from pathlib import Path
 import pytest
 import tomllib
 from packaging.requirements import Requirement
+from packaging.utils import canonicalize_name
 from packaging.version import Version
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -63,6 +66,21 @@ def test_library_ranges_not_pins_and_the_lock_satisfies_them():
         assert req.specifier.contains(lock[name]), f"constraints.txt {name}=={lock[name]} is outside {req}"
     assert (lock["robosuite"], lock["mujoco"], lock["ray"], lock["torch"]) == \
         (Version("1.5.2"), Version("3.3.7"), Version("2.60.0"), Version("2.13.0"))
+
+
+# Dependencies that may go without a lower or an upper bound, each with its reason (none at present: every
+# range is what benchmarks/resolve_ranges.py resolved and ran, from its oldest to its newest).
+UNBOUNDED_ALLOWED: dict[str, str] = {}
+
+
+def test_every_dependency_has_a_lower_and_an_upper_bound():
+    for req in _requirements():
+        ops = {s.operator for s in req.specifier}
+        lower = bool(ops & {">=", ">", "~=", "=="})
+        upper = bool(ops & {"<", "<=", "~=", "=="})
+        if not (lower and upper):
+            assert req.name in UNBOUNDED_ALLOWED, f"{req} needs both bounds (or an UNBOUNDED_ALLOWED reason)"
+    assert set(UNBOUNDED_ALLOWED) <= {r.name for r in _requirements()}, "UNBOUNDED_ALLOWED names an undeclared one"
 
 
 def test_makefile_installs_the_lock_and_reruns_when_it_changes():
@@ -145,3 +163,31 @@ def test_wheel_installs_into_a_fresh_venv_against_the_ranges(tmp_path):
     cli = subprocess.run([str(venv / "bin" / "robosuite-peg"), "--version"], cwd=outside, capture_output=True,
                          text=True, env=env, timeout=300)
     assert cli.returncode == 0 and cli.stdout.strip() == f"robosuite-peg {PROJECT['version']}" and cli.stderr == ""
+
+
+@pytest.mark.slow
+@pytest.mark.heavy
+def test_ranges_resolve_from_the_registry_and_build_the_task(tmp_path):
+    # Both ends of the ranges, from the registry as a user's installer resolves them (needs the registry;
+    # minutes on 2 cores, more with cold download caches): a fresh venv each, the task built and stepped in it.
+    out = tmp_path / "records.json"
+    proc = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "resolve_ranges.py"), "--strategy", "newest",
+                           "oldest", "--json", str(out)], capture_output=True, text=True, timeout=3600)
+    assert proc.returncode == 0, proc.stdout[-6000:] + proc.stderr[-3000:]
+    records = {r["strategy"]: r for r in json.loads(out.read_text())}
+    assert set(records) == {"newest", "oldest"}
+    by_name = {r.name.lower(): r for r in _requirements()}
+    for name, rec in records.items():
+        assert rec["failures"] == [], (name, rec["failures"])
+        versions = {k: Version(v) for k, v in rec["versions"].items() if v}
+        assert by_name["mujoco"].specifier.contains(versions["mujoco"]) and versions["mujoco"] < Version("3.4"), name
+        assert versions["robosuite"].release[:2] == (1, 5), name
+        assert versions["torch"].public == "2.13.0", name
+        assert rec["smoke"]["basic"] and rec["cli_help"] and rec["pip_check"], name
+    # The oldest set is every declared lower bound (resolve_ranges.py fails otherwise; checked here too).
+    oldest = records["oldest"]["versions"]
+    for req in _requirements():
+        lower = [s.version for s in req.specifier if s.operator == ">="]
+        name = canonicalize_name(req.name)
+        if name != "torch" and lower:
+            assert Version(oldest[name]) == Version(lower[0]), (req, oldest[name])
