@@ -17,8 +17,10 @@ $(STAMP): pyproject.toml setup.py constraints.txt
 	$(BIN)/pip install -q --upgrade pip
 	# torch first and pinned: 2.13.0 is the local CPU build (another version pulls a multi-GB CUDA build).
 	$(BIN)/pip install -q torch==2.13.0
-	# The library's ranges, resolved to the exact versions of the lock; [ray] for --engine ray (ray==2.60.0), [onnx] for export-policy.
-	$(BIN)/pip install -q -c constraints.txt -e ".[dev,ray,onnx]"
+	# The library's ranges, resolved to the exact versions of the lock; [ray] for --engine ray (ray==2.60.0), [onnx] for
+	# export-policy, [lerobot] for export --format lerobot (pyarrow, av; LeRobot's own loader gets a venv of its own:
+	# tests/test_lerobot_export.py).
+	$(BIN)/pip install -q -c constraints.txt -e ".[dev,ray,onnx,lerobot]"
 	# Venvs made before the lock also hold opencv-python-headless, a second distribution writing cv2:
 	# remove it, then restore robosuite's opencv-python over the files the two shared.
 	@if $(BIN)/pip show -q opencv-python-headless >/dev/null 2>&1; then \

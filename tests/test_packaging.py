@@ -86,7 +86,7 @@ def test_every_dependency_has_a_lower_and_an_upper_bound():
 def test_makefile_installs_the_lock_and_reruns_when_it_changes():
     makefile = (ROOT / "Makefile").read_text()
     assert "$(STAMP): pyproject.toml setup.py constraints.txt" in makefile
-    assert '-c constraints.txt -e ".[dev,ray,onnx]"' in makefile
+    assert '-c constraints.txt -e ".[dev,ray,onnx,lerobot]"' in makefile
     assert 'test-fast:' in makefile and '-m "not slow and not ray"' in makefile
     # torch first (the local CPU build), before the package resolves its ranges.
     assert makefile.index("install -q torch==2.13.0") < makefile.index("-c constraints.txt -e")

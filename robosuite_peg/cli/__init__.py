@@ -17,6 +17,8 @@ Subcommands:
   study (:mod:`robosuite_peg.study`): ``DIR/study.md``, ``DIR/study.json``, resumable trial by trial.
 * ``export --data DIR --format robomimic --out FILE.hdf5 [--verify K]``: the dataset in robomimic's layout
   (:mod:`robosuite_peg.export.robomimic`); ``--verify`` replays K demos from their model and first state.
+* ``export --data DIR --format lerobot --out DIR [--verify K]``: a LeRobot v3.0 dataset (parquet + MP4,
+  :mod:`robosuite_peg.export.lerobot`); ``--verify`` reads K episodes back and compares them with the source.
 
 The long commands (``collect``, ``evaluate``, ``pipeline``, ``study``) take ``--engine local|ray`` and
 ``--ray-address ADDR`` (or ``RAY_ADDRESS``; :mod:`robosuite_peg.engine`); every command takes

@@ -1,18 +1,32 @@
-"""``robosuite-peg export`` (a dataset in robomimic's HDF5 layout) and ``export-policy`` (a policy to ONNX)."""
+"""``robosuite-peg export`` (a dataset in robomimic's HDF5 layout or as a LeRobot v3.0 dataset) and
+``export-policy`` (a policy to ONNX)."""
 
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
+EXPORT_FORMATS = ("robomimic", "lerobot")
+LEROBOT_OPTIONS = ("fps", "vcodec", "crf", "pix_fmt")
+
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("export", help="export a collected dataset to robomimic's HDF5 layout")
+    p = sub.add_parser("export", help="export a collected dataset to robomimic's HDF5 layout or a LeRobot v3.0 dataset")
     p.add_argument("--data", type=Path, required=True, help="dataset directory (from 'collect')")
-    p.add_argument("--format", choices=("robomimic",), default="robomimic")
-    p.add_argument("--out", type=Path, required=True, help="output file, e.g. demo.hdf5")
+    p.add_argument("--format", choices=EXPORT_FORMATS, default="robomimic")
+    p.add_argument("--out", type=Path, required=True,
+                   help="robomimic: output file, e.g. demo.hdf5; lerobot: a new (or empty) directory")
     p.add_argument("--verify", type=int, default=0, metavar="K",
-                   help="replay the first K demos from their model_file and states[0] and check every state")
+                   help="robomimic: replay the first K demos from their model_file and states[0] and check every "
+                        "state; lerobot: read the first K episodes back and compare them with the dataset")
+    p.add_argument("--overwrite", action="store_true",
+                   help="lerobot: replace --out when it is a previous LeRobot export of robosuite_peg")
+    p.add_argument("--fps", type=int, default=None, help="lerobot: frames per second (default 10, the env's control_freq)")
+    p.add_argument("--vcodec", choices=("h264", "libsvtav1"), default=None,
+                   help="lerobot: video encoder (default h264; libsvtav1 is LeRobot's AV1 default)")
+    p.add_argument("--crf", type=int, default=None, help="lerobot: video quality, lower is better (default 18)")
+    p.add_argument("--pix-fmt", choices=("yuv420p", "yuv444p"), default=None,
+                   help="lerobot: video pixel format (default yuv420p; yuv444p keeps the colour detail, h264 only)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=handle_export)
 
@@ -26,9 +40,35 @@ def add_parser(sub) -> None:
     p.set_defaults(func=handle_export_policy)
 
 
+def _handle_lerobot(args: argparse.Namespace) -> int:
+    from robosuite_peg.export import check_lerobot, export
+    from robosuite_peg.export.lerobot import VIDEO_TOLERANCE
+
+    options = {k: getattr(args, k) for k in LEROBOT_OPTIONS if getattr(args, k) is not None}
+    summary = export(args.data, args.out, fmt="lerobot", progress=not args.quiet, overwrite=args.overwrite, **options)
+    size = summary["bytes"]
+    print(f"exported {args.data} -> {args.out} (lerobot {summary['codebase_version']}): {summary['episodes']} episodes, "
+          f"{summary['frames']} frames (train {summary['train']}, test {summary['test']} episodes), {summary['tasks']} "
+          f"tasks; data {size['data'] / 1e6:.1f} MB, videos {size['videos'] / 1e6:.2f} MB")
+    if args.verify:
+        res = check_lerobot(args.out, args.data, episodes=args.verify)
+        columns = "exact" if res["exact"] else "DIFFERENT (" + ", ".join(res["mismatches"][:3]) + ")"
+        print(f"  read back {res['episodes']} episodes ({res['frames']} frames): data columns {columns}; video mean "
+              f"abs error {res['video_mean_abs_error']:.2f}/255 (worst frame {res['video_max_frame_error']:.2f})")
+        if not res["exact"] or not res["video_mean_abs_error"] <= VIDEO_TOLERANCE:
+            return 1
+    return 0
+
+
 def handle_export(args: argparse.Namespace) -> int:
     from robosuite_peg.export import export, verify
 
+    if args.format == "lerobot":
+        return _handle_lerobot(args)
+    given = [f"--{k.replace('_', '-')}" for k in LEROBOT_OPTIONS if getattr(args, k) is not None]
+    if given or args.overwrite:
+        raise ValueError(f"{', '.join(given + (['--overwrite'] if args.overwrite else []))}: options of --format lerobot, "
+                         f"not --format {args.format}")
     summary = export(args.data, args.out, fmt=args.format, progress=not args.quiet)
     print(f"exported {args.data} -> {args.out} ({args.format}): {summary['demos']} demos, {summary['samples']} samples "
           f"(train {summary['train']}, valid {summary['valid']} demos)")
