@@ -160,3 +160,47 @@ def test_robomimic_export_names_and_legacy_links(small_dataset, tmp_path):
         assert {"robot0_peg_pose", "robot0_ft"} <= set(seen)
     finally:
         env.close()
+
+
+def test_a_dataset_records_its_convention_and_readers_turn_opengl_frames_upright(tmp_path):
+    import shutil
+
+    import torch
+
+    from robosuite_peg.data import load_dataset
+    from robosuite_peg.data.shards import DatasetError, read_manifest, write_manifest
+    from robosuite_peg.exploration import CollectConfig, collect
+    from robosuite_peg.export import export
+
+    root = tmp_path / "upright"
+    collect(root, CollectConfig(samples=20, seed=6, shard_size=20, episode_steps=10), workers=1, progress=False)
+    assert read_manifest(root)["image_convention"] == "opencv"
+    # The same dataset stored the other way up, as a dataset in robosuite's "opengl" convention would be.
+    flipped = tmp_path / "opengl"
+    shutil.copytree(root, flipped)
+    manifest = read_manifest(flipped)
+    manifest["image_convention"] = "opengl"
+    write_manifest(flipped, manifest)
+    for shard in flipped.glob("shard_*.h5"):
+        with h5py.File(shard, "r+") as f:
+            for key in ("rgb", "depth"):
+                f[f"frames/{key}"][...] = f[f"frames/{key}"][:][:, ::-1]
+    a, b = load_dataset(root, split="all"), load_dataset(flipped, split="all")
+    assert len(a) == len(b) > 0
+    for i in range(len(a)):
+        for key, value in a[i].items():
+            assert torch.equal(value, b[i][key]), key
+    export(root, tmp_path / "a.hdf5")
+    export(flipped, tmp_path / "b.hdf5")
+    with h5py.File(tmp_path / "a.hdf5", "r") as fa, h5py.File(tmp_path / "b.hdf5", "r") as fb:
+        for key in ("workspace_image", "workspace_depth"):
+            np.testing.assert_array_equal(fa[f"data/demo_0/obs/{key}"][:], fb[f"data/demo_0/obs/{key}"][:])
+    # A dataset without the field (every one before it) reads upright; a value robosuite does not know is refused.
+    del manifest["image_convention"]
+    write_manifest(root, {**read_manifest(root), "image_convention": "vulkan"})
+    with pytest.raises(DatasetError, match="image_convention='vulkan'.*opengl.*opencv"):
+        load_dataset(root, split="all")
+    legacy = read_manifest(root)
+    del legacy["image_convention"]
+    write_manifest(root, legacy)
+    assert load_dataset(root, split="all").image_convention == "opencv"

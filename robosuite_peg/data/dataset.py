@@ -16,7 +16,7 @@ import torch
 from torch.utils.data import Dataset
 
 from robosuite_peg.data.schema import SCENARIOS, shard_name
-from robosuite_peg.data.shards import DatasetError, read_manifest, validate_shard
+from robosuite_peg.data.shards import DatasetError, image_convention_of, read_manifest, upright_frames, validate_shard
 
 SPLITS = ("train", "test", "all")
 MAX_OPEN_SHARDS = 64
@@ -53,6 +53,8 @@ class MultimodalDataset(Dataset):
             # different split (test episodes that later land in train).
             raise DatasetError(f"dataset {self.root} is not finished collecting; re-run the same "
                                "'robosuite-peg collect' command to complete it")
+        self.image_convention = image_convention_of(self.manifest)
+        """The stored frames' convention (:data:`~robosuite_peg.data.schema.IMAGE_CONVENTION`); items are upright."""
         config = self.manifest["config"]
         self.shapes = tuple(config["shapes_all"])
         self.action_scale_m = float(config["env"]["action_scale_m"])
@@ -131,8 +133,8 @@ class MultimodalDataset(Dataset):
             s = self._sample_arrays(shard)
             rgb_ds, depth_ds = self._image_datasets[shard]
             t = int(s["frame"][row])
-            rgb = rgb_ds[t : t + 2]
-            depth = depth_ds[t : t + 2]
+            rgb = upright_frames(rgb_ds[t : t + 2], self.image_convention)
+            depth = upright_frames(depth_ds[t : t + 2], self.image_convention)
             pose = s["_pose"][t : t + 2]
             ft = s["_ft"][t : t + 2]
             now = frame_tensors(rgb[0], depth[0], pose[0], ft[0])

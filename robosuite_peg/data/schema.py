@@ -52,6 +52,11 @@ SCENARIOS = ("workspace", "around", "inside")
 """Exploration scenarios (paper Section 2.2.3): anywhere in the workspace, around the hole, inside it."""
 
 IMAGE_SIZE = 128
+IMAGE_CONVENTION = "opencv"
+"""The convention of the frames a dataset stores: upright (robosuite's ``"opencv"``), whatever robosuite's
+``macros.IMAGE_CONVENTION`` was when it was collected. Manifests record it as ``image_convention``; a manifest
+without it (every dataset before 2026-12-22) holds upright frames too. Readers
+(:func:`robosuite_peg.data.shards.image_convention_of`) flip the rows of a dataset that records ``"opengl"``."""
 FRAME_KEYS = ("rgb", "depth", "pose", "ft")
 SAMPLE_KEYS = ("frame", "action", "command", "reward", "episode", "step", "shape", "scenario", "contact",
                "target_offset", "hole_pose")

@@ -131,6 +131,22 @@ def read_manifest(root: Path) -> dict:
     return manifest
 
 
+def image_convention_of(manifest: dict) -> str:
+    """The image convention of a dataset's stored frames (``manifest["image_convention"]``; upright, ``"opencv"``,
+    when absent: datasets before the field are upright). ``DatasetError`` for a value robosuite does not know."""
+    from robosuite.utils.mjcf_utils import IMAGE_CONVENTION_MAPPING  # robosuite's own list ("opengl", "opencv")
+
+    convention = manifest.get("image_convention", "opencv")
+    if convention not in IMAGE_CONVENTION_MAPPING:
+        raise DatasetError(f"manifest image_convention={convention!r}; valid values are {list(IMAGE_CONVENTION_MAPPING)}")
+    return convention
+
+
+def upright_frames(frames: np.ndarray, convention: str) -> np.ndarray:
+    """A block of stored frames ``(N, H, W, C)`` of ``convention`` upright (rows flipped for ``"opengl"``)."""
+    return np.ascontiguousarray(frames[:, ::-1]) if convention == "opengl" else frames
+
+
 def write_manifest(root: Path, manifest: dict) -> None:
     """Write ``manifest.json`` atomically."""
     atomic_write_bytes(Path(root) / MANIFEST, (json.dumps(manifest, indent=1, sort_keys=True) + "\n").encode())

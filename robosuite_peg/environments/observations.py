@@ -27,6 +27,7 @@ import xml.etree.ElementTree as ET
 import mujoco
 import numpy as np
 from robosuite import macros
+from robosuite.utils.mjcf_utils import IMAGE_CONVENTION_MAPPING
 from robosuite.utils.observables import sensor
 
 from robosuite_peg.environments import transforms
@@ -36,7 +37,7 @@ CAMERA_GEOMGROUPS = (1, 0, 1, 0, 0, 0)
 (2), not the robot's ~160k-triangle visual meshes (1). See :func:`render_camera`."""
 # Colour of the robot's collision meshes in camera images (they stand in for the visual meshes).
 ROBOT_PROXY_RGBA = (0.55, 0.62, 0.7, 1.0)
-IMAGE_CONVENTIONS = ("opengl", "opencv")
+IMAGE_CONVENTIONS = tuple(IMAGE_CONVENTION_MAPPING)
 """Values of ``robosuite.macros.IMAGE_CONVENTION``: ``"opengl"`` (bottom row first) or ``"opencv"`` (upright)."""
 ROBOMIMIC_ALIASES = {"robot0_peg_pose": "peg_pose", "robot0_ft": "ft"}
 """Observables under the robot's prefix (what robomimic's ``EnvRobosuite.get_observation`` passes on) -> the task's own."""

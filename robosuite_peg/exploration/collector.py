@@ -35,7 +35,15 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from robosuite_peg.data.schema import EPISODE_STRIDE, FORMAT, IMAGE_SIZE, SCENARIOS, SCHEMA_VERSION, shard_name
+from robosuite_peg.data.schema import (
+    EPISODE_STRIDE,
+    FORMAT,
+    IMAGE_CONVENTION,
+    IMAGE_SIZE,
+    SCENARIOS,
+    SCHEMA_VERSION,
+    shard_name,
+)
 from robosuite_peg.data.shards import (
     DatasetError,
     atomic_write_bytes,
@@ -389,7 +397,7 @@ def _collect_into(root: Path, config: CollectConfig, eng: Engine, progress: bool
         wanted = have
     else:
         manifest = {"format": FORMAT, "schema_version": SCHEMA_VERSION, "config": wanted, "shards": {},
-                    "complete": False}
+                    "complete": False, "image_convention": IMAGE_CONVENTION}
     sizes = config.shard_sizes
     todo, redone = [], []
     for i, n in enumerate(sizes):

@@ -67,7 +67,7 @@ import numpy as np
 
 from robosuite_peg.data.dataset import split_episodes
 from robosuite_peg.data.schema import SCENARIOS
-from robosuite_peg.data.shards import DatasetError, read_manifest, validate_shard
+from robosuite_peg.data.shards import DatasetError, image_convention_of, read_manifest, upright_frames, validate_shard
 from robosuite_peg.export.robomimic import env_kwargs_of
 
 CODEBASE_VERSION = "v3.0"
@@ -130,6 +130,7 @@ def _episodes(root: Path, manifest: dict, wanted: list[int]) -> Iterator[dict]:
     of their steps: the frame of each step (not the one after the last step), command, reward and labels."""
     where = {e: name for name, info in manifest["shards"].items() for e in info["episodes"]}
     shapes = manifest["config"]["shapes_all"]
+    convention = image_convention_of(manifest)
     i = 0
     while i < len(wanted):
         name = where[wanted[i]]
@@ -150,7 +151,8 @@ def _episodes(root: Path, manifest: dict, wanted: list[int]) -> Iterator[dict]:
                     raise DatasetError(f"shard {path}: episode {episode}'s steps are not 0..{len(rows) - 1} on "
                                        "consecutive frames")
                 lo, hi = int(fr[0]), int(fr[-1]) + 1
-                yield {"id": int(episode), "rgb": s["frames/rgb"][lo:hi], "depth": s["frames/depth"][lo:hi],
+                yield {"id": int(episode), "rgb": upright_frames(s["frames/rgb"][lo:hi], convention),
+                       "depth": upright_frames(s["frames/depth"][lo:hi], convention),
                        "state": np.concatenate([s["frames/pose"][lo:hi], s["frames/ft"][lo:hi]], 1).astype(np.float32),
                        "command": samples["command"][rows].astype(np.float32),
                        "reward": samples["reward"][rows].astype(np.float32),

@@ -40,7 +40,7 @@ import numpy as np
 
 from robosuite_peg.data.dataset import split_episodes
 from robosuite_peg.data.schema import SCENARIOS, STATE_KEY
-from robosuite_peg.data.shards import DatasetError, read_manifest, validate_shard
+from robosuite_peg.data.shards import DatasetError, image_convention_of, read_manifest, upright_frames, validate_shard
 
 FORMATS = ("robomimic",)
 CAMERA = "workspace"
@@ -58,7 +58,7 @@ def env_kwargs_of(manifest: dict) -> dict:
 
 
 def _write_demo(demo: h5py.Group, episode: int, rows: np.ndarray, samples: dict, frames: dict, model_xml: bytes,
-                shapes: list[str]) -> None:
+                shapes: list[str], convention: str = "opencv") -> None:
     """One collected episode (its sample ``rows``, in step order) as ``demo``: attrs, states, actions, obs, next_obs."""
     fr = samples["frame"][rows]
     demo.attrs["num_samples"] = len(rows)
@@ -70,6 +70,8 @@ def _write_demo(demo: h5py.Group, episode: int, rows: np.ndarray, samples: dict,
     # Frames of one episode are consecutive: read its block once.
     lo, hi = int(fr[0]), int(fr[-1]) + 2
     block = {key: frames[key][lo:hi] for key in frames}
+    for key in ("rgb", "depth"):  # exported upright, whatever the dataset stores
+        block[key] = upright_frames(block[key], convention)
     idx = fr - lo
     demo.create_dataset("states", data=block[STATE_KEY][idx])
     demo.create_dataset("actions", data=samples["command"][rows].astype(np.float32))
@@ -106,6 +108,7 @@ def export(data: str | Path, out: str | Path, fmt: str = "robomimic", progress: 
     shards = manifest["shards"]
     all_episodes = [e for info in shards.values() for e in info["episodes"]]
     train, _ = split_episodes(all_episodes, config["seed"], config["test_fraction"])
+    convention = image_convention_of(manifest)
     env_args = {"env_name": "PegInHoleMultiShape", "type": 1, "env_kwargs": env_kwargs_of(manifest),
                 "env_version": robosuite.__version__}
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -134,7 +137,7 @@ def export(data: str | Path, out: str | Path, fmt: str = "robomimic", progress: 
                         rows = np.flatnonzero(samples["episode"] == episode)
                         rows = rows[np.argsort(samples["step"][rows], kind="stable")]
                         _write_demo(group.create_group(f"demo_{k}"), int(episode), rows, samples, frames,
-                                    xml_of[episode], shapes)
+                                    xml_of[episode], shapes, convention)
                         (names["train"] if episode in train else names["valid"]).append(f"demo_{k}")
                         total += len(rows)
                         k += 1
