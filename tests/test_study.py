@@ -160,7 +160,7 @@ def test_study_config_bad_fields_name_the_valid_values(sets, match):
 
 
 def test_study_presets_unknown_and_file(tmp_path):
-    with pytest.raises(ValueError, match=r"study preset='huge'; valid presets are \['full', 'quick', 'reliable-paper', 'reliable-uncertain', 'smoke'\]"):
+    with pytest.raises(ValueError, match=r"study preset='huge'; valid presets are \['full', 'quick', 'reliable-paper', 'reliable-uncertain', 'smoke', 'zero-shot'\]"):
         resolve_study_config("huge")
     f = tmp_path / "s.yaml"
     f.write_text("preset: quick\nseeds: [3, 4, 5]\nsac: {total_steps: 8000}\n")
@@ -320,3 +320,16 @@ def test_reliable_presets_carry_the_demos_recipe_and_the_hole_state():
     assert paper.conditions == ("paper",) and paper.seeds == (0, 1, 2, 3, 4) and len(paper.scenarios) == 5
     assert unc.conditions == ("uncertain",) and unc.states == ("fusion_hole", "pose_ft") and unc.fusion.hole_weight == 1.0
     assert {s for _, s, _ in unc.trials()} == {"fusion_hole", "pose_ft"} and len(unc.trials()) == 6
+
+
+def test_zero_shot_preset_evaluates_unseen_polygons_with_the_reliable_recipe():
+    from robosuite_peg.models.shapes import SHAPES
+    from robosuite_peg.rl.evaluate import validate_scenario
+    from robosuite_peg.study import get_study_preset
+
+    zs, paper = get_study_preset("zero-shot"), get_study_preset("reliable-paper")
+    assert zs.sac == paper.sac and zs.collect == paper.collect and zs.fusion == paper.fusion
+    unseen = [s for s in zs.scenarios if s not in ("random", "fixed") and s not in SHAPES]
+    assert unseen == ["pentagon", "octagon", "ngon:7"]
+    assert all(validate_scenario(s) == s for s in zs.scenarios)
+    assert len(zs.trials()) == 3 and zs.eval_episodes == 50
