@@ -249,18 +249,6 @@ PRESETS: dict[str, StudyConfig] = {
         conditions=("uncertain",), states=("fusion_hole", "pose_ft"), seeds=(0, 1, 2), scenarios=("random",),
         eval_episodes=50, probes=(), eval_seed=777, workers=2,
     ),
-    # Issue 29, zero-shot shapes: the square-trained fused policy on the paper's shapes and on polygons it never saw
-    # (the Shape registry's pentagon, octagon and a 7-gon), the reliable-paper settings on 3 seeds.
-    "zero-shot": StudyConfig(
-        name="zero-shot", description="paper: the square-trained fused state x 3 seeds, demos recipe, 20K SAC steps, "
-                                      "50 episodes on the paper's shapes and the unseen pentagon, octagon, 7-gon",
-        collect=CollectConfig(samples=3_000, seed=0, shard_size=500),
-        fusion=TrainConfig(epochs=10, batch_size=32, seed=0),
-        sac=SACConfig(total_steps=20_000, eval_freq=5_000, eval_episodes=5, checkpoint_freq=5_000),
-        conditions=("paper",), states=("fusion",), seeds=(0, 1, 2),
-        scenarios=("random", "circle", "triangle", "hexagon", "pentagon", "octagon", "ngon:7"), eval_episodes=50,
-        probes=(), eval_seed=777, workers=2,
-    ),
     "full": StudyConfig(
         name="full", description="every state, 5 seeds, the paper's budgets and 50 episodes: for a cluster or a GPU",
         collect=CollectConfig(samples=110_000, seed=0, shard_size=1_000),
@@ -271,6 +259,15 @@ PRESETS: dict[str, StudyConfig] = {
         probes=tuple(PROBES), probe_episodes=50, workers=4,
     ),
 }
+
+
+# Issue 29, zero-shot shapes: the square-trained fused policy on the paper's shapes and on polygons it never saw
+# (the Shape registry's pentagon, octagon and a 7-gon), with reliable-paper's settings on 3 seeds.
+PRESETS["zero-shot"] = replace(
+    PRESETS["reliable-paper"], name="zero-shot",
+    description="paper: the square-trained fused state x 3 seeds, demos recipe, 20K SAC steps, 50 episodes on the "
+                "paper's shapes and the unseen pentagon, octagon, 7-gon",
+    seeds=(0, 1, 2), scenarios=("random", "circle", "triangle", "hexagon", "pentagon", "octagon", "ngon:7"))
 
 
 def get_study_preset(name: str) -> StudyConfig:
