@@ -4,6 +4,9 @@
   roll/pitch/yaw) and ``ft`` (the F/T estimate, the control period's mean, with sensor noise);
 * with ``use_object_obs``, privileged ground truth (modality ``object``): ``hole_pos``, ``hole_yaw``,
   ``peg_to_target``;
+* for robomimic's env wrapper (which passes only image, ``object-state`` and ``robot0_*`` keys to a policy):
+  ``robot0_peg_pose`` and ``robot0_ft``, the same values as ``peg_pose`` and ``ft`` (the same noise sample; modality
+  ``robomimic``), so a robomimic policy trained on an export rolls out on the task's own observations.
 * the camera: RGB and metric depth from one lean render per sample (:func:`render_camera`). What it draws
   is the task's choice, made for speed: the robot's collision meshes instead of its visual meshes, no
   shadows, reflections, MSAA or background. Cameras with segmentation use robosuite's own sensors.
@@ -15,9 +18,6 @@ the Gymnasium env's dict observations (:class:`~robosuite_peg.environments.gym_e
 collector's datasets (upright whatever the macro, so datasets of every version read the same), the fusion
 network, the exports. :func:`upright_images` turns a robosuite observation dict into that convention; robomimic's
 ``EnvRobosuite`` flips robosuite's ``"opengl"`` images the same way, so a robomimic rollout sees the dataset's images.
-* for robomimic's env wrapper (which passes only image, ``object-state`` and ``robot0_*`` keys to a policy):
-  ``robot0_peg_pose`` and ``robot0_ft``, the same values as ``peg_pose`` and ``ft`` (the same noise sample; modality
-  ``robomimic``), so a robomimic policy trained on an export rolls out on the task's own observations.
 """
 
 from __future__ import annotations
