@@ -204,3 +204,11 @@ def test_a_dataset_records_its_convention_and_readers_turn_opengl_frames_upright
     del legacy["image_convention"]
     write_manifest(root, legacy)
     assert load_dataset(root, split="all").image_convention == "opencv"
+
+
+def test_the_cli_offers_exactly_the_export_formats():
+    # The CLI keeps its own literal so that building the parser does not import the exporters (torch, h5py).
+    from robosuite_peg.cli.export import EXPORT_FORMATS
+    from robosuite_peg.export import FORMATS
+
+    assert EXPORT_FORMATS == FORMATS

@@ -7,6 +7,7 @@ import argparse
 from pathlib import Path
 
 EXPORT_FORMATS = ("robomimic", "lerobot")
+"""``robosuite_peg.export.FORMATS``, written out so that building the parser imports no exporter (a test checks they agree)."""
 LEROBOT_OPTIONS = ("fps", "vcodec", "crf", "pix_fmt")
 
 
