@@ -2,8 +2,8 @@
 
 ``import robosuite_peg`` registers the ``PegInHoleMultiShape`` task with robosuite, the
 ``ADMITTANCE`` composite controller, and the Gymnasium ids ``robosuite_peg/PegInHole-v0`` (the paper's
-task), ``robosuite_peg/PegInHoleUncertain-v0``, ``robosuite_peg/PegInHoleTight-v0``, ``robosuite_peg/PegInHoleMovingHole-v0``
-and ``robosuite_peg/PegInHoleTightFit-v0``.
+task), ``robosuite_peg/PegInHoleUncertain-v0``, ``robosuite_peg/PegInHoleTight-v0``, ``robosuite_peg/PegInHoleMovingHole-v0``,
+``robosuite_peg/PegInHoleTightFit-v0`` and ``robosuite_peg/PegInHoleRandomized-v0``.
 
 This file is the package's face: it only names what a user imports. The set-up that has to come first (GL
 backend, logging, robosuite's import notices) is :mod:`robosuite_peg._setup`.

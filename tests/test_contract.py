@@ -147,7 +147,7 @@ def test_action_playback_from_xml_and_state(condition):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("condition", ["paper", "tight"])
+@pytest.mark.parametrize("condition", ["paper", "tight", "randomized"])
 def test_recorded_episode_replays_in_a_fresh_env(condition):
     """A plain episode (reset, then steps) recorded as (XML, states, actions) replays exactly in another
     env (another seed): the shape, hole pose, friction, in-hand pose and set-point all come back."""
@@ -166,7 +166,8 @@ def test_recorded_episode_replays_in_a_fresh_env(condition):
     # contact flags of the parked pegs are switched at reset, not compiled in).
     rebuilt = mujoco.MjModel.from_xml_string(xml)
     for field in ("body_pos", "body_quat", "geom_friction", "geom_group", "dof_invweight0", "body_invweight0",
-                  "actuator_acc0", "geom_pos", "geom_size", "body_mass"):
+                  "actuator_acc0", "geom_pos", "geom_size", "body_mass", "cam_pos", "cam_quat", "light_dir",
+                  "light_diffuse", "light_ambient", "dof_damping", "numeric_data"):
         np.testing.assert_array_equal(getattr(rebuilt, field), getattr(env.sim.model._model, field), err_msg=field)
     other = robosuite.make("PegInHoleMultiShape", seed=99, **kw)
     other.reset()

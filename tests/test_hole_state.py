@@ -74,3 +74,92 @@ def test_the_estimate_is_the_tip_reading_minus_the_heads_hole(tmp_path):
     finally:
         for e in (exact, off, fused):
             e.close()
+
+
+# ------------------------------------------------------------------------------------------ the hole's yaw
+TIGHT_HOLE = [-0.052, 0.006, 0.05]  # inside tight's +-20 mm and +-5 deg
+
+
+def _yaw_checkpoint(path, head_pose, std=(0.01, 0.01, 0.03)):
+    """An untrained network under ``tight`` whose hole head reads ``head_pose`` (x, y, yaw) whatever the code."""
+    torch.manual_seed(0)
+    head = HoleHead(head_pose, std)
+    with torch.no_grad():
+        head.linear.weight.zero_()
+        head.linear.bias.zero_()
+    save_checkpoint(path, FusionModel(), STATS, 0.01,
+                    {"condition": "tight", "hole_head": {k: v.clone() for k, v in head.state_dict().items()}})
+    return path
+
+
+def test_a_yaw_head_is_trained_where_the_hole_turns_and_served_by_the_encoder(tmp_path):
+    from robosuite_peg.fusion.train import hole_head_for
+
+    rng = np.random.default_rng(0)
+    moving = np.c_[rng.uniform(-0.08, -0.04, 50), rng.uniform(-0.02, 0.02, 50), np.zeros(50)]
+    turning = moving + np.c_[np.zeros((50, 2)), rng.uniform(-0.087, 0.087, 50)]
+    assert not hole_head_for({"hole_pose": moving}, "d").has_yaw
+    head = hole_head_for({"hole_pose": turning}, "d")
+    assert head.has_yaw and head.linear.out_features == 3
+    np.testing.assert_allclose(head.std.numpy(), turning.std(0), rtol=1e-5)
+    enc = load_encoder(_yaw_checkpoint(tmp_path / "y.pt", TIGHT_HOLE), device="cpu")
+    assert enc.has_hole_yaw
+    pose = enc.hole_pose(torch.zeros(2, 128))
+    assert pose.shape == (2, 3) and torch.allclose(pose, torch.tensor(TIGHT_HOLE).expand(2, 3), atol=1e-7)
+    assert enc.hole_xy(torch.zeros(2, 128)).shape == (2, 2)
+    flat = load_encoder(_checkpoint(tmp_path / "h.pt", HOLE[:2]), device="cpu")
+    assert not flat.has_hole_yaw and flat.hole_pose(torch.zeros(1, 128))[0, 2] == 0.0
+    with pytest.raises(ValueError, match="hole-relative yaw estimate needs a hole head that estimates yaw.*--condition tight"):
+        make_state_env("fusion_hole_yaw", tmp_path / "h.pt", device="cpu", condition="moving_hole")
+    with pytest.raises(ValueError, match="predicts \\(x, y\\) or \\(x, y, yaw\\): mean has 4 values"):
+        HoleHead([0.0] * 4, [1.0] * 4)
+
+
+def test_the_yaw_probe_and_the_heads_yaw_error():
+    """``metrics.json``'s yaw figures: a ridge probe of the yaw from the code and the head's own error, in degrees;
+    ``None`` where the hole does not turn."""
+    from robosuite_peg.fusion.train import _head_probe, yaw_probe
+
+    rng = np.random.default_rng(1)
+    codes = rng.normal(size=(400, 128))
+    pose = np.c_[0.01 * codes[:, 0] - 0.06, 0.01 * codes[:, 1], 0.03 * codes[:, 2]]
+    out = yaw_probe(codes[:300], pose[:300], codes[300:], pose[300:])
+    assert out["hole_yaw_rmse_deg"] < 0.05 and out["hole_yaw_std_deg"] == pytest.approx(np.degrees(pose[300:, 2].std()))
+    still = pose.copy()
+    still[:, 2] = 0.0
+    assert yaw_probe(codes[:300], still[:300], codes[300:], still[300:])["hole_yaw_rmse_deg"] is None
+    head = HoleHead(pose.mean(0), pose.std(0))
+    with torch.no_grad():
+        head.linear.weight.zero_()
+        head.linear.bias.zero_()  # predicts the mean: its yaw error is the yaw's spread about it
+    err = _head_probe({k: v for k, v in head.state_dict().items()}, codes, pose)
+    yaw_rms = np.degrees(np.sqrt(((pose[:, 2] - pose[:, 2].mean()) ** 2).mean()))
+    assert err["hole_head_yaw_rmse_deg"] == pytest.approx(yaw_rms, rel=1e-4)
+    flat = HoleHead(pose.mean(0)[:2], pose.std(0)[:2])
+    assert _head_probe({k: v for k, v in flat.state_dict().items()}, codes, pose)["hole_head_yaw_rmse_deg"] is None
+
+
+@pytest.mark.slow  # a camera env under tight (~4 s)
+def test_the_yaw_estimate_is_the_heads_yaw_minus_the_pegs(tmp_path):
+    env = make_state_env("fusion_hole_yaw", _yaw_checkpoint(tmp_path / "y.pt", TIGHT_HOLE), device="cpu", condition="tight")
+    try:
+        obs, _ = env.reset(seed=2, options={"hole_pose": TIGHT_HOLE})
+        task = env.unwrapped.robosuite_env
+        assert obs.shape == (138,) == env.observation_space.shape
+        for _ in range(3):
+            truth = (task.peg_tip_pos - task.hole_target_pos) / POS_SCALE_M
+            np.testing.assert_allclose(obs[134:137], truth, atol=0.0013 / POS_SCALE_M)  # the in-hand error: 1 mm + the tilt
+            assert obs[137] == pytest.approx(TIGHT_HOLE[2] - task.peg_pose()[5], abs=1e-6)
+            obs = env.step(np.array([0.2, -0.2, -0.3, 1.0]))[0]
+        assert task.peg_pose()[5] > 0.02  # the peg turned towards the hole's yaw, and the estimate follows it
+    finally:
+        env.close()
+
+
+def test_the_report_names_the_yaw_probe():
+    from robosuite_peg.rl.report import hole_probe_text
+
+    base = {"hole_xy_r2": 0.9, "hole_xy_rmse_mm": 1.2, "hole_xy_std_mm": [11.0, 12.0]}
+    assert "yaw" not in hole_probe_text({**base, "hole_yaw_rmse_deg": None})
+    text = hole_probe_text({**base, "hole_yaw_rmse_deg": 0.8, "hole_yaw_std_deg": 2.9, "hole_head_yaw_rmse_deg": 0.6})
+    assert text.endswith("Its yaw: RMSE 0.80 deg (std 2.90 deg), the hole head's 0.60 deg.")

@@ -53,7 +53,9 @@ def test_registry_lists_the_states_and_their_needs():
     assert tuple(STATES)[:6] == ("fusion", "fusion_no_ft", "vision_ft", "privileged", "pose_ft", "fusion_hole")
     assert {s: (get_state(s).dim, get_state(s).needs_camera, get_state(s).encoder) for s in STATES} == {
         "fusion": (134, True, "fusion"), "fusion_no_ft": (128, True, "fusion"), "vision_ft": (134, True, "vision"),
-        "privileged": (12, False, None), "pose_ft": (12, False, None), "fusion_hole": (137, True, "fusion")}
+        "privileged": (12, False, None), "pose_ft": (12, False, None), "fusion_hole": (137, True, "fusion"),
+        "fusion_hole_yaw": (138, True, "fusion"), "fusion_hole_no_ft": (131, True, "fusion"),
+        "fusion_hole_yaw_no_ft": (132, True, "fusion")}
     assert ENCODER_KINDS == {"fusion": {"use_pose": True}, "vision": {"use_pose": False}}
     with pytest.raises(ValueError, match=r"state='nope'; valid states are \['fusion', 'fusion_no_ft'"):
         get_state("nope")

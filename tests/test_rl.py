@@ -607,7 +607,7 @@ def test_sac_config_round_trips_the_condition():
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    (dict(condition="windy"), r"condition='windy'; valid conditions are \['paper', 'uncertain', 'tight', 'moving_hole', 'tight_fit'\]"),
+    (dict(condition="windy"), r"condition='windy'; valid conditions are \['paper', 'uncertain', 'tight', 'moving_hole', 'tight_fit', 'randomized'\]"),
     (dict(task_kwargs={"clearence": 0.001}), r"task kwargs \['clearence'\] are unknown.*valid task kwargs are \['clearance'"),
     (dict(task_kwargs={"peg_shape": "circle"}), r"\['peg_shape'\] are unknown or set by the command itself"),
     (dict(task_kwargs={"clearance": 0.05}), r"clearance=0.05 m must lie in the open interval"),

@@ -146,7 +146,7 @@ def test_study_refuses_another_study_directory(tiny_study, tmp_path):
 
 @pytest.mark.parametrize("sets, match", [
     (["states=[\"fusion\",\"sonar\"]"], r"state='sonar'; valid states are \['fusion'"),
-    (["conditions=[\"windy\"]"], r"condition='windy'; valid conditions are \['paper', 'uncertain', 'tight', 'moving_hole', 'tight_fit'\]"),
+    (["conditions=[\"windy\"]"], r"condition='windy'; valid conditions are \['paper', 'uncertain', 'tight', 'moving_hole', 'tight_fit', 'randomized'\]"),
     (["probes=[\"earthquake\"]"], r"probe='earthquake'; valid probes are \['hole_5mm'"),
     (["seeds=[0, 0]"], r"seeds=\[0, 0\] repeats a value"),
     (["eval_episodes=0"], r"eval_episodes=0 must be an integer >= 1"),

@@ -16,7 +16,7 @@ def add_parser(sub) -> None:
     sac = SACConfig()  # the CLI's defaults are the config's (one place to change them)
 
     p = sub.add_parser("train-sac", help="train a SAC insertion policy (fused state or a baseline state)")
-    p.add_argument("--encoder", type=Path, default=None, help="fusion.pt of robosuite-peg train-fusion (the states with an encoder: fusion, fusion_no_ft, vision_ft, fusion_hole)")
+    p.add_argument("--encoder", type=Path, default=None, help="fusion.pt of robosuite-peg train-fusion (the states with an encoder: fusion, fusion_no_ft, vision_ft and the fusion_hole states)")
     p.add_argument("--out", type=Path, required=True, help="run directory: policy.zip, config.json, logs, plots")
     p.add_argument("--state", choices=STATES, default=sac.state, help="policy input (fusion: the paper's 134-d state)")
     p.add_argument("--recipe", choices=sorted(RECIPES), default=sac.recipe,

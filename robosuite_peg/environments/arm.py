@@ -49,6 +49,9 @@ def configure_controller(env) -> None:
         # Anti-windup leash (the controller's ``max_reference_lead``): a blocked peg cannot wind the
         # reference up beyond it. None leaves the controller's own setting (off by default).
         ctrl.set_reference_lead(env.reference_lead_m)
+    if env.randomizer is not None:
+        # The ``randomized`` condition's controller spread (robosuite reloads the controller at every reset).
+        env.randomizer.scale_controller(ctrl)
 
 
 def place_tip(env, target: np.ndarray, max_iter: int, tol: float, yaw: float) -> float:

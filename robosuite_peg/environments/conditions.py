@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from robosuite_peg.environments import placement
+from robosuite_peg.environments import randomization as domain_randomization
 from robosuite_peg.models import shapes
 from robosuite_peg.sensors import SensorNoise
 
@@ -51,18 +52,19 @@ REAL_WRIST_FT_NOISE = (0.5, 0.02)
 """F/T noise std of a real wrist sensor in contact tasks (N, N m): ~10x the paper condition's."""
 CONDITIONS: dict[str, dict] = {
     "paper": dict(hole_pose_range=None, clearance=shapes.CLEARANCE_M, chamfer_m=0.0, peg_offset_range=None,
-                  sensor_noise="default", action_space="xyz"),
+                  sensor_noise="default", action_space="xyz", randomization=None),
     "uncertain": dict(hole_pose_range={"xy": 0.02, "yaw": 0.0}, clearance=0.0005, chamfer_m=0.001,
                       peg_offset_range={"xy": 0.001, "tilt": 0.0},
-                      sensor_noise={"ft": REAL_WRIST_FT_NOISE}, action_space="xyz"),
+                      sensor_noise={"ft": REAL_WRIST_FT_NOISE}, action_space="xyz", randomization=None),
     "tight": dict(hole_pose_range={"xy": 0.02, "yaw": math.radians(5.0)}, clearance=0.0002, chamfer_m=0.001,
                   peg_offset_range={"xy": 0.001, "tilt": math.radians(0.2)},
-                  sensor_noise={"ft": REAL_WRIST_FT_NOISE}, action_space="xyz_yaw"),
+                  sensor_noise={"ft": REAL_WRIST_FT_NOISE}, action_space="xyz_yaw", randomization=None),
     "moving_hole": dict(hole_pose_range={"xy": 0.02, "yaw": 0.0}, clearance=shapes.CLEARANCE_M, chamfer_m=0.0,
-                        peg_offset_range=None, sensor_noise="default", action_space="xyz"),
+                        peg_offset_range=None, sensor_noise="default", action_space="xyz", randomization=None),
     "tight_fit": dict(hole_pose_range=None, clearance=0.0005, chamfer_m=0.001, peg_offset_range={"xy": 0.001, "tilt": 0.0},
-                      sensor_noise={"ft": REAL_WRIST_FT_NOISE}, action_space="xyz"),
+                      sensor_noise={"ft": REAL_WRIST_FT_NOISE}, action_space="xyz", randomization=None),
 }
+CONDITIONS["randomized"] = dict(CONDITIONS["uncertain"], randomization=dict(domain_randomization.DEFAULT_RANDOMIZATION))
 """Named task conditions (``condition=``): the values of the kwargs each sets. Explicit kwargs override them.
 
 * ``paper``: the paper's task: fixed hole, 2 mm square-edged fit, peg on the sensor axis, 3-D action.
@@ -78,6 +80,10 @@ CONDITIONS: dict[str, dict] = {
   what the eyes buy, with nothing for touch to do beyond the paper's task.
 * ``tight_fit``: ``uncertain``'s fit, in-hand offset and F/T noise alone, the hole fixed where the paper
   has it: what touch buys, with nothing for the eyes to find.
+* ``randomized``: ``uncertain`` plus per-episode camera extrinsics jitter (+-4 mm per axis, up to 1 deg), lighting
+  (light directions up to 10 deg, diffuse +-0.15, ambient +0.05) and dynamics spread (arm joint damping +-30 %,
+  controller stiffness +-15 %): what sim-to-real work randomises first
+  (:data:`~robosuite_peg.environments.randomization.DEFAULT_RANDOMIZATION`; ``randomization=None`` turns it off).
 """
 
 
@@ -92,7 +98,7 @@ def resolve_condition(condition: str, **explicit) -> dict:
 
 TASK_KWARGS = ("clearance", "chamfer_m", "hole_pose_range", "peg_offset_range", "action_space", "action_scale_rad",
                "peg_size", "peg_length", "hole_depth", "initial_offset_range", "friction_range", "reward_weight",
-               "reference_lead_m")
+               "reference_lead_m", "randomization")
 """Task kwargs a run may set explicitly on top of its condition (``task_kwargs``, CLI ``--task-kwargs``).
 
 The others are each stage's own: ``peg_shape`` (the run's shape, the scenarios), ``sensor_noise`` (the
@@ -135,6 +141,7 @@ def validate_task_kwargs(task_kwargs, condition: str = "paper") -> dict:
     placement.validate_hole_pose_range(settings["hole_pose_range"])
     placement.validate_peg_offset_range(settings["peg_offset_range"])
     _validate_action_space(settings["action_space"])
+    domain_randomization.validate_randomization(settings["randomization"])
     dims = {k: kwargs.get(k, default) for k, default in (("peg_size", shapes.PEG_SIZE_M), ("peg_length", shapes.PEG_LENGTH_M),
                                                          ("hole_depth", shapes.HOLE_DEPTH_M))}
     for k, v in (*dims.items(), ("clearance", settings["clearance"]), ("chamfer_m", settings["chamfer_m"])):
@@ -177,6 +184,7 @@ class EnvSettings:
     offset_range_z: tuple[float, float]
     friction_range: tuple[float, float] | None
     reference_lead_m: float | None
+    randomization: dict | None
     peg_size: float
     clearance: float
     peg_length: float
@@ -189,17 +197,20 @@ class EnvSettings:
 
 def env_settings(condition, *, robots, peg_shape, peg_size, clearance, peg_length, hole_depth, chamfer_m,
                  hole_pose_range, peg_offset_range, action_space, action_scale_rad, initial_offset_range, sensor_noise,
-                 friction_range, reward_weight, reward_scale, action_scale_m, reference_lead_m) -> EnvSettings:
+                 friction_range, reward_weight, reward_scale, action_scale_m, reference_lead_m,
+                 randomization=FROM_CONDITION) -> EnvSettings:
     """The env constructor's task kwargs resolved against ``condition`` and checked, in a fixed order (the
     first bad value raises ``ValueError`` naming it); the arguments are the constructor's."""
     settings = resolve_condition(condition, clearance=clearance, chamfer_m=chamfer_m, hole_pose_range=hole_pose_range,
-                                 peg_offset_range=peg_offset_range, sensor_noise=sensor_noise, action_space=action_space)
+                                 peg_offset_range=peg_offset_range, sensor_noise=sensor_noise, action_space=action_space,
+                                 randomization=randomization)
     clearance, chamfer_m, sensor_noise = settings["clearance"], settings["chamfer_m"], settings["sensor_noise"]
     _validate_action_space(settings["action_space"])
     if not np.isfinite(action_scale_rad) or not 0.0 < action_scale_rad <= math.radians(10.0):
         raise ValueError(f"action_scale_rad={action_scale_rad!r} must lie in (0, {math.radians(10.0):.4f}] rad")
     hole_pose_range = placement.validate_hole_pose_range(settings["hole_pose_range"])
     peg_offset_range = placement.validate_peg_offset_range(settings["peg_offset_range"])
+    spread = domain_randomization.validate_randomization(settings["randomization"])
     try:
         chamfer_m = float(chamfer_m)
     except (TypeError, ValueError):
@@ -226,7 +237,8 @@ def env_settings(condition, *, robots, peg_shape, peg_size, clearance, peg_lengt
         robot=robots, action_space=settings["action_space"], action_scale_rad=float(action_scale_rad),
         hole_pose_range=hole_pose_range, peg_offset_range=peg_offset_range, chamfer_m=chamfer_m, shape_choices=choices,
         model_shapes=model_shapes, offset_range_xy=offset_xy, offset_range_z=offset_z, friction_range=friction_range,
-        reference_lead_m=None if reference_lead_m is None else float(reference_lead_m), peg_size=float(peg_size),
+        reference_lead_m=None if reference_lead_m is None else float(reference_lead_m), randomization=spread,
+        peg_size=float(peg_size),
         clearance=float(clearance), peg_length=float(peg_length), hole_depth=float(hole_depth),
         noise=SensorNoise.from_spec(sensor_noise), reward_weight=float(reward_weight), reward_scale=reward_scale,
         action_scale_m=float(action_scale_m),

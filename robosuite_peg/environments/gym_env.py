@@ -34,7 +34,8 @@ from robosuite_peg.environments.peg_in_hole import PegInHoleMultiShape
 GYM_ID = "robosuite_peg/PegInHole-v0"
 """Gymnasium id of the task (the paper condition)."""
 GYM_IDS = {"paper": GYM_ID, "uncertain": "robosuite_peg/PegInHoleUncertain-v0", "tight": "robosuite_peg/PegInHoleTight-v0",
-           "moving_hole": "robosuite_peg/PegInHoleMovingHole-v0", "tight_fit": "robosuite_peg/PegInHoleTightFit-v0"}
+           "moving_hole": "robosuite_peg/PegInHoleMovingHole-v0", "tight_fit": "robosuite_peg/PegInHoleTightFit-v0",
+           "randomized": "robosuite_peg/PegInHoleRandomized-v0"}
 """Gymnasium id of each named condition (explicit kwargs still override the condition's values)."""
 RESET_OPTIONS = ("start_pos", "start_offset", "hole_pose")
 OBS_MODES = ("flat", "dict")

@@ -100,11 +100,9 @@ from robosuite_peg.models.objects import FT_HOUSING_LENGTH_M, build_tool
 from robosuite_peg.models.physics import configure_arm, configure_contacts
 from robosuite_peg.sensors import WrenchEstimator, _norm
 
-# The star imports (each module's ``__all__``) and the camera constants are re-exports: these names were
-# defined here before the task was split into modules, and tests, tools and users import them from here.
-# Where the task's parts live: conditions (condition table, task kwargs), geometry (reward, success,
-# insertion geometry), episode_record (the episode in the model: drawn, written, MJCF, read back), arm
-# (controller, tip placement), observations (sensors, camera), fast_path (per-substep shortcuts), transforms.
+# Star imports and camera constants: re-exports of names defined here before the split. The parts: conditions,
+# geometry (reward, success), episode_record (the episode in the model: drawn, written, read back; randomization),
+# arm (controller, tip placement), observations (sensors, camera), fast_path (per-substep shortcuts), transforms.
 
 
 class PegInHoleMultiShape(ManipulationEnv):
@@ -144,7 +142,8 @@ class PegInHoleMultiShape(ManipulationEnv):
         hole_pose_range=conditions.FROM_CONDITION, peg_offset_range=conditions.FROM_CONDITION,
         action_space=conditions.FROM_CONDITION, action_scale_rad=conditions.ACTION_SCALE_RAD, initial_offset_range=None,
         sensor_noise=conditions.FROM_CONDITION, friction_range=conditions.DEFAULT_FRICTION_RANGE, reward_weight=1.0,
-        reward_scale=None, action_scale_m=conditions.ACTION_SCALE_M, reference_lead_m=None, success_force="end",
+        reward_scale=None, action_scale_m=conditions.ACTION_SCALE_M, reference_lead_m=None,
+        randomization=conditions.FROM_CONDITION, success_force="end",
         use_object_obs=True, reward_shaping=True,
         # robosuite's own
         use_camera_obs=True, has_renderer=False, has_offscreen_renderer=True, render_camera="frontview",
@@ -158,8 +157,8 @@ class PegInHoleMultiShape(ManipulationEnv):
             condition, robots=robots, peg_shape=peg_shape, peg_size=peg_size, clearance=clearance, peg_length=peg_length,
             hole_depth=hole_depth, chamfer_m=chamfer_m, hole_pose_range=hole_pose_range, peg_offset_range=peg_offset_range,
             action_space=action_space, action_scale_rad=action_scale_rad, initial_offset_range=initial_offset_range,
-            sensor_noise=sensor_noise, friction_range=friction_range, reward_weight=reward_weight,
-            reward_scale=reward_scale, action_scale_m=action_scale_m, reference_lead_m=reference_lead_m,
+            sensor_noise=sensor_noise, friction_range=friction_range, reward_weight=reward_weight, reward_scale=reward_scale,
+            action_scale_m=action_scale_m, reference_lead_m=reference_lead_m, randomization=randomization,
         )
         self.condition, self.action_space_name, self._action_scale_rad = condition, s.action_space, s.action_scale_rad
         self.hole_pose_range, self.peg_offset_range, self.chamfer_m = s.hole_pose_range, s.peg_offset_range, s.chamfer_m
@@ -169,6 +168,7 @@ class PegInHoleMultiShape(ManipulationEnv):
         self.peg_size, self.clearance, self.peg_length, self.hole_depth = s.peg_size, s.clearance, s.peg_length, s.hole_depth
         self.noise, self.reward_weight, self.reward_scale = s.noise, s.reward_weight, s.reward_scale
         self._action_scale_m = s.action_scale_m
+        self.randomizer = episode_record.randomizer(s.randomization)  # the ``randomized`` condition's spread, or None
         if controller_configs is None:
             controller_configs = arm.controller_config(s.robot, s.action_space, s.action_scale_m, s.action_scale_rad)
         self.placement = placement.PlacementSampler(
@@ -275,6 +275,7 @@ class PegInHoleMultiShape(ManipulationEnv):
         configure_contacts(self.model.root)
         # The camera's offscreen buffer: no MSAA, the size of the camera images (observations.configure_offscreen).
         observations.configure_offscreen(self.model.root, max(1, *self.camera_widths, *self.camera_heights))
+        episode_record.add_randomization_numeric(self)
 
     def _initialize_sim(self, xml_string=None):
         # robosuite's own, keeping the exact text the sim is compiled from: :meth:`episode_xml` writes the
@@ -595,4 +596,5 @@ class PegInHoleMultiShape(ManipulationEnv):
     def episode_info(self) -> OrderedDict:
         """Randomised quantities of the current episode."""
         return OrderedDict(peg_shape=self._peg_shape, start_pos=self.start_pos.copy(), friction=self._episode_friction,
-                           hole_pose=self.hole_pose, peg_offset_xy=self._in_hand.xy, peg_tilt=self._in_hand.tilt)
+                           hole_pose=self.hole_pose, peg_offset_xy=self._in_hand.xy, peg_tilt=self._in_hand.tilt,
+                           **({} if self.randomizer is None else self.randomizer.episode_values(self)))

@@ -163,7 +163,23 @@ class FrozenEncoder(torch.nn.Module):
             ValueError: the encoder has no hole head (trained with ``--hole-weight 0``).
         """
         self.require_hole_head()
-        return self.hole_head.predict_m(code)
+        return self.hole_head.predict_m(code)[..., :2]
+
+    @property
+    def has_hole_yaw(self) -> bool:
+        """Whether the hole head also estimates the hole's yaw (trained on data where the hole turns)."""
+        return self.hole_head is not None and self.hole_head.has_yaw
+
+    def hole_pose(self, code: torch.Tensor) -> torch.Tensor:
+        """(B, 128) code -> (B, 3) the hole's world (x, y, yaw) estimate (m, m, rad); yaw 0 from a head without
+        one (trained where the hole does not turn).
+
+        Raises:
+            ValueError: the encoder has no hole head (trained with ``--hole-weight 0``).
+        """
+        self.require_hole_head()
+        out = self.hole_head.predict_m(code)
+        return out if out.shape[-1] == 3 else torch.cat([out, torch.zeros_like(out[..., :1])], dim=-1)
 
     def require_hole_head(self, source: str = "this fusion encoder", needed_by: str = "the hole estimate") -> None:
         """Raise ``ValueError`` (naming ``source``, what needs it and the fix) if there is no hole head."""
@@ -180,7 +196,10 @@ def load_encoder(checkpoint: str | Path, device: str = "auto") -> FrozenEncoder:
     condition, task_kwargs = checkpoint_condition(ckpt)
     head = None
     if ckpt.get("hole_head") is not None:
-        head = HoleHead([0.0, 0.0], [1.0, 1.0])  # the buffers are overwritten by the saved mean and std
+        n = int(torch.as_tensor(ckpt["hole_head"].get("mean", torch.zeros(2))).numel())
+        if n not in (2, 3):
+            raise ValueError(f"{checkpoint}: its hole_head predicts {n} values; a HoleHead predicts (x, y) or (x, y, yaw)")
+        head = HoleHead([0.0] * n, [1.0] * n)  # the buffers are overwritten by the saved mean and std
         try:
             head.load_state_dict(ckpt["hole_head"])
         except RuntimeError as exc:

@@ -208,22 +208,33 @@ def fusion_losses(outputs: dict[str, torch.Tensor], targets: dict[str, torch.Ten
 
 class HoleHead(nn.Module):
     """The auxiliary hole loss's linear head (``TrainConfig.hole_weight``): 128-d code -> the hole's world
-    (x, y), standardised with the training split's ``mean`` and ``std`` (m; buffers, saved with the head).
+    (x, y), or (x, y, yaw) where the hole turns in the training data, standardised with the training split's
+    ``mean`` and ``std`` (m, m[, rad]; buffers, saved with the head: their length says which).
 
     Trained by :mod:`robosuite_peg.fusion.train`; served (frozen, in ``fusion.pt``'s ``hole_head``) by
-    :class:`~robosuite_peg.fusion.checkpoint.FrozenEncoder`, whose hole estimate the ``fusion_hole`` state reads."""
+    :class:`~robosuite_peg.fusion.checkpoint.FrozenEncoder`, whose hole estimate the ``fusion_hole`` states read."""
 
     def __init__(self, mean, std):
         super().__init__()
-        self.linear = nn.Linear(CODE_DIM, 2)
-        self.register_buffer("mean", torch.as_tensor(mean, dtype=torch.float32))
-        self.register_buffer("std", torch.as_tensor(std, dtype=torch.float32))
+        mean = torch.as_tensor(mean, dtype=torch.float32).reshape(-1)
+        if mean.numel() not in (2, 3):
+            raise ValueError(f"a HoleHead predicts (x, y) or (x, y, yaw): mean has {mean.numel()} values")
+        self.linear = nn.Linear(CODE_DIM, mean.numel())
+        self.register_buffer("mean", mean)
+        self.register_buffer("std", torch.as_tensor(std, dtype=torch.float32).reshape(-1))
+
+    @property
+    def has_yaw(self) -> bool:
+        """Whether the head also estimates the hole's yaw."""
+        return self.mean.numel() == 3
 
     def loss(self, code: torch.Tensor, hole_pose: torch.Tensor) -> torch.Tensor:
-        """MSE, in training-split standard deviations, of the predicted hole (x, y) against ``hole_pose[:, :2]``."""
-        target = (hole_pose[:, :2].float() - self.mean) / self.std
+        """MSE, in training-split standard deviations, of the predicted hole (x, y[, yaw]) against
+        ``hole_pose[:, :2]`` (``[:, :3]`` with yaw)."""
+        n = self.mean.numel()
+        target = (hole_pose[:, :n].float() - self.mean) / self.std
         return torch.mean((self.linear(code) - target) ** 2)
 
     def predict_m(self, code: torch.Tensor) -> torch.Tensor:
-        """The hole's world (x, y), m."""
+        """The hole's world (x, y) (m), and yaw (rad) as a third column with a yaw head."""
         return self.linear(code) * self.std + self.mean

@@ -70,6 +70,8 @@ HOLE_LOSS_KEY = "hole"
 """The auxiliary hole loss's key in the losses and the history (only when ``TrainConfig.hole_weight > 0``)."""
 HOLE_STATIC_STD_M = 1e-6
 """Below this std (m) of the hole's x or y in a split, the hole does not move there: no hole probe."""
+HOLE_STATIC_YAW_STD_RAD = 1e-4
+"""Below this std (rad) of the hole's yaw in a split, the hole does not turn there: no yaw estimate or probe."""
 
 
 @dataclass(frozen=True)
@@ -135,12 +137,17 @@ def hole_head_for(labels: dict, data_dir) -> HoleHead:
     Raises:
         ValueError: the hole does not move in the training split (the ``paper`` condition): nothing to learn.
     """
-    hole = np.asarray(labels["hole_pose"], dtype=float)[:, :2]
+    pose = np.asarray(labels["hole_pose"], dtype=float).reshape(-1, 3)
+    hole = pose[:, :2]
     std = hole.std(0) if len(hole) else np.zeros(2)
     if np.any(std < HOLE_STATIC_STD_M):
         raise ValueError(f"hole_weight > 0 needs a dataset whose hole moves, but in {data_dir}'s training split the "
                          f"hole's x, y std is {(1000 * std).round(4).tolist()} mm; collect one under a condition "
                          "with a moving hole (e.g. --condition moving_hole) or use --hole-weight 0")
+    yaw_std = float(pose[:, 2].std()) if len(pose) else 0.0
+    if yaw_std >= HOLE_STATIC_YAW_STD_RAD:
+        # The hole turns too (``tight``): the head estimates its yaw beside its position.
+        return HoleHead(pose.mean(0), np.append(std, yaw_std))
     return HoleHead(hole.mean(0), std)
 
 
@@ -227,8 +234,23 @@ def hole_probe(train_x, train_hole, test_x, test_hole, alpha: float = 1.0) -> di
                                 f"{(1000 * std[static[0]]).round(4).tolist()} mm): no position to probe"}
     pred = ridge_predict(ridge_fit(train_x, tr, alpha), test_x)
     r2, r2_axes = _r2(te, pred)
-    return {**out, "hole_xy_r2": r2, "hole_xy_r2_xy": r2_axes,
-            "hole_xy_rmse_mm": float(1000 * np.sqrt(((te - pred) ** 2).sum(1).mean())), "hole_xy_note": None}
+    out.update({"hole_xy_r2": r2, "hole_xy_r2_xy": r2_axes,
+                "hole_xy_rmse_mm": float(1000 * np.sqrt(((te - pred) ** 2).sum(1).mean())), "hole_xy_note": None})
+    return {**out, **yaw_probe(train_x, train_hole, test_x, test_hole, alpha)}
+
+
+def yaw_probe(train_x, train_hole, test_x, test_hole, alpha: float = 1.0) -> dict:
+    """Ridge probe of the hole's yaw (``hole_pose[:, 2]``, rad) from the frozen code, on the test split:
+    ``hole_yaw_rmse_deg`` and ``hole_yaw_std_deg`` (the test split's spread), ``None`` where the hole does not
+    turn (yaw std below :data:`HOLE_STATIC_YAW_STD_RAD` in either split)."""
+    tr = np.asarray(train_hole, dtype=float).reshape(-1, 3)[:, 2:]
+    te = np.asarray(test_hole, dtype=float).reshape(-1, 3)[:, 2:]
+    std = float(te.std()) if len(te) else 0.0
+    if (float(tr.std()) if len(tr) else 0.0) < HOLE_STATIC_YAW_STD_RAD or std < HOLE_STATIC_YAW_STD_RAD:
+        return {"hole_yaw_rmse_deg": None, "hole_yaw_std_deg": math.degrees(std)}
+    pred = ridge_predict(ridge_fit(train_x, tr, alpha), test_x)
+    return {"hole_yaw_rmse_deg": math.degrees(float(np.sqrt(((te - pred) ** 2).mean()))),
+            "hole_yaw_std_deg": math.degrees(std)}
 
 
 def linear_probes(train_x, train_y, test_x, test_y, alpha: float = 1.0) -> dict:
@@ -495,15 +517,18 @@ def _finish(run: Path, train_set, test_set, history, best_epoch, device, tag: di
 
 def _head_probe(state: dict | None, codes: np.ndarray, hole_pose: np.ndarray) -> dict:
     """With the hole loss (``state``: the best epoch's head, as in ``fusion.pt``): ``hole_head_rmse_mm``, the
-    Euclidean error of the head's (x, y) on the test split."""
+    Euclidean error of the head's (x, y) on the test split, and ``hole_head_yaw_rmse_deg`` (``None`` without a
+    yaw head)."""
     if state is None:
         return {}
     head = HoleHead(state["mean"], state["std"])
     head.load_state_dict(state)
     with torch.no_grad():
         pred = head.predict_m(torch.as_tensor(codes, dtype=torch.float32)).double().numpy()
-    err = pred - np.asarray(hole_pose, dtype=float)[:, :2]
-    return {"hole_head_rmse_mm": float(1000 * np.sqrt((err ** 2).sum(1).mean()))}
+    pose = np.asarray(hole_pose, dtype=float).reshape(-1, 3)
+    err = pred[:, :2] - pose[:, :2]
+    yaw = math.degrees(float(np.sqrt(((pred[:, 2] - pose[:, 2]) ** 2).mean()))) if head.has_yaw else None
+    return {"hole_head_rmse_mm": float(1000 * np.sqrt((err ** 2).sum(1).mean())), "hole_head_yaw_rmse_deg": yaw}
 
 
 def plot_curves(history: list[dict], path: Path) -> None:

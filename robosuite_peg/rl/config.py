@@ -51,12 +51,13 @@ class SACConfig:
     state: str = "fusion"
     """Policy input, a registered state (:data:`robosuite_peg.rl.states.STATES`): ``fusion`` (134-d, paper),
     ``fusion_no_ft``, ``vision_ft``, ``privileged`` or ``pose_ft`` (12-d baselines), ``fusion_hole`` (137-d: fusion plus
-    the encoder's hole estimate relative to the tip)."""
+    the encoder's hole estimate relative to the tip), ``fusion_hole_yaw`` (138-d: and the hole's yaw, for ``tight``)
+    and their ``_no_ft`` ablations."""
     shape: str = "square"
     """Peg shape trained on (paper: square)."""
     condition: str = "paper"
-    """Task condition trained (and by default evaluated) under: ``paper``, ``uncertain`` or ``tight``
-    (``tight`` has the 4-D action ``[dx, dy, dz, dyaw]``, so the policy's action space is 4-D)."""
+    """Task condition trained (and by default evaluated) under: a key of
+    :data:`robosuite_peg.environments.conditions.CONDITIONS` (``tight`` has the 4-D action ``[dx, dy, dz, dyaw]``, so the policy's action space is 4-D)."""
     task_kwargs: dict = field(default_factory=dict)
     """Explicit task kwargs on top of the condition (names in :data:`TASK_KWARGS`, JSON values),
     e.g. ``{"clearance": 0.001}``."""

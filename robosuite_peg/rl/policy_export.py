@@ -27,7 +27,8 @@ from robosuite_peg.fusion.preprocess import FORCE_SCALE_N, TORQUE_SCALE_NM
 EXPORT_FORMAT = "robosuite_peg.policy.onnx/1"
 INPUTS = ("rgb", "depth", "peg_pose", "ft")
 OPSET = 18
-EXPORTABLE_STATES = ("fusion", "fusion_no_ft", "vision_ft", "fusion_hole", "pose_ft")
+EXPORTABLE_STATES = ("fusion", "fusion_no_ft", "vision_ft", "fusion_hole", "fusion_hole_yaw", "fusion_hole_no_ft",
+                     "fusion_hole_yaw_no_ft", "pose_ft")
 """States a robot can compute (camera, pose reading, F/T): ``privileged`` reads the true hole and tip."""
 
 
@@ -48,8 +49,9 @@ class DeployedPolicy(torch.nn.Module):
         super().__init__()
         self.actor, self.state, self.encoder = actor, state, encoder
         self.register_buffer("ft_scale", torch.tensor([FORCE_SCALE_N] * 3 + [TORQUE_SCALE_NM] * 3, dtype=torch.float32))
-        self.with_ft = state != "fusion_no_ft"
+        self.with_ft = not state.endswith("no_ft")
         self.hole = hole is not None
+        self.hole_yaw = state.startswith("fusion_hole_yaw")
         if hole is not None:
             self.register_buffer("base_rot", torch.as_tensor(np.asarray(hole["base_rot"]), dtype=torch.float32))
             self.register_buffer("base_pos", torch.as_tensor(np.asarray(hole["base_pos"]), dtype=torch.float32))
@@ -70,9 +72,11 @@ class DeployedPolicy(torch.nn.Module):
             parts.append(ft_scaled)
         if self.hole:
             tip = peg_pose[:, :3] @ self.base_rot.T + self.base_pos
-            xy = self.encoder.hole_xy(code)
-            target = torch.cat([xy, torch.full_like(xy[:, :1], self.target_z)], dim=1)
+            pose = self.encoder.hole_pose(code)
+            target = torch.cat([pose[:, :2], torch.full_like(pose[:, :1], self.target_z)], dim=1)
             parts.append((tip - target) / self.hole_scale)
+            if self.hole_yaw:
+                parts.append(pose[:, 2:3] - peg_pose[:, 5:6])
         return torch.cat(parts, dim=1)
 
     def forward(self, rgb, depth, peg_pose, ft):
@@ -97,7 +101,7 @@ def deployed_policy(run_dir: str | Path, checkpoint: str = "final") -> tuple[Dep
         raise ValueError(f"the policy's action space is [{space.low}, {space.high}], not [-1, 1]")
     encoder = load_encoder(agent.encoder, device="cpu") if get_state(state).needs_encoder else None
     hole = lowdim = None
-    if state == "fusion_hole":
+    if state.startswith("fusion_hole"):
         hole = {**_mounting(agent), "scale": POS_SCALE_M}
     if state == "pose_ft":
         lowdim = {"center": list(WORKSPACE_CENTER_BASE_M), "scale": POS_SCALE_M}

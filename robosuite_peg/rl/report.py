@@ -105,9 +105,14 @@ def hole_probe_text(probe: dict) -> str | None:
         return None
     if probe["hole_xy_r2"] is None:
         return f"Hole-position probe: none ({probe.get('hole_xy_note') or 'the hole does not move'})."
-    return (f"Hole-position probe (the hole's x, y from the frozen code): R^2 {probe['hole_xy_r2']:.3f} "
+    text = (f"Hole-position probe (the hole's x, y from the frozen code): R^2 {probe['hole_xy_r2']:.3f} "
             f"(RMSE {probe['hole_xy_rmse_mm']:.1f} mm; the hole's std on the test split "
             f"{' / '.join(f'{v:.1f}' for v in probe['hole_xy_std_mm'])} mm in x / y).")
+    if probe.get("hole_yaw_rmse_deg") is not None:
+        text += (f" Its yaw: RMSE {probe['hole_yaw_rmse_deg']:.2f} deg (std {probe['hole_yaw_std_deg']:.2f} deg)"
+                 + (f", the hole head's {probe['hole_head_yaw_rmse_deg']:.2f} deg"
+                    if probe.get("hole_head_yaw_rmse_deg") is not None else "") + ".")
+    return text
 
 
 def _task_flags(preset) -> str:

@@ -18,6 +18,11 @@ evaluation, the pipeline, the study and the reports) reads a state's needs from 
   the privileged state's offset as the camera and the robot can estimate it. The fused code carries the tip
   only to ~8 mm (its tip-offset probe), too coarse for a 0.5 mm fit; this hands SAC the subtraction.
   Needs an encoder with a hole head, so a condition whose hole moves.
+* ``"fusion_hole_yaw"``: 138-d, ``fusion_hole`` plus the head's estimate of the hole's yaw minus the peg's yaw
+  reading (rad): for ``tight``, where the hole turns and the 4-D action turns the peg. Needs a head with yaw
+  (an encoder trained on data where the hole turns).
+* ``"fusion_hole_no_ft"`` (131-d), ``"fusion_hole_yaw_no_ft"`` (132-d): the two hole states without the F/T
+  reading (what touch buys, with the camera's estimate kept).
 * ``"privileged"``: 12-d ground truth a real robot does not have: the tip's offset from the hole target
   (world frame, / :data:`POS_SCALE_M`; the true tip and the episode's hole, so in-hand error and hole
   motion are in it), the peg's roll/pitch/yaw error (rad; the yaw relative to the episode's hole yaw)
@@ -197,12 +202,13 @@ def _task_env(obs_mode: str, env_kwargs: dict, **extra) -> gymnasium.Env:
     return PegInHoleGymEnv(obs_mode=obs_mode, **extra, **env_kwargs)
 
 
-def _fusion_builder(with_ft: bool, hole_offset: bool = False):
+def _fusion_builder(with_ft: bool, hole_offset: bool = False, hole_yaw: bool = False):
     def build(env_kwargs: dict, encoder=None, allow_condition_mismatch: bool = False) -> gymnasium.Env:
         from robosuite_peg.wrappers import FusionObservation
 
         return FusionObservation(_task_env("dict", env_kwargs), encoder, allow_condition_mismatch=allow_condition_mismatch,
-                                 with_ft=with_ft, hole_offset_scale=POS_SCALE_M if hole_offset else None)
+                                 with_ft=with_ft, hole_offset_scale=POS_SCALE_M if hole_offset else None,
+                                 hole_yaw=hole_yaw)
     return build
 
 
@@ -225,6 +231,15 @@ register_state(StateSpec("pose_ft", LOWDIM_DIM, _lowdim_builder(PoseFTObservatio
 register_state(StateSpec("fusion_hole", 137, _fusion_builder(True, hole_offset=True), needs_camera=True, encoder="fusion",
                          ft_index=128, needs_hole_head=True,
                          label="SAC, fused state + the encoder's hole estimate relative to the robot's tip reading"))
+register_state(StateSpec("fusion_hole_yaw", 138, _fusion_builder(True, hole_offset=True, hole_yaw=True), needs_camera=True,
+                         encoder="fusion", ft_index=128, needs_hole_head=True,
+                         label="SAC, fused state + the encoder's hole position and yaw relative to the robot's readings"))
+# The touch ablation of the two hole states: the same observation without the F/T reading.
+register_state(StateSpec("fusion_hole_no_ft", 131, _fusion_builder(False, hole_offset=True), needs_camera=True,
+                         encoder="fusion", needs_hole_head=True, label="SAC, fusion_hole without the F/T reading"))
+register_state(StateSpec("fusion_hole_yaw_no_ft", 132, _fusion_builder(False, hole_offset=True, hole_yaw=True),
+                         needs_camera=True, encoder="fusion", needs_hole_head=True,
+                         label="SAC, fusion_hole_yaw without the F/T reading"))
 
 
 def make_state_env(state: str, encoder: str | Path | None = None, device: str = "auto",

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+from robosuite_peg.environments.randomization import DEFAULT_RANDOMIZATION
 from robosuite_peg.exploration import CollectConfig
 from robosuite_peg.fusion import TrainConfig
 from robosuite_peg.rl.config import SACConfig, validate_condition, validate_task_kwargs
@@ -26,7 +28,9 @@ class Probe:
 
     The settings apply on top of the trial's condition: ``task_kwargs`` (explicit task kwargs, e.g.
     ``clearance``), ``ft_noise_factor`` (the condition's F/T noise std times this; RGB and depth noise as
-    the condition's), ``hole_offset_m`` (every episode's hole at this ``(dx, dy)`` from the nominal hole).
+    the condition's), ``hole_offset_m`` (every episode's hole at this ``(dx, dy)`` from the nominal hole),
+    ``camera_bias`` (``(shift_m, rotvec_rad)``, world-frame 3-vectors: the camera bumped by this, on top of the
+    condition's own ``randomization``; :mod:`robosuite_peg.environments.randomization`).
     """
 
     name: str
@@ -34,6 +38,7 @@ class Probe:
     task_kwargs: dict = field(default_factory=dict)
     ft_noise_factor: float | None = None
     hole_offset_m: tuple[float, float] | None = None
+    camera_bias: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None
 
     def settings(self, condition: str) -> tuple[dict, dict]:
         """``(task_kwargs, probe)`` of :func:`robosuite_peg.rl.evaluate.evaluate` under ``condition``."""
@@ -47,7 +52,15 @@ class Probe:
             noise = SensorNoise.from_spec(CONDITIONS[condition]["sensor_noise"])
             probe["sensor_noise"] = {"rgb": noise.rgb, "depth": noise.depth,
                                      "ft": [self.ft_noise_factor * noise.ft[0], self.ft_noise_factor * noise.ft[1]]}
-        return dict(self.task_kwargs), probe
+        kwargs = dict(self.task_kwargs)
+        if self.camera_bias is not None:
+            from robosuite_peg.environments.peg_in_hole import CONDITIONS
+
+            shift, rotvec = self.camera_bias
+            kwargs["randomization"] = {**(CONDITIONS[condition]["randomization"] or {}),
+                                       "camera_bias_m": [float(v) for v in shift],
+                                       "camera_bias_rad": [float(v) for v in rotvec]}
+        return kwargs, probe
 
 
 PROBES: dict[str, Probe] = {}
@@ -75,6 +88,14 @@ for _p in (
     Probe("ft_noise_x4", "F/T noise std x 4", ft_noise_factor=4.0),
     Probe("far_start", "starts 100-110 mm off in x, y and 120-200 mm above the entry (training 60-100 mm)",
           task_kwargs={"initial_offset_range": {"xy": [0.100, 0.110], "z": [0.120, 0.200]}}),
+    # A camera that was bumped (issue 29): 5 mm sideways (world y) and/or 1 deg about world z, on top of the
+    # condition's own jitter; and the randomized condition's spread for a policy trained without it.
+    Probe("camera_5mm", "camera moved 5 mm sideways (world y)", camera_bias=((0.0, 0.005, 0.0), (0.0, 0.0, 0.0))),
+    Probe("camera_1deg", "camera turned 1 deg about world z", camera_bias=((0.0, 0.0, 0.0), (0.0, 0.0, math.radians(1.0)))),
+    Probe("camera_5mm_1deg", "camera moved 5 mm sideways and turned 1 deg",
+          camera_bias=((0.0, 0.005, 0.0), (0.0, 0.0, math.radians(1.0)))),
+    Probe("randomized", "the randomized condition's camera, lighting and dynamics spread",
+          task_kwargs={"randomization": dict(DEFAULT_RANDOMIZATION)}),
 ):
     register_probe(_p)
 
@@ -268,6 +289,25 @@ PRESETS["zero-shot"] = replace(
     description="paper: the square-trained fused state x 3 seeds, demos recipe, 20K SAC steps, 50 episodes on the "
                 "paper's shapes and the unseen pentagon, octagon, 7-gon",
     seeds=(0, 1, 2), scenarios=("random", "circle", "triangle", "hexagon", "pentagon", "octagon", "ngon:7"))
+
+
+# Issue 29, harder worlds. ``tight``: the hole turns (+-5 deg, 4-D action, 0.2 mm): the yaw-aware hole state, its
+# touch ablation and the two baselines. ``randomized``: a policy trained under ``uncertain`` and one trained under
+# ``randomized``, each evaluated nominal, under the spread and with the camera bumped.
+PRESETS["tight"] = replace(
+    PRESETS["reliable-uncertain"], name="tight",
+    description="tight: fusion_hole_yaw vs fusion_hole_yaw_no_ft vs pose_ft vs privileged x 3 seeds, demos recipe, "
+                "40K SAC steps, 50 random-start episodes",
+    fusion=TrainConfig(epochs=10, batch_size=32, seed=0, hole_weight=5.0),
+    sac=SACConfig(total_steps=40_000, eval_freq=5_000, eval_episodes=5, checkpoint_freq=5_000),
+    conditions=("tight",), states=("fusion_hole_yaw", "fusion_hole_yaw_no_ft", "pose_ft", "privileged"))
+PRESETS["randomized"] = replace(
+    PRESETS["reliable-uncertain"], name="randomized",
+    description="uncertain vs randomized training: fusion_hole x 3 seeds, demos recipe, 20K SAC steps, evaluated "
+                "nominal, under the randomized spread and with the camera bumped 5 mm / 1 deg",
+    fusion=TrainConfig(epochs=10, batch_size=32, seed=0, hole_weight=5.0),
+    conditions=("uncertain", "randomized"), states=("fusion_hole",),
+    probes=("randomized", "camera_5mm", "camera_1deg", "camera_5mm_1deg"), probe_episodes=50)
 
 
 def get_study_preset(name: str) -> StudyConfig:

@@ -19,6 +19,8 @@ CODE_DIM = 128
 """The fusion code alone (``with_ft=False``)."""
 HOLE_OFFSET_DIM = 3
 """The hole-relative tip estimate appended with ``hole_offset_scale`` (the ``fusion_hole`` state)."""
+HOLE_YAW_DIM = 1
+"""The hole-relative yaw estimate appended with ``hole_yaw=True`` (the ``fusion_hole_yaw`` state)."""
 
 
 class FusionObservation(gymnasium.ObservationWrapper):
@@ -38,6 +40,10 @@ class FusionObservation(gymnasium.ObservationWrapper):
     robot's own pose reading (the in-hand error, unreported, stays in it). Needs an encoder trained with the hole
     loss (``train-fusion --hole-weight``) and the task env.
 
+    ``hole_yaw=True`` (with ``hole_offset_scale``) appends one more value (the ``fusion_hole_yaw`` state, 138-d):
+    the hole's yaw as the head estimates it minus the peg's yaw reading (``peg_pose[5]``; both about world +z),
+    rad: how far the peg has to turn. Needs a head trained where the hole turns (``tight``).
+
     The encoder must have been trained under the env's task condition (``env.unwrapped.robosuite_env.condition``):
     another condition is a ``ValueError`` naming both, unless ``allow_condition_mismatch=True``. An env
     that does not tell its condition (a test double) is not checked.
@@ -50,8 +56,12 @@ class FusionObservation(gymnasium.ObservationWrapper):
     """
 
     def __init__(self, env: gymnasium.Env, checkpoint: str | Path | FrozenEncoder, device: str = "auto",
-                 allow_condition_mismatch: bool = False, with_ft: bool = True, hole_offset_scale: float | None = None):
+                 allow_condition_mismatch: bool = False, with_ft: bool = True, hole_offset_scale: float | None = None,
+                 hole_yaw: bool = False):
         super().__init__(env)
+        self.hole_yaw = bool(hole_yaw)
+        if self.hole_yaw and hole_offset_scale is None:
+            raise ValueError("hole_yaw=True appends to the hole-relative tip estimate: give hole_offset_scale too")
         self.with_ft = bool(with_ft)
         if hole_offset_scale is not None and not (isinstance(hole_offset_scale, (int, float))
                                                   and not isinstance(hole_offset_scale, bool)
@@ -73,7 +83,13 @@ class FusionObservation(gymnasium.ObservationWrapper):
             if getattr(env.unwrapped, "robosuite_env", None) is None:
                 raise ValueError("the hole-relative tip estimate needs the task env (PegInHoleGymEnv) to place the "
                                  "robot's tip reading in the world")
-        dim = (STATE_DIM if self.with_ft else CODE_DIM) + (HOLE_OFFSET_DIM if self.hole_offset_scale is not None else 0)
+        if self.hole_yaw and not self.encoder.has_hole_yaw:
+            source = "the fusion encoder" if isinstance(checkpoint, FrozenEncoder) else f"the fusion encoder {checkpoint}"
+            raise ValueError(f"the hole-relative yaw estimate needs a hole head that estimates yaw, but {source} "
+                             f"was trained where the hole does not turn; train one on a dataset of a condition "
+                             "whose hole turns (e.g. robosuite-peg collect --condition tight)")
+        dim = ((STATE_DIM if self.with_ft else CODE_DIM) + (HOLE_OFFSET_DIM if self.hole_offset_scale is not None else 0)
+               + (HOLE_YAW_DIM if self.hole_yaw else 0))
         self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, shape=(dim,), dtype=np.float32)
 
     def observation(self, observation: dict) -> np.ndarray:
@@ -85,7 +101,10 @@ class FusionObservation(gymnasium.ObservationWrapper):
             if self.with_ft:
                 parts.append(scale_ft(frame["ft"]).numpy())
             if self.hole_offset_scale is not None:
-                parts.append(self.hole_offset(observation["peg_pose"], self.encoder.hole_xy(codes)[0].cpu().numpy()))
+                hole = self.encoder.hole_pose(codes)[0].cpu().numpy()
+                parts.append(self.hole_offset(observation["peg_pose"], hole[:2]))
+                if self.hole_yaw:
+                    parts.append(np.array([hole[2] - float(observation["peg_pose"][5])]))
         return np.concatenate(parts).astype(np.float32)
 
     def hole_offset(self, peg_pose: np.ndarray, hole_xy: np.ndarray) -> np.ndarray:

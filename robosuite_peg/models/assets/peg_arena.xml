@@ -19,8 +19,8 @@
       <geom pos="0 0 0" size="0.4 0.4 0.4" type="box" group="2" name="table_collision" material="table_mat" friction="1 0.005 0.0001"/>
       <site pos="0 0 0.4" name="table_top" size="0.001 0.001 0.001" rgba="0 0 0 0"/>
     </body>
-    <light pos="0.5 0.5 2.0" dir="-0.2 -0.2 -1" specular="0.3 0.3 0.3" diffuse="0.7 0.7 0.7" directional="true" castshadow="false"/>
-    <light pos="1.0 -0.8 1.8" dir="-0.5 0.4 -0.8" specular="0.1 0.1 0.1" diffuse="0.3 0.3 0.3" directional="true" castshadow="false"/>
+    <light name="key_light" pos="0.5 0.5 2.0" dir="-0.2 -0.2 -1" specular="0.3 0.3 0.3" diffuse="0.7 0.7 0.7" directional="true" castshadow="false"/>
+    <light name="fill_light" pos="1.0 -0.8 1.8" dir="-0.5 0.4 -0.8" specular="0.1 0.1 0.1" diffuse="0.3 0.3 0.3" directional="true" castshadow="false"/>
     <camera mode="fixed" name="frontview" pos="1.6 0 1.45" quat="0.56 0.43 0.43 0.56"/>
     <camera mode="fixed" name="birdview" pos="-0.2 0 3.0" quat="0.7071 0 0 0.7071"/>
     <camera mode="fixed" name="agentview" pos="0.5 0 1.35" quat="0.653 0.271 0.271 0.653"/>
