@@ -13,8 +13,10 @@ Conditions (``condition=``, :data:`CONDITIONS`; explicit kwargs override a condi
     ``"paper"`` (default): the paper's task below, the hole fixed, a 2 mm square-edged fit.
     ``"uncertain"``: hole x, y +-20 mm per episode, 0.5 mm clearance with a 1 mm chamfer, in-hand
     offset +-1 mm, F/T noise 0.5 N / 0.02 N m. ``"tight"``: ``uncertain`` plus hole yaw +-5 deg with the
-    4-D action, 0.2 mm clearance, in-hand tilt +-0.2 deg. ``"moving_hole"`` and ``"tight_fit"``: the two
-    halves of ``uncertain`` alone (the moving hole; the fit, in-hand offset and F/T noise).
+    4-D action, 0.2 mm clearance, in-hand tilt +-0.2 deg. ``"moving_hole"`` and ``"tight_fit"``: ``uncertain``'s
+    halves (the moving hole; the fit, in-hand offset, F/T noise). ``"randomized"``: ``uncertain`` plus, per episode,
+    camera +-4 mm / <= 1 deg, light directions <= 10 deg and colour +-0.15, arm damping +-30 %, controller stiffness
+    +-15 % (``randomization=``, :mod:`~robosuite_peg.environments.randomization`; the policy is not told).
 
 Randomizations (all drawn from ``env.rng`` at reset; hole pose, in-hand error and start through the
 one placement seam :class:`~robosuite_peg.environments.placement.PlacementSampler`):
@@ -24,19 +26,17 @@ one placement seam :class:`~robosuite_peg.environments.placement.PlacementSample
     * in-hand error (``peg_offset_range={"xy": m, "tilt": rad}``, default ``None``): the peg sits off
       the sensor axis by uniform ``[-xy, xy]`` per axis and tilted by ``[-tilt, tilt]`` about x and y;
       ``peg_pose`` keeps reporting the nominal tool tip, ``env.peg_tip_pos`` is the true tip;
-    * start: the peg tip starts at ``hole entry + (dx, dy, dz)`` with ``|dx|, |dy|`` uniform in
-      ``initial_offset_range["xy"]`` (default [0.060, 0.100] m) with random signs and ``dz`` uniform
-      in ``initial_offset_range["z"]`` (default [0.060, 0.100] m above the entry), placed exactly by
-      inverse kinematics with the nominal orientation;
+    * start: the tip at ``hole entry + (dx, dy, dz)``, ``|dx|, |dy|`` uniform in ``initial_offset_range["xy"]``
+      (default [0.060, 0.100] m, random signs), ``dz`` in ``initial_offset_range["z"]`` (default [0.060, 0.100] m
+      above the entry), placed exactly by inverse kinematics with the nominal orientation;
     * shape: fixed, or drawn per episode from a list / ``"random"`` (all four);
-    * friction: sliding friction of the peg and the block walls, uniform in ``friction_range``
-      (default [0.3, 0.9]) per episode; ``None`` keeps 0.6;
+    * friction: of the peg and the block walls, uniform in ``friction_range`` (default [0.3, 0.9]); ``None``: 0.6;
     * sensor noise (``sensor_noise``): additive Gaussian RGB (default sigma 2 of 255), depth (1 mm)
       and F/T (0.05 N, 0.002 N m); ``None`` turns all noise off.
 
-Geometry (build time): ``clearance`` (default 2 mm, down to 0.1 mm), a 45-degree entry chamfer
-``chamfer_m`` (default 0), the four paper shapes plus any regular n-gon (``"pentagon"``,
-``"octagon"``, ``"ngon:N"``). Contact settings that hold at these fits: ``models/physics.py``.
+Geometry (build time): ``clearance`` (default 2 mm, down to 0.1 mm), a 45-degree entry chamfer ``chamfer_m``
+(default 0), the paper's shapes plus any regular n-gon (``"pentagon"``, ``"octagon"``, ``"ngon:N"``); contact
+settings that hold at these fits: ``models/physics.py``.
 
 Success conditions:
     ``insertion_depth_mm > 30`` (peg tip more than 30 mm below the hole entry, inside the hole's
