@@ -163,3 +163,34 @@ def test_the_report_names_the_yaw_probe():
     assert "yaw" not in hole_probe_text({**base, "hole_yaw_rmse_deg": None})
     text = hole_probe_text({**base, "hole_yaw_rmse_deg": 0.8, "hole_yaw_std_deg": 2.9, "hole_head_yaw_rmse_deg": 0.6})
     assert text.endswith("Its yaw: RMSE 0.80 deg (std 2.90 deg), the hole head's 0.60 deg.")
+
+
+def test_a_circles_yaw_is_left_out_of_the_loss_and_the_probes():
+    """A circle's hole fits at any yaw: its yaw is no label, in the head's loss, its std and the yaw figures."""
+    from robosuite_peg.fusion.train import _head_probe, hole_head_for, yaw_defined, yaw_probe
+
+    shape = np.array([0, 1, 2, 3] * 100)  # circle, triangle, square, hexagon
+    assert yaw_defined(shape).tolist()[:4] == [False, True, True, True]
+    assert yaw_defined(torch.as_tensor(shape[:4])).tolist() == [False, True, True, True]
+    rng = np.random.default_rng(2)
+    codes = rng.normal(size=(400, 128))
+    pose = np.c_[0.01 * codes[:, 0] - 0.06, 0.01 * codes[:, 1], 0.03 * codes[:, 2]]
+    pose[shape == 0, 2] = rng.uniform(-1.0, 1.0, (shape == 0).sum())  # the circle's yaw: anything
+    head = hole_head_for({"hole_pose": pose, "shape": shape}, "d")
+    assert head.std[2].item() == pytest.approx(pose[shape != 0, 2].std(), rel=1e-5)
+    with torch.no_grad():
+        head.linear.weight.zero_()
+        head.linear.bias.zero_()
+    code, target = torch.zeros(400, 128), torch.as_tensor(pose, dtype=torch.float32)
+    masked = head.loss(code, target, torch.as_tensor(shape != 0))
+    noncircle = head.loss(code[shape != 0], target[shape != 0])
+    sq = ((target - head.mean) / head.std) ** 2
+    circle = torch.as_tensor(shape == 0)
+    # every x and y error, the yaw error of the holes that have one (the circles' counts as 0)
+    assert masked.item() == pytest.approx((sq[:, :2].sum() + sq[~circle, 2].sum()).item() / (400 * 3), rel=1e-5)
+    assert noncircle.item() == pytest.approx(sq[~circle].mean().item(), rel=1e-5)
+    out = yaw_probe(codes[:300], pose[:300], codes[300:], pose[300:], train_shape=shape[:300], test_shape=shape[300:])
+    assert out["hole_yaw_rmse_deg"] < 0.05  # the circles' random yaw would be ~30 deg
+    err = _head_probe({k: v for k, v in head.state_dict().items()}, codes, pose, shape)
+    assert err["hole_head_yaw_rmse_deg"] == pytest.approx(
+        np.degrees(np.sqrt(((pose[shape != 0, 2] - head.mean[2].item()) ** 2).mean())), rel=1e-4)

@@ -228,12 +228,16 @@ class HoleHead(nn.Module):
         """Whether the head also estimates the hole's yaw."""
         return self.mean.numel() == 3
 
-    def loss(self, code: torch.Tensor, hole_pose: torch.Tensor) -> torch.Tensor:
+    def loss(self, code: torch.Tensor, hole_pose: torch.Tensor, yaw_defined: torch.Tensor | None = None) -> torch.Tensor:
         """MSE, in training-split standard deviations, of the predicted hole (x, y[, yaw]) against
-        ``hole_pose[:, :2]`` (``[:, :3]`` with yaw)."""
+        ``hole_pose[:, :2]`` (``[:, :3]`` with yaw). ``yaw_defined`` (B,) bool: the samples whose hole has a yaw
+        (not a circle's, which fits at any yaw); the others' yaw error is left out."""
         n = self.mean.numel()
         target = (hole_pose[:, :n].float() - self.mean) / self.std
-        return torch.mean((self.linear(code) - target) ** 2)
+        err = (self.linear(code) - target) ** 2
+        if n == 3 and yaw_defined is not None:
+            err = torch.cat([err[:, :2], err[:, 2:] * yaw_defined.float()[:, None]], dim=1)
+        return torch.mean(err)
 
     def predict_m(self, code: torch.Tensor) -> torch.Tensor:
         """The hole's world (x, y) (m), and yaw (rad) as a third column with a yaw head."""

@@ -131,6 +131,17 @@ class TrainConfig:
 # ---------------------------------------------------------------------------------------- training
 
 
+def yaw_defined(shape_index):
+    """Per sample: whether its hole has a yaw (a shape with a finite symmetry; the circle fits at any yaw). Takes
+    the dataset's ``shape`` (index into ``SHAPES``), a tensor or an array; returns the same kind, bool."""
+    from robosuite_peg.models.shapes import SHAPES, symmetry_angle
+
+    has_yaw = [symmetry_angle(s) > 0.0 for s in SHAPES]
+    if isinstance(shape_index, torch.Tensor):
+        return torch.as_tensor(has_yaw, device=shape_index.device)[shape_index.long()]
+    return np.asarray(has_yaw)[np.asarray(shape_index, dtype=int)]
+
+
 def hole_head_for(labels: dict, data_dir) -> HoleHead:
     """A :class:`HoleHead` standardised on the hole positions of a training split's ``labels()``.
 
@@ -144,7 +155,8 @@ def hole_head_for(labels: dict, data_dir) -> HoleHead:
         raise ValueError(f"hole_weight > 0 needs a dataset whose hole moves, but in {data_dir}'s training split the "
                          f"hole's x, y std is {(1000 * std).round(4).tolist()} mm; collect one under a condition "
                          "with a moving hole (e.g. --condition moving_hole) or use --hole-weight 0")
-    yaw_std = float(pose[:, 2].std()) if len(pose) else 0.0
+    turning = pose[yaw_defined(labels["shape"])] if "shape" in labels else pose
+    yaw_std = float(turning[:, 2].std()) if len(turning) else 0.0
     if yaw_std >= HOLE_STATIC_YAW_STD_RAD:
         # The hole turns too (``tight``): the head estimates its yaw beside its position.
         return HoleHead(pose.mean(0), np.append(std, yaw_std))
@@ -162,7 +174,7 @@ def _losses(model: FusionModel, raw, x, weights, head: HoleHead | None, hole_wei
     out = model(x)
     losses = fusion_losses(out, x, weights)
     if head is not None:
-        losses[HOLE_LOSS_KEY] = head.loss(out["code"], raw["hole_pose"])
+        losses[HOLE_LOSS_KEY] = head.loss(out["code"], raw["hole_pose"], yaw_defined(raw["shape"]) if "shape" in raw else None)
         losses["total"] = losses["total"] + hole_weight * losses[HOLE_LOSS_KEY]
     return losses
 
@@ -187,7 +199,7 @@ def evaluate(model: FusionModel, loader, device, stats, scale, weights, head: Ho
 @torch.no_grad()
 def codes_and_labels(encoder: FrozenEncoder, dataset, batch_size: int = 64) -> tuple[np.ndarray, dict]:
     loader = DataLoader(dataset, batch_size=batch_size, shuffle=False)
-    codes, labels = [], {"target_offset": [], "contact": [], "hole_pose": []}
+    codes, labels = [], {"target_offset": [], "contact": [], "hole_pose": [], "shape": []}
     for batch in loader:
         codes.append(encoder(batch).cpu().numpy())
         for k, v in labels.items():
@@ -236,15 +248,22 @@ def hole_probe(train_x, train_hole, test_x, test_hole, alpha: float = 1.0) -> di
     r2, r2_axes = _r2(te, pred)
     out.update({"hole_xy_r2": r2, "hole_xy_r2_xy": r2_axes,
                 "hole_xy_rmse_mm": float(1000 * np.sqrt(((te - pred) ** 2).sum(1).mean())), "hole_xy_note": None})
-    return {**out, **yaw_probe(train_x, train_hole, test_x, test_hole, alpha)}
+    return out
 
 
-def yaw_probe(train_x, train_hole, test_x, test_hole, alpha: float = 1.0) -> dict:
+def yaw_probe(train_x, train_hole, test_x, test_hole, alpha: float = 1.0, train_shape=None, test_shape=None) -> dict:
     """Ridge probe of the hole's yaw (``hole_pose[:, 2]``, rad) from the frozen code, on the test split:
     ``hole_yaw_rmse_deg`` and ``hole_yaw_std_deg`` (the test split's spread), ``None`` where the hole does not
-    turn (yaw std below :data:`HOLE_STATIC_YAW_STD_RAD` in either split)."""
+    turn (yaw std below :data:`HOLE_STATIC_YAW_STD_RAD` in either split). With the samples' shapes, only the
+    holes that have a yaw count (:func:`yaw_defined`: not the circle's)."""
     tr = np.asarray(train_hole, dtype=float).reshape(-1, 3)[:, 2:]
     te = np.asarray(test_hole, dtype=float).reshape(-1, 3)[:, 2:]
+    if train_shape is not None:
+        keep = yaw_defined(train_shape)
+        train_x, tr = np.asarray(train_x)[keep], tr[keep]
+    if test_shape is not None:
+        keep = yaw_defined(test_shape)
+        test_x, te = np.asarray(test_x)[keep], te[keep]
     std = float(te.std()) if len(te) else 0.0
     if (float(tr.std()) if len(tr) else 0.0) < HOLE_STATIC_YAW_STD_RAD or std < HOLE_STATIC_YAW_STD_RAD:
         return {"hole_yaw_rmse_deg": None, "hole_yaw_std_deg": math.degrees(std)}
@@ -274,6 +293,9 @@ def linear_probes(train_x, train_y, test_x, test_y, alpha: float = 1.0) -> dict:
     out["contact_fraction_test"] = float(c_test.mean()) if c_test.size else float("nan")
     if "hole_pose" in train_y and "hole_pose" in test_y:
         out.update(hole_probe(train_x, train_y["hole_pose"], test_x, test_y["hole_pose"], alpha))
+        if out["hole_xy_r2"] is not None:
+            out.update(yaw_probe(train_x, train_y["hole_pose"], test_x, test_y["hole_pose"], alpha,
+                                 train_y.get("shape"), test_y.get("shape")))
     return out
 
 
@@ -505,7 +527,7 @@ def _finish(run: Path, train_set, test_set, history, best_epoch, device, tag: di
         "best_epoch": best_epoch,
         "test": best["test"],
         "history": history,
-        "probe": {**linear_probes(tr_x, tr_y, te_x, te_y), **_head_probe(best_head, te_x, te_y["hole_pose"])},
+        "probe": {**linear_probes(tr_x, tr_y, te_x, te_y), **_head_probe(best_head, te_x, te_y["hole_pose"], te_y["shape"])},
         "paper_test": {"total": 1.5e-3, "rgb": 8.7e-4, "depth": 6.3e-4, "pose": 1.05e-5},
         "train_samples_per_s": float(np.median([h["train_samples_per_s"] for h in history if "train_samples_per_s" in h])),
     }
@@ -515,10 +537,10 @@ def _finish(run: Path, train_set, test_set, history, best_epoch, device, tag: di
     return metrics
 
 
-def _head_probe(state: dict | None, codes: np.ndarray, hole_pose: np.ndarray) -> dict:
+def _head_probe(state: dict | None, codes: np.ndarray, hole_pose: np.ndarray, shape=None) -> dict:
     """With the hole loss (``state``: the best epoch's head, as in ``fusion.pt``): ``hole_head_rmse_mm``, the
     Euclidean error of the head's (x, y) on the test split, and ``hole_head_yaw_rmse_deg`` (``None`` without a
-    yaw head)."""
+    yaw head; over the holes that have a yaw, :func:`yaw_defined`)."""
     if state is None:
         return {}
     head = HoleHead(state["mean"], state["std"])
@@ -527,7 +549,9 @@ def _head_probe(state: dict | None, codes: np.ndarray, hole_pose: np.ndarray) ->
         pred = head.predict_m(torch.as_tensor(codes, dtype=torch.float32)).double().numpy()
     pose = np.asarray(hole_pose, dtype=float).reshape(-1, 3)
     err = pred[:, :2] - pose[:, :2]
-    yaw = math.degrees(float(np.sqrt(((pred[:, 2] - pose[:, 2]) ** 2).mean()))) if head.has_yaw else None
+    keep = np.ones(len(pose), dtype=bool) if shape is None else yaw_defined(shape)
+    yaw = (math.degrees(float(np.sqrt(((pred[keep, 2] - pose[keep, 2]) ** 2).mean()))) if head.has_yaw and keep.any()
+           else None)
     return {"hole_head_rmse_mm": float(1000 * np.sqrt((err ** 2).sum(1).mean())), "hole_head_yaw_rmse_deg": yaw}
 
 

@@ -265,7 +265,9 @@ PRESETS: dict[str, StudyConfig] = {
         name="reliable-uncertain", description="uncertain: fusion_hole (the camera's hole estimate) against pose_ft x 3 "
                                                "seeds, demos recipe, 20K SAC steps, 50 random-start episodes",
         collect=CollectConfig(samples=6_000, seed=0, shard_size=500),
-        fusion=TrainConfig(epochs=10, batch_size=32, seed=0, hole_weight=1.0),
+        # hole loss weight 5: the estimate inside the 1.25 mm capture radius on 78 % of steps (48 % at 1) and the
+        # final policies 48 / 72 % at 20K on seeds 0 / 1 (18 / 32 % at 1; docs/reliable-learning.md).
+        fusion=TrainConfig(epochs=10, batch_size=32, seed=0, hole_weight=5.0),
         sac=SACConfig(total_steps=20_000, eval_freq=5_000, eval_episodes=5, checkpoint_freq=5_000),
         conditions=("uncertain",), states=("fusion_hole", "pose_ft"), seeds=(0, 1, 2), scenarios=("random",),
         eval_episodes=50, probes=(), eval_seed=777, workers=2,
