@@ -39,8 +39,10 @@ own MJCF, never from an episode read back, so a model restored from a record doe
 from __future__ import annotations
 
 import math
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 from robosuite.utils.mjmod import CameraModder, LightingModder
 
@@ -160,8 +162,6 @@ class EpisodeRandomizer:
         self._camera_id = m.camera_name2id(CAMERA)
 
     def _bump(self, camera: dict) -> None:
-        import mujoco
-
         camera["pos"] = camera["pos"] + np.array(self.spread["camera_bias_m"])
         rotvec = np.array(self.spread["camera_bias_rad"])
         angle = float(np.linalg.norm(rotvec))
@@ -189,8 +189,6 @@ class EpisodeRandomizer:
         m = env.sim.model
         # Unit quaternion and directions as the compiler would leave them (mju_normalize* is a no-op on its own
         # output), so a model compiled from ``episode_xml`` holds the same bits and renders the same frame.
-        import mujoco
-
         cam_quat = m._model.cam_quat[self._camera_id]
         mujoco.mju_normalize4(cam_quat)
         for i in self._light_ids:
@@ -222,7 +220,7 @@ class EpisodeRandomizer:
         ctrl.adm_damping = ctrl.adm_damping * math.sqrt(k_scale)
 
     def episode_values(self, env) -> dict:
-        """The episode's drawn values (for ``episode_info``): camera pose, light directions, damping, gains."""
+        """The episode's drawn values (for ``episode_info``): camera pose, arm joint damping, controller factors."""
         m = env.sim.model
         cam_id = m.camera_name2id(CAMERA)
         return {"camera_pos": np.array(m.cam_pos[cam_id]), "camera_quat": np.array(m.cam_quat[cam_id]),
@@ -231,8 +229,6 @@ class EpisodeRandomizer:
 
 def add_gain_numeric(root) -> None:
     """Add the ``<numeric>`` element holding the controller factors to a model's MJCF root (build time)."""
-    import xml.etree.ElementTree as ET
-
     custom = root.find("custom")
     if custom is None:
         custom = ET.SubElement(root, "custom")
@@ -240,8 +236,6 @@ def add_gain_numeric(root) -> None:
 
 
 def _numeric_adr(model) -> int | None:
-    import mujoco
-
     i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, GAIN_NUMERIC)
     return None if i < 0 else int(model.numeric_adr[i])
 
