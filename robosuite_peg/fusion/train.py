@@ -62,16 +62,22 @@ from robosuite_peg.fusion.model import (  # noqa: F401  (HoleHead re-exported: i
     fusion_losses,
 )
 from robosuite_peg.fusion.preprocess import PREPROCESS_VERSION, pose_stats, preprocess
+from robosuite_peg.fusion.probes import (  # noqa: F401  (re-exported: they used to live here)
+    HOLE_STATIC_STD_M,
+    HOLE_STATIC_YAW_STD_RAD,
+    hole_probe,
+    linear_probes,
+    ridge_fit,
+    ridge_predict,
+    yaw_defined,
+    yaw_probe,
+)
 
 logger = logging.getLogger(__name__)
 
 LOSS_KEYS = ("total", "rgb", "depth", "pose")
 HOLE_LOSS_KEY = "hole"
 """The auxiliary hole loss's key in the losses and the history (only when ``TrainConfig.hole_weight > 0``)."""
-HOLE_STATIC_STD_M = 1e-6
-"""Below this std (m) of the hole's x or y in a split, the hole does not move there: no hole probe."""
-HOLE_STATIC_YAW_STD_RAD = 1e-4
-"""Below this std (rad) of the hole's yaw in a split, the hole does not turn there: no yaw estimate or probe."""
 
 
 @dataclass(frozen=True)
@@ -129,17 +135,6 @@ class TrainConfig:
 
 
 # ---------------------------------------------------------------------------------------- training
-
-
-def yaw_defined(shape_index):
-    """Per sample: whether its hole has a yaw (a shape with a finite symmetry; the circle fits at any yaw). Takes
-    the dataset's ``shape`` (index into ``SHAPES``), a tensor or an array; returns the same kind, bool."""
-    from robosuite_peg.models.shapes import SHAPES, symmetry_angle
-
-    has_yaw = [symmetry_angle(s) > 0.0 for s in SHAPES]
-    if isinstance(shape_index, torch.Tensor):
-        return torch.as_tensor(has_yaw, device=shape_index.device)[shape_index.long()]
-    return np.asarray(has_yaw)[np.asarray(shape_index, dtype=int)]
 
 
 def hole_head_for(labels: dict, data_dir) -> HoleHead:
@@ -205,98 +200,6 @@ def codes_and_labels(encoder: FrozenEncoder, dataset, batch_size: int = 64) -> t
         for k, v in labels.items():
             v.append(batch[k].numpy())
     return np.concatenate(codes), {k: np.concatenate(v) for k, v in labels.items()}
-
-
-def ridge_fit(x: np.ndarray, y: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Ridge regression on standardised inputs: returns (mean, std, weights, bias)."""
-    mean, std = x.mean(0), x.std(0) + 1e-8
-    z = (x - mean) / std
-    y_mean = y.mean(0)
-    w = np.linalg.solve(z.T @ z + alpha * np.eye(z.shape[1]), z.T @ (y - y_mean))
-    return mean, std, w, y_mean
-
-
-def ridge_predict(model, x: np.ndarray) -> np.ndarray:
-    mean, std, w, b = model
-    return ((x - mean) / std) @ w + b
-
-
-def _r2(y: np.ndarray, pred: np.ndarray) -> tuple[float, list[float]]:
-    """Pooled R^2 over the columns and R^2 per column."""
-    ss_res = ((y - pred) ** 2).sum(0)
-    ss_tot = ((y - y.mean(0)) ** 2).sum(0) + 1e-12
-    return float(1 - ss_res.sum() / ss_tot.sum()), (1 - ss_res / ss_tot).tolist()
-
-
-def hole_probe(train_x, train_hole, test_x, test_hole, alpha: float = 1.0) -> dict:
-    """Ridge probe of the hole's world (x, y) (``hole_pose[:, :2]``, m) from the frozen code, on the test split.
-
-    Returns ``hole_xy_r2`` (pooled over x and y), ``hole_xy_r2_xy``, ``hole_xy_rmse_mm`` (of the 2-D error)
-    and ``hole_xy_std_mm`` (the test split's spread per axis). Where the hole does not move (std below
-    :data:`HOLE_STATIC_STD_M` on either axis of either split: the paper condition) R^2 is undefined and
-    every value is ``None``, with ``hole_xy_note`` saying why.
-    """
-    tr, te = np.asarray(train_hole, dtype=float)[:, :2], np.asarray(test_hole, dtype=float)[:, :2]
-    std = {"train": tr.std(0) if len(tr) else np.zeros(2), "test": te.std(0) if len(te) else np.zeros(2)}
-    out = {"hole_xy_std_mm": (1000 * std["test"]).round(4).tolist()}
-    static = [split for split, s in std.items() if np.any(s < HOLE_STATIC_STD_M)]
-    if static:
-        return {**out, "hole_xy_r2": None, "hole_xy_r2_xy": None, "hole_xy_rmse_mm": None,
-                "hole_xy_note": f"the hole does not move in the {' and '.join(static)} split (std of x, y "
-                                f"{(1000 * std[static[0]]).round(4).tolist()} mm): no position to probe"}
-    pred = ridge_predict(ridge_fit(train_x, tr, alpha), test_x)
-    r2, r2_axes = _r2(te, pred)
-    out.update({"hole_xy_r2": r2, "hole_xy_r2_xy": r2_axes,
-                "hole_xy_rmse_mm": float(1000 * np.sqrt(((te - pred) ** 2).sum(1).mean())), "hole_xy_note": None})
-    return out
-
-
-def yaw_probe(train_x, train_hole, test_x, test_hole, alpha: float = 1.0, train_shape=None, test_shape=None) -> dict:
-    """Ridge probe of the hole's yaw (``hole_pose[:, 2]``, rad) from the frozen code, on the test split:
-    ``hole_yaw_rmse_deg`` and ``hole_yaw_std_deg`` (the test split's spread), ``None`` where the hole does not
-    turn (yaw std below :data:`HOLE_STATIC_YAW_STD_RAD` in either split). With the samples' shapes, only the
-    holes that have a yaw count (:func:`yaw_defined`: not the circle's)."""
-    tr = np.asarray(train_hole, dtype=float).reshape(-1, 3)[:, 2:]
-    te = np.asarray(test_hole, dtype=float).reshape(-1, 3)[:, 2:]
-    if train_shape is not None:
-        keep = yaw_defined(train_shape)
-        train_x, tr = np.asarray(train_x)[keep], tr[keep]
-    if test_shape is not None:
-        keep = yaw_defined(test_shape)
-        test_x, te = np.asarray(test_x)[keep], te[keep]
-    std = float(te.std()) if len(te) else 0.0
-    if (float(tr.std()) if len(tr) else 0.0) < HOLE_STATIC_YAW_STD_RAD or std < HOLE_STATIC_YAW_STD_RAD:
-        return {"hole_yaw_rmse_deg": None, "hole_yaw_std_deg": math.degrees(std)}
-    pred = ridge_predict(ridge_fit(train_x, tr, alpha), test_x)
-    return {"hole_yaw_rmse_deg": math.degrees(float(np.sqrt(((te - pred) ** 2).mean()))),
-            "hole_yaw_std_deg": math.degrees(std)}
-
-
-def linear_probes(train_x, train_y, test_x, test_y, alpha: float = 1.0) -> dict:
-    """Ridge probes from the frozen code: R^2 of the tip's offset from the hole target, accuracy of contact,
-    and (when the labels hold ``hole_pose``) the hole position probe of :func:`hole_probe`."""
-    off_model = ridge_fit(train_x, train_y["target_offset"], alpha)
-    pred = ridge_predict(off_model, test_x)
-    y = test_y["target_offset"]
-    r2, r2_axes = _r2(y, pred)
-    out = {"target_offset_r2": r2, "target_offset_r2_xyz": r2_axes,
-           "target_offset_rmse_mm": float(1000 * np.sqrt(((y - pred) ** 2).sum(1).mean()))}
-    c_train = train_y["contact"].astype(float) * 2 - 1
-    c_test = test_y["contact"].astype(bool)
-    majority = bool(c_train.mean() > 0)
-    out["contact_majority_accuracy"] = float((c_test == majority).mean()) if c_test.size else float("nan")
-    if np.unique(c_train).size > 1:
-        c_model = ridge_fit(train_x, c_train[:, None], alpha)
-        out["contact_accuracy"] = float(((ridge_predict(c_model, test_x)[:, 0] > 0) == c_test).mean())
-    else:
-        out["contact_accuracy"] = out["contact_majority_accuracy"]  # one class only in train: nothing to learn
-    out["contact_fraction_test"] = float(c_test.mean()) if c_test.size else float("nan")
-    if "hole_pose" in train_y and "hole_pose" in test_y:
-        out.update(hole_probe(train_x, train_y["hole_pose"], test_x, test_y["hole_pose"], alpha))
-        if out["hole_xy_r2"] is not None:
-            out.update(yaw_probe(train_x, train_y["hole_pose"], test_x, test_y["hole_pose"], alpha,
-                                 train_y.get("shape"), test_y.get("shape")))
-    return out
 
 
 def dataset_condition(dataset) -> tuple[str, dict]:
