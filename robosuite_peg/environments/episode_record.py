@@ -53,7 +53,6 @@ def draw_episode(env) -> None:
         update_model_constants(env)
     if env.randomizer is not None:
         # Last, and from a generator jumped ahead of env.rng: the other draws are uncertain's.
-        env.randomizer.bind(env, own_model=True)
         env.randomizer.draw(env)
 
 
@@ -156,29 +155,8 @@ def episode_xml(env) -> str:
         # contacts) and are switched at reset, as in the recording.
         e.set("group", str(int(m.geom_group[g])))
     if env.randomizer is not None:
-        _write_randomization(env, root, m, fmt)
+        env.randomizer.write_xml(env, root, fmt)
     return ET.tostring(root, encoding="unicode")
-
-
-def _write_randomization(env, root, m, fmt) -> None:
-    """The ``randomized`` condition's model writes (camera, lights, arm damping, controller factors) into the text."""
-    from robosuite_peg.environments import randomization
-
-    named = lambda tag: {e.get("name"): e for e in root.iter(tag) if e.get("name")}  # noqa: E731
-    cams, lights, joints, numerics = named("camera"), named("light"), named("joint"), named("numeric")
-    cam_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, randomization.CAMERA)
-    e = cams[randomization.CAMERA]
-    for attr in ("euler", "axisangle", "xyaxes", "zaxis"):
-        e.attrib.pop(attr, None)
-    e.set("pos", fmt(m.cam_pos[cam_id]))
-    e.set("quat", fmt(m.cam_quat[cam_id]))
-    for name in randomization.LIGHTS:
-        i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_LIGHT, name)
-        for attr, values in (("dir", m.light_dir[i]), ("diffuse", m.light_diffuse[i]), ("ambient", m.light_ambient[i])):
-            lights[name].set(attr, fmt(values))
-    for dof in env._arm_dofs:
-        joints[mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.dof_jntid[dof]))].set("damping", fmt([m.dof_damping[dof]]))
-    numerics[randomization.GAIN_NUMERIC].set("data", fmt(env.randomizer.gain_scale))
 
 
 def read_episode_from_model(env) -> None:
@@ -201,6 +179,5 @@ def read_episode_from_model(env) -> None:
     )
     if env.randomizer is not None:
         # Camera, lights and damping act from the model as read; the controller factors are read back.
-        env.randomizer.bind(env, own_model=False)
         env.randomizer.read_back(env)
     env.wrench_estimator.refresh()

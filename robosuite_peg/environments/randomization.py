@@ -174,7 +174,8 @@ class EpisodeRandomizer:
 
     def draw(self, env) -> None:
         """Draw this episode's spread (from a generator jumped ahead of ``env.rng``, which stays where it is)
-        and write it into the model."""
+        and write it into the model. The first draw on a sim compiled from the env's own MJCF binds to it."""
+        self.bind(env, own_model=True)
         bit_generator = env.rng.bit_generator
         if hasattr(bit_generator, "jumped"):
             seed = np.random.Generator(bit_generator.jumped()).integers(2**32)
@@ -205,8 +206,29 @@ class EpisodeRandomizer:
 
     def read_back(self, env) -> None:
         """This episode's controller factors as a model read back from a record holds them."""
+        self.bind(env, own_model=False)
         if self._gain_adr is not None:
             self.gain_scale = np.array(env.sim.model._model.numeric_data[self._gain_adr:self._gain_adr + 2])
+
+    def write_xml(self, env, root, fmt) -> None:
+        """Write this episode's draws (camera, lights, arm damping, controller factors) into the episode's MJCF
+        ``root`` (``episode_record.episode_xml``; ``fmt``: its exact number format). The inverse of :meth:`draw`
+        for a model compiled from the text, with :meth:`read_back`."""
+        named = lambda tag: {e.get("name"): e for e in root.iter(tag) if e.get("name")}  # noqa: E731
+        cams, lights, joints, numerics = named("camera"), named("light"), named("joint"), named("numeric")
+        m = env.sim.model._model
+        e = cams[CAMERA]
+        for attr in ("euler", "axisangle", "xyaxes", "zaxis"):
+            e.attrib.pop(attr, None)
+        e.set("pos", fmt(m.cam_pos[self._camera_id]))
+        e.set("quat", fmt(m.cam_quat[self._camera_id]))
+        for name, i in zip(LIGHTS, self._light_ids, strict=True):
+            for attr, values in (("dir", m.light_dir[i]), ("diffuse", m.light_diffuse[i]), ("ambient", m.light_ambient[i])):
+                lights[name].set(attr, fmt(values))
+        for dof in env._arm_dofs:
+            joint = mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_JOINT, int(m.dof_jntid[dof]))
+            joints[joint].set("damping", fmt([m.dof_damping[dof]]))
+        numerics[GAIN_NUMERIC].set("data", fmt(self.gain_scale))
 
     def scale_controller(self, ctrl) -> None:
         """Multiply the freshly loaded controller's inner-loop ``kp`` (``kd`` at the same damping ratio) and
