@@ -28,6 +28,11 @@ def add_parser(sub) -> None:
     p.add_argument("--hole-weight", type=float, default=fus.hole_weight,
                    help="weight of an auxiliary loss: a linear head predicts the hole's (x, y) from the code "
                         "(0: the paper's network; needs a dataset whose hole moves)")
+    p.add_argument("--hole-target", choices=("hole", "aim"), default=fus.hole_target,
+                   help="what that head learns: the hole's (x, y), or the aim point (the hole less the in-hand "
+                        "offset: the fusion_hole state then reads the true tip's offset)")
+    p.add_argument("--init-from", default=None, metavar="FUSION_PT",
+                   help="warm start from this run's weights (same architecture); the optimiser starts afresh")
     add_task_args(p, None, "the dataset's, recorded in fusion.pt; given, the dataset must have it")
     p.add_argument("--resume", action="store_true", help="continue from RUN/last.pt")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -39,7 +44,8 @@ def handle(args: argparse.Namespace) -> int:
 
     config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, device=args.device, seed=args.seed,
                          patience=args.patience, num_workers=args.num_workers, rgb_weight=args.rgb_weight,
-                         depth_weight=args.depth_weight, pose_weight=args.pose_weight, hole_weight=args.hole_weight)
+                         depth_weight=args.depth_weight, pose_weight=args.pose_weight, hole_weight=args.hole_weight,
+                         hole_target=args.hole_target, init_from=args.init_from)
     metrics = train_fusion(args.data, args.out, config, resume=args.resume, progress=not args.quiet,
                            condition=args.condition, task_kwargs=task_kwargs_arg(args))
     t, p = metrics["test"], metrics["probe"]
@@ -54,6 +60,7 @@ def handle(args: argparse.Namespace) -> int:
         print(f"  hole position probe: R^2 {p['hole_xy_r2']:.3f} (RMSE {p['hole_xy_rmse_mm']:.1f} mm, hole std "
               f"{' / '.join(f'{v:.1f}' for v in p['hole_xy_std_mm'])} mm in x / y)")
     if "hole_head_rmse_mm" in p:
-        print(f"  hole loss's head on the test split: RMSE {p['hole_head_rmse_mm']:.2f} mm")
+        aim = f", against the aim point {p['aim_rmse_mm']:.2f} mm" if "aim_rmse_mm" in p else ""
+        print(f"  hole loss's head on the test split: RMSE {p['hole_head_rmse_mm']:.2f} mm against the hole{aim}")
     print(f"  wrote {Path(args.out) / 'fusion.pt'}, metrics.json, loss_curves.png, predictions.png")
     return 0

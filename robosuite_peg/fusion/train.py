@@ -17,7 +17,10 @@
 With ``TrainConfig.hole_weight > 0`` an auxiliary linear head (:class:`HoleHead`) learns the hole's world (x, y)
 from the code, its loss ``hole`` in the history and the total; ``fusion.pt`` keeps the head (``hole_head``: the
 frozen encoder loads it, and the ``fusion_hole`` policy state reads its estimate) and ``metrics.json``'s probe its
-test error (``hole_head_rmse_mm``).
+test error (``hole_head_rmse_mm``). With ``TrainConfig.hole_target="aim"`` the head learns the *aim point* instead
+(:func:`aim_labels`): the hole less the episode's in-hand offset, so that the ``fusion_hole`` state (the nominal
+tip minus the estimate) reads the *true* tip's offset from the hole; the probe reports every head's error against
+both (``hole_head_rmse_mm``, ``aim_rmse_mm``). ``TrainConfig.init_from`` warm-starts a run from another run's weights.
 
 Checkpoints (:mod:`robosuite_peg.fusion.checkpoint`, the serving side this trainer imports) hold only
 tensors and plain Python values, so they load with ``torch.load(path, weights_only=True)``. A checkpoint
@@ -78,6 +81,8 @@ logger = logging.getLogger(__name__)
 LOSS_KEYS = ("total", "rgb", "depth", "pose")
 HOLE_LOSS_KEY = "hole"
 """The auxiliary hole loss's key in the losses and the history (only when ``TrainConfig.hole_weight > 0``)."""
+HOLE_TARGETS = ("hole", "aim")
+"""What the hole head can learn (``TrainConfig.hole_target``)."""
 
 
 @dataclass(frozen=True)
@@ -114,6 +119,13 @@ class TrainConfig:
     the training split) jointly with the decoders, MSE in those units: the code must then carry where the hole
     is, linearly, which the next-frame losses alone teach it only coarsely (a departure from the paper, for
     conditions whose hole moves; needs a dataset in which it does)."""
+    hole_target: str = "hole"
+    """What the hole head learns: ``"hole"``, the hole's world (x, y[, yaw]); ``"aim"``, the world (x, y) the robot's
+    *nominal* tip must reach for its true tip to be over the hole (:func:`aim_labels`: the hole less the in-hand
+    offset, which the camera sees, the peg and the hole in one picture, and the tip reading does not)."""
+    init_from: str | None = None
+    """Warm start: the model's and the hole head's weights from this ``fusion.pt`` (same architecture; a head
+    only if it has the same outputs); the optimiser starts afresh. ``None``: initialised from ``seed``."""
 
     def __post_init__(self):
         for name in ("epochs", "batch_size", "patience"):
@@ -128,6 +140,10 @@ class TrainConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name}={value!r} must be a finite number >= 0")
+        if self.hole_target not in HOLE_TARGETS:
+            raise ValueError(f"hole_target={self.hole_target!r}; valid targets are {list(HOLE_TARGETS)}")
+        if self.init_from is not None and not Path(self.init_from).is_file():
+            raise ValueError(f"init_from={self.init_from!r} is not a file (give a run's fusion.pt)")
 
     @property
     def weights(self) -> dict[str, float]:
@@ -137,13 +153,40 @@ class TrainConfig:
 # ---------------------------------------------------------------------------------------- training
 
 
-def hole_head_for(labels: dict, data_dir) -> HoleHead:
-    """A :class:`HoleHead` standardised on the hole positions of a training split's ``labels()``.
+def robot_base_xy(tag: dict) -> np.ndarray:
+    """(2,) world x, y of the robot's base (its mounting, fixed for a task) in the dataset's ``tag`` condition."""
+    import robosuite
+
+    env = robosuite.make("PegInHoleMultiShape", condition=tag["condition"], **tag["task_kwargs"],
+                         has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False)
+    try:
+        env.reset()
+        return np.asarray(env.base_to_world(np.zeros(3))[:2], dtype=np.float64)
+    finally:
+        env.close()
+
+
+def aim_labels(hole_pose, pose, target_offset, base_xy):
+    """The aim point, per sample: ``hole_pose`` with its (x, y) replaced by the nominal tip's world (x, y) (``pose``,
+    the base-frame reading, + ``base_xy``) less the true tip's offset from the hole target (``target_offset``):
+    the hole less the in-hand offset. Works on numpy arrays and on tensors; ``base_xy=None`` returns ``hole_pose``."""
+    if base_xy is None:
+        return hole_pose
+    out = hole_pose.clone() if isinstance(hole_pose, torch.Tensor) else np.array(hole_pose, dtype=float).reshape(-1, 3)
+    out[:, :2] = pose[:, :2] + base_xy - target_offset[:, :2]
+    return out
+
+
+def hole_head_for(labels: dict, data_dir, base_xy=None) -> HoleHead:
+    """A :class:`HoleHead` standardised on the hole positions (with ``base_xy``: the :func:`aim_labels`) of a
+    training split's ``labels()``.
 
     Raises:
         ValueError: the hole does not move in the training split (the ``paper`` condition): nothing to learn.
     """
-    pose = np.asarray(labels["hole_pose"], dtype=float).reshape(-1, 3)
+    pose = labels["hole_pose"] if base_xy is None else aim_labels(labels["hole_pose"], labels["pose"],
+                                                                 labels["target_offset"], base_xy)
+    pose = np.asarray(pose, dtype=float).reshape(-1, 3)
     hole = pose[:, :2]
     std = hole.std(0) if len(hole) else np.zeros(2)
     if np.any(std < HOLE_STATIC_STD_M):
@@ -164,26 +207,29 @@ def _batches(loader, device, stats, scale):
         yield raw, preprocess(raw, stats, scale)
 
 
-def _losses(model: FusionModel, raw, x, weights, head: HoleHead | None, hole_weight: float) -> dict[str, torch.Tensor]:
-    """:func:`fusion_losses`, plus the auxiliary hole loss (added to ``total`` with ``hole_weight``) with a head."""
+def _losses(model: FusionModel, raw, x, weights, head: HoleHead | None, hole_weight: float,
+            base_xy: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+    """:func:`fusion_losses`, plus the auxiliary hole loss (added to ``total`` with ``hole_weight``) with a head
+    (against the :func:`aim_labels` with ``base_xy``)."""
     out = model(x)
     losses = fusion_losses(out, x, weights)
     if head is not None:
-        losses[HOLE_LOSS_KEY] = head.loss(out["code"], raw["hole_pose"], yaw_defined(raw["shape"]) if "shape" in raw else None)
+        target = aim_labels(raw["hole_pose"], raw["pose"], raw["target_offset"], base_xy)
+        losses[HOLE_LOSS_KEY] = head.loss(out["code"], target, yaw_defined(raw["shape"]) if "shape" in raw else None)
         losses["total"] = losses["total"] + hole_weight * losses[HOLE_LOSS_KEY]
     return losses
 
 
 @torch.no_grad()
 def evaluate(model: FusionModel, loader, device, stats, scale, weights, head: HoleHead | None = None,
-             hole_weight: float = 0.0) -> dict[str, float]:
+             hole_weight: float = 0.0, base_xy: torch.Tensor | None = None) -> dict[str, float]:
     """Mean losses over ``loader`` (sample-weighted); with a ``head``, the hole loss too."""
     model.eval()
     keys = LOSS_KEYS + ((HOLE_LOSS_KEY,) if head is not None else ())
     sums = dict.fromkeys(keys, 0.0)
     n = 0
     for raw, x in _batches(loader, device, stats, scale):
-        losses = _losses(model, raw, x, weights, head, hole_weight)
+        losses = _losses(model, raw, x, weights, head, hole_weight, base_xy)
         b = x["rgb"].shape[0]
         for k in keys:
             sums[k] += float(losses[k]) * b
@@ -194,7 +240,7 @@ def evaluate(model: FusionModel, loader, device, stats, scale, weights, head: Ho
 @torch.no_grad()
 def codes_and_labels(encoder: FrozenEncoder, dataset, batch_size: int = 64) -> tuple[np.ndarray, dict]:
     loader = DataLoader(dataset, batch_size=batch_size, shuffle=False)
-    codes, labels = [], {"target_offset": [], "contact": [], "hole_pose": [], "shape": []}
+    codes, labels = [], {"target_offset": [], "contact": [], "hole_pose": [], "shape": [], "pose": []}
     for batch in loader:
         codes.append(encoder(batch).cpu().numpy())
         for k, v in labels.items():
@@ -231,7 +277,8 @@ def _resume_from(last: Path, run: Path, resolved: dict, data_dir, head, config, 
     # Extending the run (more epochs, other patience, device or loader workers) is allowed.
     free = ("epochs", "patience", "device", "num_workers")
     # A run from before the hole loss existed was one without it.
-    same = {k: v for k, v in {"hole_weight": 0.0, **ckpt.get("resolved", {}).get("train", {})}.items() if k not in free}
+    same = {k: v for k, v in {"hole_weight": 0.0, "hole_target": "hole", "init_from": None,
+                              **ckpt.get("resolved", {}).get("train", {})}.items() if k not in free}
     if same != {k: v for k, v in resolved["train"].items() if k not in free} or {"use_pose": True, "use_skips": True, **ckpt["arch"]} != resolved["arch"]:
         raise ValueError(f"{last} was trained with other settings; resume with the same ones or use another --out")
     if ckpt.get("condition", tag["condition"]) != tag["condition"]:
@@ -257,7 +304,7 @@ def _resume_from(last: Path, run: Path, resolved: dict, data_dir, head, config, 
 
 
 def _train_epoch(model, loader, device, stats: dict, scale: float, config, head, optimizer, keys, epoch: int,
-                 progress: bool) -> tuple[dict, int]:
+                 progress: bool, base_xy: torch.Tensor | None = None) -> tuple[dict, int]:
     """One pass over ``loader`` (at most ``config.max_batches`` batches); returns the mean of each loss over the
     samples and their number."""
     n_batches = len(loader) if config.max_batches is None else min(len(loader), config.max_batches)
@@ -272,7 +319,7 @@ def _train_epoch(model, loader, device, stats: dict, scale: float, config, head,
     for i, (raw, x) in enumerate(_batches(loader, device, stats, scale)):
         if i >= n_batches:
             break
-        losses = _losses(model, raw, x, config.weights, head, config.hole_weight)
+        losses = _losses(model, raw, x, config.weights, head, config.hole_weight, base_xy)
         optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
         optimizer.step()
@@ -350,7 +397,11 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
     model = FusionModel(arch).to(device)
     # Built after the model, so that the model's initial weights do not depend on the hole loss.
     labels = train_set.labels() if config.hole_weight > 0 else None  # read once: the head's and the pose stats'
-    head = hole_head_for(labels, data_dir).to(device) if labels is not None else None
+    aim_xy = robot_base_xy(tag) if labels is not None and config.hole_target == "aim" else None
+    base_xy = None if aim_xy is None else torch.as_tensor(aim_xy, dtype=torch.float32, device=device)
+    head = hole_head_for(labels, data_dir, aim_xy).to(device) if labels is not None else None
+    if config.init_from is not None and not (resume and last.exists()):
+        _warm_start(config.init_from, model, head, arch)
     optimizer = torch.optim.Adam([*model.parameters(), *(head.parameters() if head is not None else ())],
                                  lr=config.lr, weight_decay=config.weight_decay)
     history: list[dict] = []
@@ -371,7 +422,7 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
     writer = SummaryWriter(str(run / "tb"))
     if not history:  # epoch 0 = the untrained network, so the curves show the drop
         history.append({"epoch": 0, **{split: evaluate(model, loader, device, stats, scale, config.weights, head,
-                                                       config.hole_weight)
+                                                       config.hole_weight, base_xy)
                                        for split, loader in (("train", train_loader), ("test", test_loader))},
                         "seconds": 0.0})
         start_epoch = 1
@@ -382,8 +433,9 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
             break
         t0 = time.perf_counter()
         train_losses, n = _train_epoch(model, train_loader, device, stats, scale, config, head, optimizer, keys, epoch,
-                                       progress)
-        test_losses = evaluate(model, test_loader, device, stats, scale, config.weights, head, config.hole_weight)
+                                       progress, base_xy)
+        test_losses = evaluate(model, test_loader, device, stats, scale, config.weights, head, config.hole_weight,
+                               base_xy)
         seconds = time.perf_counter() - t0
         history.append({"epoch": epoch, "train": train_losses, "test": test_losses, "seconds": seconds,
                         "train_samples_per_s": n / seconds})
@@ -404,6 +456,18 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
     if best_epoch < 0:
         raise ValueError("no epoch was trained (epochs already reached?)")
     return _finish(run, train_set, test_set, history, best_epoch, device, tag, best_head)
+
+
+def _warm_start(path: str, model: FusionModel, head: HoleHead | None, arch: ArchConfig) -> None:
+    """``TrainConfig.init_from``: ``path``'s model weights (and hole head, where it has the same outputs) into
+    ``model`` and ``head``; a checkpoint of another architecture is refused."""
+    ckpt = read_checkpoint(path)
+    if {"use_pose": True, "use_skips": True, **ckpt["arch"]} != arch.to_dict():
+        raise ValueError(f"init_from={path!r} has architecture {ckpt['arch']}, not this run's {arch.to_dict()}")
+    model.load_state_dict(ckpt["model"])
+    state = ckpt.get("hole_head")
+    if head is not None and state is not None and state["linear.weight"].shape == head.linear.weight.shape:
+        head.linear.load_state_dict({"weight": state["linear.weight"], "bias": state["linear.bias"]})
 
 
 def _cpu_state(module: torch.nn.Module | None) -> dict | None:
@@ -430,7 +494,9 @@ def _finish(run: Path, train_set, test_set, history, best_epoch, device, tag: di
         "best_epoch": best_epoch,
         "test": best["test"],
         "history": history,
-        "probe": {**linear_probes(tr_x, tr_y, te_x, te_y), **_head_probe(best_head, te_x, te_y["hole_pose"], te_y["shape"])},
+        "probe": {**linear_probes(tr_x, tr_y, te_x, te_y),
+                  **_head_probe(best_head, te_x, te_y["hole_pose"], te_y["shape"],
+                                _test_aim(te_y, tag) if best_head is not None else None)},
         "paper_test": {"total": 1.5e-3, "rgb": 8.7e-4, "depth": 6.3e-4, "pose": 1.05e-5},
         "train_samples_per_s": float(np.median([h["train_samples_per_s"] for h in history if "train_samples_per_s" in h])),
     }
@@ -440,12 +506,20 @@ def _finish(run: Path, train_set, test_set, history, best_epoch, device, tag: di
     return metrics
 
 
-def _head_probe(state: dict | None, codes: np.ndarray, hole_pose: np.ndarray, shape=None) -> dict:
+def _test_aim(labels: dict, tag: dict) -> np.ndarray:
+    """The test split's :func:`aim_labels` (``labels``: :func:`codes_and_labels`'s, ``tag``: the dataset's condition)."""
+    return aim_labels(labels["hole_pose"], labels["pose"], labels["target_offset"], robot_base_xy(tag))
+
+
+def _head_probe(state: dict | None, codes: np.ndarray, hole_pose: np.ndarray, shape=None, aim=None) -> dict:
     """With the hole loss (``state``: the best epoch's head, as in ``fusion.pt``): ``hole_head_rmse_mm``, the
-    Euclidean error of the head's (x, y) on the test split, and ``hole_head_yaw_rmse_deg`` (``None`` without a
+    Euclidean error of the head's (x, y) on the test split against the hole, with ``aim`` (the split's
+    :func:`aim_labels`) ``aim_rmse_mm`` against the aim point (the error of the true tip offset the
+    ``fusion_hole`` state reads, whatever the head learned), and ``hole_head_yaw_rmse_deg`` (``None`` without a
     yaw head; over the holes that have a yaw, :func:`yaw_defined`)."""
     if state is None:
         return {}
+    extra = {} if aim is None else {"aim_rmse_mm": _head_probe(state, codes, aim)["hole_head_rmse_mm"]}
     head = HoleHead(state["mean"], state["std"])
     head.load_state_dict(state)
     with torch.no_grad():
@@ -455,7 +529,7 @@ def _head_probe(state: dict | None, codes: np.ndarray, hole_pose: np.ndarray, sh
     keep = np.ones(len(pose), dtype=bool) if shape is None else yaw_defined(shape)
     yaw = (math.degrees(float(np.sqrt(((pred[keep, 2] - pose[keep, 2]) ** 2).mean()))) if head.has_yaw and keep.any()
            else None)
-    return {"hole_head_rmse_mm": float(1000 * np.sqrt((err ** 2).sum(1).mean())), "hole_head_yaw_rmse_deg": yaw}
+    return {"hole_head_rmse_mm": float(1000 * np.sqrt((err ** 2).sum(1).mean())), "hole_head_yaw_rmse_deg": yaw, **extra}
 
 
 def plot_curves(history: list[dict], path: Path) -> None:
