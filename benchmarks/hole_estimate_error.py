@@ -10,7 +10,10 @@ the ``fusion_hole`` state env; at each step the estimate the policy sees (the ro
 error, unreported to the robot). Prints the RMS radial error of the hole estimate per tip-height band, the RMS of
 its per-episode mean (what averaging the estimate over an episode would leave: a per-episode *bias* does not
 average out), the in-hand error's RMS, and the fraction of steps whose estimate lies inside the capture radius
-(half the radial play plus the chamfer: the peg finds the hole without a search only there).
+(half the radial play plus the chamfer: the peg finds the hole without a search only there); then the same for
+the offset the state hands the policy (nominal tip minus estimate) against the true one (true tip minus hole):
+the hole estimate's error and the in-hand error together, what an aim head (``train-fusion --hole-target aim``)
+learns to cancel.
 """
 
 from __future__ import annotations
@@ -59,6 +62,8 @@ def measure(encoder: str, condition: str, episodes: int, seed: int) -> dict:
         env.close()
     r = np.array(rows)
     height, err, in_hand = r[:, 1], np.hypot(r[:, 2], r[:, 3]), np.hypot(r[:, 4], r[:, 5])
+    # The error of the offset the state hands the policy (nominal tip - estimate) from the true one (true tip - hole).
+    offset_err = np.hypot(r[:, 4] - r[:, 2], r[:, 5] - r[:, 3])
 
     def rms(x):
         return float(np.sqrt(np.mean(np.square(x)))) * 1e3
@@ -67,11 +72,14 @@ def measure(encoder: str, condition: str, episodes: int, seed: int) -> dict:
     for lo, hi in BANDS_M:
         m = (height >= lo) & (height < hi)
         if m.any():
-            bands.append({"height_mm": [lo * 1e3, hi * 1e3], "steps": int(m.sum()), "rms_mm": round(rms(err[m]), 3)})
+            bands.append({"height_mm": [lo * 1e3, hi * 1e3], "steps": int(m.sum()), "rms_mm": round(rms(err[m]), 3),
+                          "offset_rms_mm": round(rms(offset_err[m]), 3)})
     means = [np.hypot(*r[r[:, 0] == ep][:, 2:4].mean(axis=0)) for ep in np.unique(r[:, 0])]
     return {"condition": condition, "episodes": episodes, "steps": len(r), "rms_mm": round(rms(err), 3),
             "episode_mean_rms_mm": round(rms(means), 3), "in_hand_rms_mm": round(rms(in_hand), 3),
             "capture_mm": round(capture * 1e3, 3), "inside_capture": round(float(np.mean(err < capture)), 3),
+            "offset_rms_mm": round(rms(offset_err), 3),
+            "offset_inside_capture": round(float(np.mean(offset_err < capture)), 3),
             "bands": bands, "wall_s": round(time.perf_counter() - t0, 1)}
 
 
@@ -87,11 +95,13 @@ def main() -> None:
     res = measure(args.encoder, args.condition, args.episodes, args.seed)
     for b in res["bands"]:
         print(f"tip {b['height_mm'][0]:>7.0f} to {b['height_mm'][1]:>5.0f} mm above the entry: {b['steps']:4d} steps, "
-              f"hole estimate RMS {b['rms_mm']:.2f} mm")
+              f"hole estimate RMS {b['rms_mm']:.2f} mm, the state's offset RMS {b['offset_rms_mm']:.2f} mm")
     print(f"all steps: RMS {res['rms_mm']:.2f} mm; per-episode mean RMS {res['episode_mean_rms_mm']:.2f} mm "
           f"(ratio {res['episode_mean_rms_mm'] / res['rms_mm']:.2f}: 1 = a pure per-episode bias); in-hand error RMS "
           f"{res['in_hand_rms_mm']:.2f} mm; estimate inside the {res['capture_mm']:.2f} mm capture radius on "
-          f"{100 * res['inside_capture']:.0f} % of steps ({res['wall_s']:.0f} s)")
+          f"{100 * res['inside_capture']:.0f} % of steps; the state's tip offset (nominal tip - estimate) from the true "
+          f"one (true tip - hole): RMS {res['offset_rms_mm']:.2f} mm, inside the capture radius on "
+          f"{100 * res['offset_inside_capture']:.0f} % of steps ({res['wall_s']:.0f} s)")
     print(json.dumps(res))
 
 

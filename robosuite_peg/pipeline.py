@@ -119,7 +119,7 @@ class Preset:
 
     def to_dict(self) -> dict:
         d = asdict(self)
-        d["sac"] = self.sac.to_dict()
+        d["sac"], d["fusion"] = self.sac.to_dict(), self.fusion.to_dict()
         d["condition"] = self.condition
         return d
 

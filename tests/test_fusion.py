@@ -369,6 +369,56 @@ def test_hole_loss_trains_a_head_resumes_exactly_and_keeps_the_plain_init(uncert
         train_fusion(data, tmp_path / "r", config(3, 0.5), resume=True, progress=False)
 
 
+def test_the_aim_point_is_the_hole_less_the_in_hand_offset():
+    from robosuite_peg.fusion.train import TrainConfig, aim_labels
+
+    hole = np.array([[0.01, -0.02, 0.05]])
+    base_xy = np.array([-0.56, 0.0])
+    in_hand = np.array([0.0007, -0.0004])
+    nominal_world = np.array([0.03, 0.01])
+    true_tip = nominal_world + in_hand
+    pose = np.array([[*(nominal_world - base_xy), 0.3, 0.0, 0.0, 0.1]])  # the base-frame reading
+    offset = np.array([[*(true_tip - hole[0, :2]), 0.04]])  # true tip minus the hole target
+    aim = aim_labels(hole, pose, offset, base_xy)
+    np.testing.assert_allclose(aim[0, :2], hole[0, :2] - in_hand, atol=1e-12)
+    assert aim[0, 2] == hole[0, 2]  # the yaw is the hole's: the in-hand error does not turn the peg
+    # The state the wrapper builds from it, nominal tip minus estimate, is the true tip's offset.
+    np.testing.assert_allclose(nominal_world - aim[0, :2], offset[0, :2], atol=1e-12)
+    as_tensor = aim_labels(torch.as_tensor(hole), torch.as_tensor(pose), torch.as_tensor(offset), torch.as_tensor(base_xy))
+    np.testing.assert_allclose(as_tensor.numpy(), aim)
+    assert aim_labels(hole, pose, offset, None) is hole
+    with pytest.raises(ValueError, match=r"hole_target='tip'; valid targets are \['hole', 'aim'\]"):
+        TrainConfig(hole_target="tip")
+    with pytest.raises(ValueError, match="init_from='/nope/fusion.pt' is not a file"):
+        TrainConfig(init_from="/nope/fusion.pt")
+
+
+@pytest.mark.slow  # two tiny fusion runs with the hole loss (~15 s)
+def test_an_aim_head_warm_started_from_a_hole_run(uncertain_run, tmp_path):
+    from robosuite_peg.fusion import TrainConfig, train_fusion
+    from robosuite_peg.fusion.train import aim_labels, robot_base_xy
+
+    data, _, _ = uncertain_run
+    hole_run = train_fusion(data, tmp_path / "hole", TrainConfig(epochs=1, batch_size=16, max_batches=3, seed=0,
+                                                                 hole_weight=1.0), progress=False)
+    # Every head is probed against both: the aim point is the hole less the in-hand error, so the two differ.
+    assert hole_run["probe"]["aim_rmse_mm"] != pytest.approx(hole_run["probe"]["hole_head_rmse_mm"], rel=1e-6)
+    source = tmp_path / "hole" / "fusion.pt"
+    config = TrainConfig(epochs=1, batch_size=16, max_batches=3, seed=0, hole_weight=1.0, hole_target="aim",
+                         init_from=str(source))
+    aim_run = train_fusion(data, tmp_path / "aim", config, progress=False)
+    # Epoch 0 is the source network: its image losses, unchanged by the other head target.
+    for k in ("rgb", "depth", "pose"):
+        assert aim_run["history"][0]["test"][k] == pytest.approx(hole_run["test"][k], rel=1e-5)
+    labels = load_dataset(data, "train").labels()
+    aim = aim_labels(labels["hole_pose"], labels["pose"], labels["target_offset"], robot_base_xy(
+        {"condition": "uncertain", "task_kwargs": {}}))
+    head = read_checkpoint(tmp_path / "aim" / "fusion.pt")["hole_head"]
+    np.testing.assert_allclose(head["mean"].numpy(), aim[:, :2].mean(0), atol=1e-6)  # standardised on the aim
+    saved = json.loads((tmp_path / "aim" / "config.json").read_text())["train"]
+    assert saved["hole_target"] == "aim" and saved["init_from"] == str(source)
+
+
 def _samples(data, split):
     from robosuite_peg.data import load_dataset
 

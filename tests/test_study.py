@@ -213,6 +213,20 @@ def test_the_hole_loss_applies_only_to_the_conditions_whose_hole_moves():
         resolve_study_config("quick", None, ["fusion.hole_weight=-1.0"])
 
 
+def test_the_aim_head_setting_reaches_the_study_and_leaves_old_config_hashes_alone():
+    from robosuite_peg.pipeline import get_preset
+    from robosuite_peg.study import _config_sha
+
+    plain = resolve_study_config("quick", None, None)
+    assert "hole_target" not in plain.to_dict()["fusion"] and "init_from" not in plain.to_dict()["fusion"]
+    assert "hole_target" not in get_preset("quick").to_dict()["fusion"]
+    aim = resolve_study_config("quick", None, ["fusion.hole_weight=1", 'fusion.hole_target="aim"'])
+    assert aim.fusion.hole_target == "aim" and aim.to_dict()["fusion"]["hole_target"] == "aim"
+    assert _config_sha(aim) != _config_sha(replace(aim, fusion=replace(aim.fusion, hole_target="hole")))
+    with pytest.raises(ValueError, match=r"hole_target='tip'; valid targets are \['hole', 'aim'\]"):
+        resolve_study_config("quick", None, ['fusion.hole_target="tip"'])
+
+
 def test_the_hole_estimate_state_needs_the_hole_loss_and_a_moving_hole():
     ok = resolve_study_config("quick", None, ["fusion.hole_weight=1", 'conditions=["uncertain","moving_hole"]',
                                               'states=["fusion_hole","fusion"]'])

@@ -145,6 +145,11 @@ class TrainConfig:
         if self.init_from is not None and not Path(self.init_from).is_file():
             raise ValueError(f"init_from={self.init_from!r} is not a file (give a run's fusion.pt)")
 
+    def to_dict(self) -> dict:
+        """The fields, less ``hole_target`` and ``init_from`` at their defaults: a study's or a pipeline's config
+        hash from before they existed stays the same, so those runs still resume."""
+        return {k: v for k, v in asdict(self).items() if (k, v) not in (("hole_target", "hole"), ("init_from", None))}
+
     @property
     def weights(self) -> dict[str, float]:
         return {"rgb": self.rgb_weight, "depth": self.depth_weight, "pose": self.pose_weight}

@@ -204,7 +204,7 @@ class StudyConfig:
 
     def to_dict(self) -> dict:
         d = asdict(self)
-        d["sac"] = self.sac.to_dict()
+        d["sac"], d["fusion"] = self.sac.to_dict(), self.fusion.to_dict()
         if not d["task_kwargs"]:
             del d["task_kwargs"]  # the default: studies from before the field keep their config hash (and resume)
         recipe_fields = ("demo_episodes", "n_steps", "bc_weight")
