@@ -389,6 +389,8 @@ def test_the_aim_point_is_the_hole_less_the_in_hand_offset():
     assert aim_labels(hole, pose, offset, None) is hole
     with pytest.raises(ValueError, match=r"hole_target='tip'; valid targets are \['hole', 'aim'\]"):
         TrainConfig(hole_target="tip")
+    with pytest.raises(ValueError, match=r"hole_target='aim' needs the hole head: set hole_weight > 0"):
+        TrainConfig(hole_target="aim")
     with pytest.raises(ValueError, match="init_from='/nope/fusion.pt' is not a file"):
         TrainConfig(init_from="/nope/fusion.pt")
 

@@ -142,6 +142,8 @@ class TrainConfig:
                 raise ValueError(f"{name}={value!r} must be a finite number >= 0")
         if self.hole_target not in HOLE_TARGETS:
             raise ValueError(f"hole_target={self.hole_target!r}; valid targets are {list(HOLE_TARGETS)}")
+        if self.hole_target != "hole" and self.hole_weight <= 0:
+            raise ValueError(f"hole_target={self.hole_target!r} needs the hole head: set hole_weight > 0 (it is 0)")
         if self.init_from is not None and not Path(self.init_from).is_file():
             raise ValueError(f"init_from={self.init_from!r} is not a file (give a run's fusion.pt)")
 
