@@ -330,7 +330,8 @@ def test_reliable_presets_carry_the_demos_recipe_and_the_hole_state():
     from robosuite_peg.study import get_study_preset
 
     paper, unc = get_study_preset("reliable-paper"), get_study_preset("reliable-uncertain")
-    assert paper.sac.recipe == unc.sac.recipe == "demos" and paper.sac.total_steps == unc.sac.total_steps == 20_000
+    assert paper.sac.recipe == unc.sac.recipe == "demos" and paper.sac.total_steps == 20_000
+    assert unc.sac.total_steps == 40_000 and unc.collect.episode_steps == 10  # many holes for the hole loss
     assert paper.conditions == ("paper",) and paper.seeds == (0, 1, 2, 3, 4) and len(paper.scenarios) == 5
     assert unc.conditions == ("uncertain",) and unc.states == ("fusion_hole", "pose_ft") and unc.fusion.hole_weight == 5.0
     assert {s for _, s, _ in unc.trials()} == {"fusion_hole", "pose_ft"} and len(unc.trials()) == 6

@@ -263,12 +263,14 @@ PRESETS: dict[str, StudyConfig] = {
     ),
     "reliable-uncertain": StudyConfig(
         name="reliable-uncertain", description="uncertain: fusion_hole (the camera's hole estimate) against pose_ft x 3 "
-                                               "seeds, demos recipe, 20K SAC steps, 50 random-start episodes",
-        collect=CollectConfig(samples=6_000, seed=0, shard_size=500),
+                                               "seeds, demos recipe, 40K SAC steps, 50 random-start episodes",
+        # 10-step episodes: the hole loss needs many holes (1 238 here; 50-step episodes gave 150 and a head that
+        # learned them: docs/reliable-learning.md, fourth session).
+        collect=CollectConfig(samples=12_000, seed=1, shard_size=500, episode_steps=10),
         # hole loss weight 5: the estimate inside the 1.25 mm capture radius on 78 % of steps (48 % at 1) and the
-        # final policies 48 / 72 % at 20K on seeds 0 / 1 (18 / 32 % at 1; docs/reliable-learning.md).
+        # final policies 48 / 72 % at 20K on seeds 0 / 1 (18 / 32 % at 1); 40K beats 20K on every seed.
         fusion=TrainConfig(epochs=10, batch_size=32, seed=0, hole_weight=5.0),
-        sac=SACConfig(total_steps=20_000, eval_freq=5_000, eval_episodes=5, checkpoint_freq=5_000),
+        sac=SACConfig(total_steps=40_000, eval_freq=5_000, eval_episodes=5, checkpoint_freq=5_000),
         conditions=("uncertain",), states=("fusion_hole", "pose_ft"), seeds=(0, 1, 2), scenarios=("random",),
         eval_episodes=50, probes=(), eval_seed=777, workers=2,
     ),
@@ -305,7 +307,7 @@ PRESETS["tight"] = replace(
     conditions=("tight",), states=("fusion_hole_yaw", "fusion_hole_yaw_no_ft", "pose_ft", "privileged"))
 PRESETS["randomized"] = replace(
     PRESETS["reliable-uncertain"], name="randomized",
-    description="uncertain vs randomized training: fusion_hole x 3 seeds, demos recipe, 20K SAC steps, evaluated "
+    description="uncertain vs randomized training: fusion_hole x 3 seeds, demos recipe, 40K SAC steps, evaluated "
                 "nominal, under the randomized spread and with the camera bumped 5 mm / 1 deg",
     fusion=TrainConfig(epochs=10, batch_size=32, seed=0, hole_weight=5.0),
     conditions=("uncertain", "randomized"), states=("fusion_hole",),
