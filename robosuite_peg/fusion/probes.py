@@ -12,6 +12,8 @@ import math
 import numpy as np
 import torch
 
+from robosuite_peg.fusion.model import HoleHead
+
 HOLE_STATIC_STD_M = 1e-6
 """Below this std (m) of the hole's x or y in a split, the hole does not move there: no hole probe."""
 HOLE_STATIC_YAW_STD_RAD = 1e-4
@@ -92,6 +94,27 @@ def yaw_probe(train_x, train_hole, test_x, test_hole, alpha: float = 1.0, train_
     pred = ridge_predict(ridge_fit(train_x, tr, alpha), test_x)
     return {"hole_yaw_rmse_deg": math.degrees(float(np.sqrt(((te - pred) ** 2).mean()))),
             "hole_yaw_std_deg": math.degrees(std)}
+
+
+def head_probe(state: dict | None, codes: np.ndarray, hole_pose: np.ndarray, shape=None, aim=None) -> dict:
+    """With the hole loss (``state``: the best epoch's head, as in ``fusion.pt``): ``hole_head_rmse_mm``, the
+    Euclidean error of the head's (x, y) on the test split against the hole, with ``aim`` (the split's
+    :func:`~robosuite_peg.fusion.train.aim_labels`) ``aim_rmse_mm`` against the aim point (the error of the true tip offset the
+    ``fusion_hole`` state reads, whatever the head learned), and ``hole_head_yaw_rmse_deg`` (``None`` without a
+    yaw head; over the holes that have a yaw, :func:`yaw_defined`)."""
+    if state is None:
+        return {}
+    extra = {} if aim is None else {"aim_rmse_mm": head_probe(state, codes, aim)["hole_head_rmse_mm"]}
+    head = HoleHead(state["mean"], state["std"])
+    head.load_state_dict(state)
+    with torch.no_grad():
+        pred = head.predict_m(torch.as_tensor(codes, dtype=torch.float32)).double().numpy()
+    pose = np.asarray(hole_pose, dtype=float).reshape(-1, 3)
+    err = pred[:, :2] - pose[:, :2]
+    keep = np.ones(len(pose), dtype=bool) if shape is None else yaw_defined(shape)
+    yaw = (math.degrees(float(np.sqrt(((pred[keep, 2] - pose[keep, 2]) ** 2).mean()))) if head.has_yaw and keep.any()
+           else None)
+    return {"hole_head_rmse_mm": float(1000 * np.sqrt((err ** 2).sum(1).mean())), "hole_head_yaw_rmse_deg": yaw, **extra}
 
 
 def linear_probes(train_x, train_y, test_x, test_y, alpha: float = 1.0) -> dict:

@@ -68,6 +68,7 @@ from robosuite_peg.fusion.preprocess import PREPROCESS_VERSION, pose_stats, prep
 from robosuite_peg.fusion.probes import (  # noqa: F401  (re-exported: they used to live here)
     HOLE_STATIC_STD_M,
     HOLE_STATIC_YAW_STD_RAD,
+    head_probe,
     hole_probe,
     linear_probes,
     ridge_fit,
@@ -77,6 +78,7 @@ from robosuite_peg.fusion.probes import (  # noqa: F401  (re-exported: they used
 )
 
 logger = logging.getLogger(__name__)
+_head_probe = head_probe  # the old private name (tests, scripts)
 
 LOSS_KEYS = ("total", "rgb", "depth", "pose")
 HOLE_LOSS_KEY = "hole"
@@ -403,12 +405,7 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
     torch.manual_seed(config.seed)
     model = FusionModel(arch).to(device)
     # Built after the model, so that the model's initial weights do not depend on the hole loss.
-    labels = train_set.labels() if config.hole_weight > 0 else None  # read once: the head's and the pose stats'
-    aim_xy = robot_base_xy(tag) if labels is not None and config.hole_target == "aim" else None
-    base_xy = None if aim_xy is None else torch.as_tensor(aim_xy, dtype=torch.float32, device=device)
-    head = hole_head_for(labels, data_dir, aim_xy).to(device) if labels is not None else None
-    if config.init_from is not None and not (resume and last.exists()):
-        _warm_start(config.init_from, model, head, arch)
+    labels, head, base_xy = _hole_head(config, train_set, data_dir, tag, device, None if resume and last.exists() else model)
     optimizer = torch.optim.Adam([*model.parameters(), *(head.parameters() if head is not None else ())],
                                  lr=config.lr, weight_decay=config.weight_decay)
     history: list[dict] = []
@@ -465,6 +462,19 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
     return _finish(run, train_set, test_set, history, best_epoch, device, tag, best_head)
 
 
+def _hole_head(config: TrainConfig, train_set, data_dir, tag: dict, device, fresh: FusionModel | None):
+    """``(labels, head, base_xy)``: the training split's labels (read once: the head's and the pose stats'), the hole
+    head and the robot base's x, y for aim-point labels (``None`` each where unused); with ``config.init_from``, a
+    ``fresh`` (not resumed) model and the head are warm-started from it."""
+    labels = train_set.labels() if config.hole_weight > 0 else None
+    aim_xy = robot_base_xy(tag) if labels is not None and config.hole_target == "aim" else None
+    base_xy = None if aim_xy is None else torch.as_tensor(aim_xy, dtype=torch.float32, device=device)
+    head = hole_head_for(labels, data_dir, aim_xy).to(device) if labels is not None else None
+    if config.init_from is not None and fresh is not None:
+        _warm_start(config.init_from, fresh, head, fresh.arch)
+    return labels, head, base_xy
+
+
 def _warm_start(path: str, model: FusionModel, head: HoleHead | None, arch: ArchConfig) -> None:
     """``TrainConfig.init_from``: ``path``'s model weights (and hole head, where it has the same outputs) into
     ``model`` and ``head``; a checkpoint of another architecture is refused."""
@@ -516,27 +526,6 @@ def _finish(run: Path, train_set, test_set, history, best_epoch, device, tag: di
 def _test_aim(labels: dict, tag: dict) -> np.ndarray:
     """The test split's :func:`aim_labels` (``labels``: :func:`codes_and_labels`'s, ``tag``: the dataset's condition)."""
     return aim_labels(labels["hole_pose"], labels["pose"], labels["target_offset"], robot_base_xy(tag))
-
-
-def _head_probe(state: dict | None, codes: np.ndarray, hole_pose: np.ndarray, shape=None, aim=None) -> dict:
-    """With the hole loss (``state``: the best epoch's head, as in ``fusion.pt``): ``hole_head_rmse_mm``, the
-    Euclidean error of the head's (x, y) on the test split against the hole, with ``aim`` (the split's
-    :func:`aim_labels`) ``aim_rmse_mm`` against the aim point (the error of the true tip offset the
-    ``fusion_hole`` state reads, whatever the head learned), and ``hole_head_yaw_rmse_deg`` (``None`` without a
-    yaw head; over the holes that have a yaw, :func:`yaw_defined`)."""
-    if state is None:
-        return {}
-    extra = {} if aim is None else {"aim_rmse_mm": _head_probe(state, codes, aim)["hole_head_rmse_mm"]}
-    head = HoleHead(state["mean"], state["std"])
-    head.load_state_dict(state)
-    with torch.no_grad():
-        pred = head.predict_m(torch.as_tensor(codes, dtype=torch.float32)).double().numpy()
-    pose = np.asarray(hole_pose, dtype=float).reshape(-1, 3)
-    err = pred[:, :2] - pose[:, :2]
-    keep = np.ones(len(pose), dtype=bool) if shape is None else yaw_defined(shape)
-    yaw = (math.degrees(float(np.sqrt(((pred[keep, 2] - pose[keep, 2]) ** 2).mean()))) if head.has_yaw and keep.any()
-           else None)
-    return {"hole_head_rmse_mm": float(1000 * np.sqrt((err ** 2).sum(1).mean())), "hole_head_yaw_rmse_deg": yaw, **extra}
 
 
 def plot_curves(history: list[dict], path: Path) -> None:
