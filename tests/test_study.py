@@ -15,6 +15,7 @@ from robosuite_peg.study import (
     PRESETS,
     PROBES,
     estimate,
+    format_estimate,
     resolve_study_config,
     run_study,
     trial_dir,
@@ -188,6 +189,18 @@ def test_quick_preset_covers_the_issue_and_its_estimate_adds_up():
     # Every trial of a preset has the same SAC budget whatever its state (equal budgets by construction).
     steps = {quick.sac_config(c, s, k).total_steps for c, s, k in quick.trials()}
     assert steps == {quick.sac.total_steps}
+
+
+def test_more_workers_than_cores_share_them_in_the_estimate():
+    # 3 equal trials: 3 workers on 3 cores take one trial's time, on 2 cores 1.5x that (each runs at 2/3 speed),
+    # 2 workers on 2 cores two rounds; the datasets are collected on at most one process per core.
+    config = replace(PRESETS["reliable-uncertain"], states=("fusion_hole",))
+    wide, shared, two = (estimate(config, workers=w, cores=c) for w, c in ((3, 3), (3, 2), (2, 2)))
+    assert wide["trials"] == 3 and wide["cores"] == 3 and shared["cores"] == 2
+    assert shared["trials_s"] == pytest.approx(1.5 * wide["trials_s"], abs=1)
+    assert two["trials_s"] == pytest.approx(2 * wide["trials_s"], abs=1)
+    assert shared["collect_s"] == two["collect_s"] == pytest.approx(1.5 * wide["collect_s"], abs=1)
+    assert "3 workers on 2 cores" in format_estimate(config, shared)
 
 
 def test_probe_settings_under_each_condition():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 
 from robosuite_peg.rl.states import get_state
@@ -40,16 +41,21 @@ def _kind(state: str) -> str:
     return "camera" if get_state(state).needs_camera else "lowdim"
 
 
-def estimate(config: StudyConfig, timings: dict | None = None, workers: int | None = None) -> dict:
+def estimate(config: StudyConfig, timings: dict | None = None, workers: int | None = None,
+             cores: int | None = None) -> dict:
     """Wall time of a study from per-unit costs (default :data:`SMOKE_TIMINGS`): ``{stage: s, "total_s"}``.
 
     Datasets and encoders run one after another (the collector spreads its shards over the workers);
-    the trials are list-scheduled, longest first, over ``workers`` (default the config's).
+    the trials are list-scheduled, longest first, over ``workers`` (default the config's). The per-unit costs
+    are those of at most one process per core: with more workers than ``cores`` (default this machine's),
+    the workers share them and every parallel stage is slowed by ``workers / cores``.
     """
     t = {**SMOKE_TIMINGS, **(timings or {})}
     w = workers or config.workers
+    n_cores = cores or os.cpu_count() or 1
+    share = max(1.0, w / n_cores)  # 3 trials on 2 cores: each at 2/3 of its one-core speed
     collect = len(config.conditions) * config.collect.samples * t["collect_s_per_sample"] / min(
-        w, max(1, math.ceil(config.collect.samples / config.collect.shard_size)))
+        w, n_cores, max(1, math.ceil(config.collect.samples / config.collect.shard_size)))
     train_samples = 0.8 * config.collect.samples
     fusion = len(config.conditions) * len(config.encoder_kinds()) * (
         t["fusion_overhead_s"] + config.fusion.epochs * train_samples * t["fusion_s_per_sample_epoch"])
@@ -65,8 +71,8 @@ def estimate(config: StudyConfig, timings: dict | None = None, workers: int | No
     slots = [0.0] * w
     for c in sorted(costs, reverse=True):
         slots[slots.index(min(slots))] += c
-    out = {"collect_s": round(collect), "fusion_s": round(fusion), "trials_s": round(max(slots)),
-           "trial_cpu_s": round(sum(costs)), "workers": w, "trials": len(costs), "eval_episodes_per_trial": episodes}
+    out = {"collect_s": round(collect), "fusion_s": round(fusion), "trials_s": round(max(slots) * share),
+           "trial_cpu_s": round(sum(costs)), "workers": w, "cores": n_cores, "trials": len(costs), "eval_episodes_per_trial": episodes}
     out["total_s"] = out["collect_s"] + out["fusion_s"] + out["trials_s"]
     return out
 
@@ -122,6 +128,6 @@ def measure_timings(study_dir: str | Path) -> dict:
 
 def format_estimate(config: StudyConfig, est: dict) -> str:
     return (f"estimate for study {config.name!r} ({est['trials']} trials of {config.sac.total_steps} SAC steps and "
-            f"{est['eval_episodes_per_trial']} evaluation episodes each, {est['workers']} workers): datasets "
+            f"{est['eval_episodes_per_trial']} evaluation episodes each, {est['workers']} workers on {est['cores']} cores): datasets "
             f"{est['collect_s'] / 60:.0f} min, encoders {est['fusion_s'] / 60:.0f} min, trials {est['trials_s'] / 60:.0f} min; "
             f"total {est['total_s'] / 3600:.2f} h")
