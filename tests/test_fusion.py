@@ -421,6 +421,74 @@ def test_an_aim_head_warm_started_from_a_hole_run(uncertain_run, tmp_path):
     assert saved["hole_target"] == "aim" and saved["init_from"] == str(source)
 
 
+def test_the_ridge_head_is_the_least_squares_head_of_the_code():
+    from robosuite_peg.fusion.probes import ridge_fit, ridge_head_state, ridge_predict
+    from robosuite_peg.fusion.train import HoleHead, TrainConfig
+
+    rng = np.random.default_rng(0)
+    codes = rng.normal(size=(600, 128)) * rng.uniform(0.1, 3.0, size=128) + rng.normal(size=128)
+    truth = rng.normal(size=(128, 3)) * 1e-3
+    targets = codes @ truth + np.array([0.55, -0.01, 0.02]) + rng.normal(size=(600, 3)) * 1e-4
+    flat = np.arange(600) % 4 == 0  # say these are circles: their yaw is any, garbage here
+    targets[flat, 2] = rng.uniform(-3, 3, size=flat.sum())
+    head = HoleHead(targets.mean(0), targets.std(0))  # an untrained head (random linear layer)
+    state = ridge_head_state({k: v.clone() for k, v in head.state_dict().items()}, codes, targets, ~flat, alpha=1.0)
+    head.load_state_dict(state)
+    with torch.no_grad():
+        pred = head.predict_m(torch.as_tensor(codes, dtype=torch.float32)).double().numpy()
+    # The head computes the ridge regression (x, y on every sample, yaw on the samples that have one) ...
+    np.testing.assert_allclose(pred[:, :2], ridge_predict(ridge_fit(codes, targets[:, :2], 1.0), codes), atol=2e-6)
+    keep = ~flat
+    np.testing.assert_allclose(pred[keep, 2], ridge_predict(ridge_fit(codes[keep], targets[keep, 2:], 1.0),
+                                                            codes[keep])[:, 0], atol=2e-5)
+    # ... which recovers the linear map the targets came from, to the noise, the circles' yaw left out.
+    assert np.sqrt(np.mean((pred[:, :2] - targets[:, :2]) ** 2)) < 2e-4
+    assert np.sqrt(np.mean((pred[keep, 2] - targets[keep, 2]) ** 2)) < 2e-4
+    assert torch.equal(state["mean"], head.mean) and state["linear.weight"].dtype == torch.float32
+    with pytest.raises(ValueError, match=r"hole_fit='lasso'; valid fits are \['sgd', 'ridge'\]"):
+        TrainConfig(hole_weight=1.0, hole_fit="lasso")
+    with pytest.raises(ValueError, match=r"hole_fit='ridge' needs the hole head: set hole_weight > 0"):
+        TrainConfig(hole_fit="ridge")
+    assert "hole_fit" not in TrainConfig().to_dict() and TrainConfig(hole_weight=1.0, hole_fit="ridge").to_dict()["hole_fit"] == "ridge"
+
+
+@pytest.mark.slow  # a tiny fusion run with the hole loss, its head refitted (~10 s)
+def test_a_ridge_refitted_head_is_served_and_an_old_encoder_can_be_refitted(uncertain_run, tmp_path):
+    from robosuite_peg.fusion import TrainConfig, load_encoder, refit_hole_head, train_fusion
+    from robosuite_peg.fusion.train import codes_and_labels
+
+    data, _, _ = uncertain_run
+    common = dict(epochs=1, batch_size=16, max_batches=3, seed=0, hole_weight=1.0)
+    sgd = train_fusion(data, tmp_path / "sgd", TrainConfig(**common), progress=False)
+    ridge = train_fusion(data, tmp_path / "ridge", TrainConfig(**common, hole_fit="ridge"), progress=False)
+    # Same seed, same network: the joint head's error is the sgd run's; the served head is the refitted one.
+    assert ridge["probe"]["hole_head_sgd_rmse_mm"] == pytest.approx(sgd["probe"]["hole_head_rmse_mm"], rel=1e-5)
+    assert ridge["probe"]["hole_head_rmse_mm"] != pytest.approx(sgd["probe"]["hole_head_rmse_mm"], rel=1e-3)
+    assert ridge["probe"]["hole_fit"] == "ridge" and "hole_fit" not in sgd["probe"]
+    # On the training split the least-squares head beats the joint one (it is the minimum, up to the penalty).
+    train_set = load_dataset(data, "train")
+    errs = {}
+    for name in ("sgd", "ridge"):
+        encoder = load_encoder(tmp_path / name / "fusion.pt", device="cpu")
+        x, y = codes_and_labels(encoder, train_set)
+        est = encoder.hole_head.predict_m(torch.as_tensor(x)).detach().double().numpy()[:, :2]
+        errs[name] = 1000 * float(np.sqrt(((est - y["hole_pose"][:, :2]) ** 2).sum(1).mean()))  # mm
+    assert errs["ridge"] < errs["sgd"]
+    # An encoder already trained, refitted into a new file: the same head as hole_fit="ridge", the source kept.
+    before = (tmp_path / "sgd" / "fusion.pt").read_bytes()
+    out = refit_hole_head(tmp_path / "sgd" / "fusion.pt", data, tmp_path / "refit.pt")
+    assert (tmp_path / "sgd" / "fusion.pt").read_bytes() == before
+    assert out["hole_head_rmse_mm"] == pytest.approx(ridge["probe"]["hole_head_rmse_mm"], rel=1e-4)
+    assert out["train_hole_head_rmse_mm"] == pytest.approx(errs["ridge"], rel=1e-4)
+    assert out["hole_head_sgd_rmse_mm"] == pytest.approx(sgd["probe"]["hole_head_rmse_mm"], rel=1e-5)
+    refit, served = (read_checkpoint(p)["hole_head"] for p in (tmp_path / "refit.pt", tmp_path / "ridge" / "fusion.pt"))
+    torch.testing.assert_close(refit["linear.weight"], served["linear.weight"], atol=1e-5, rtol=1e-4)
+    with pytest.raises(ValueError, match="is the source checkpoint; give a new path"):
+        refit_hole_head(tmp_path / "sgd" / "fusion.pt", data, tmp_path / "sgd" / "fusion.pt")
+    with pytest.raises(ValueError, match="needs a fusion encoder trained with the auxiliary hole loss"):
+        refit_hole_head(uncertain_run[1] / "fusion.pt", data, tmp_path / "nohead.pt")
+
+
 def _samples(data, split):
     from robosuite_peg.data import load_dataset
 

@@ -31,6 +31,9 @@ def add_parser(sub) -> None:
     p.add_argument("--hole-target", choices=("hole", "aim"), default=fus.hole_target,
                    help="what that head learns: the hole's (x, y), or the aim point (the hole less the in-hand "
                         "offset: the fusion_hole state then reads the true tip's offset)")
+    p.add_argument("--hole-fit", choices=("sgd", "ridge"), default=fus.hole_fit,
+                   help="the head fusion.pt serves: as trained with the encoder, or refitted after training by "
+                        "ridge regression on the frozen code of the training split (sharper; the probe reports both)")
     p.add_argument("--init-from", default=None, metavar="FUSION_PT",
                    help="warm start from this run's weights (same architecture); the optimiser starts afresh")
     add_task_args(p, None, "the dataset's, recorded in fusion.pt; given, the dataset must have it")
@@ -45,7 +48,7 @@ def handle(args: argparse.Namespace) -> int:
     config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, device=args.device, seed=args.seed,
                          patience=args.patience, num_workers=args.num_workers, rgb_weight=args.rgb_weight,
                          depth_weight=args.depth_weight, pose_weight=args.pose_weight, hole_weight=args.hole_weight,
-                         hole_target=args.hole_target, init_from=args.init_from)
+                         hole_target=args.hole_target, hole_fit=args.hole_fit, init_from=args.init_from)
     metrics = train_fusion(args.data, args.out, config, resume=args.resume, progress=not args.quiet,
                            condition=args.condition, task_kwargs=task_kwargs_arg(args))
     t, p = metrics["test"], metrics["probe"]
@@ -61,6 +64,8 @@ def handle(args: argparse.Namespace) -> int:
               f"{' / '.join(f'{v:.1f}' for v in p['hole_xy_std_mm'])} mm in x / y)")
     if "hole_head_rmse_mm" in p:
         aim = f", against the aim point {p['aim_rmse_mm']:.2f} mm" if "aim_rmse_mm" in p else ""
+        if "hole_head_sgd_rmse_mm" in p:
+            aim += f" (ridge-refitted; {p['hole_head_sgd_rmse_mm']:.2f} mm as trained with the encoder)"
         print(f"  hole loss's head on the test split: RMSE {p['hole_head_rmse_mm']:.2f} mm against the hole{aim}")
     print(f"  wrote {Path(args.out) / 'fusion.pt'}, metrics.json, loss_curves.png, predictions.png")
     return 0

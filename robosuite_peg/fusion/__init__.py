@@ -14,7 +14,7 @@ from robosuite_peg.fusion.checkpoint import (
 from robosuite_peg.fusion.model import ArchConfig, FusionEncoder, FusionModel, endpoint_error, fusion_losses
 from robosuite_peg.fusion.preprocess import PREPROCESS_VERSION, preprocess, scale_ft
 
-_TRAINER_NAMES = ("TrainConfig", "train_fusion")
+_TRAINER_NAMES = ("TrainConfig", "refit_hole_head", "train_fusion")
 
 
 def __getattr__(name: str):
@@ -28,5 +28,5 @@ def __getattr__(name: str):
 __all__ = [
     "PREPROCESS_VERSION", "ArchConfig", "FrozenEncoder", "FusionEncoder", "FusionModel", "TrainConfig",
     "check_condition", "checkpoint_condition", "endpoint_error", "fusion_losses", "load_encoder", "preprocess",
-    "read_checkpoint", "scale_ft", "train_fusion",
+    "read_checkpoint", "refit_hole_head", "scale_ft", "train_fusion",
 ]

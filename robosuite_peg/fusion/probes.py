@@ -18,6 +18,10 @@ HOLE_STATIC_STD_M = 1e-6
 """Below this std (m) of the hole's x or y in a split, the hole does not move there: no hole probe."""
 HOLE_STATIC_YAW_STD_RAD = 1e-4
 """Below this std (rad) of the hole's yaw in a split, the hole does not turn there: no yaw estimate or probe."""
+HOLE_RIDGE_ALPHA = 10.0
+"""Ridge penalty of the refitted hole head (``TrainConfig.hole_fit="ridge"``), on standardised codes. On the
+``reliable-uncertain`` preset's dataset (9 633 training samples) 0.01 to 10 give the same test error within
+0.01 mm (0.81 mm), 1000 loses 0.03 mm: the penalty only guards a small training split."""
 
 
 def yaw_defined(shape_index):
@@ -94,6 +98,30 @@ def yaw_probe(train_x, train_hole, test_x, test_hole, alpha: float = 1.0, train_
     pred = ridge_predict(ridge_fit(train_x, tr, alpha), test_x)
     return {"hole_yaw_rmse_deg": math.degrees(float(np.sqrt(((te - pred) ** 2).mean()))),
             "hole_yaw_std_deg": math.degrees(std)}
+
+
+def ridge_head_state(state: dict, codes, targets, yaw_mask=None, alpha: float = HOLE_RIDGE_ALPHA) -> dict:
+    """A :class:`HoleHead` state dict (``state``'s ``mean`` and ``std`` buffers kept) whose linear layer is the
+    closed-form ridge regression of ``targets`` ((N, 3): world x, y (m) and yaw (rad), as ``hole_pose``) on the frozen
+    ``codes`` (N, 128): the least-squares head of that code, which the head trained jointly with the encoder (by
+    Adam, as the code moved) does not reach. A yaw head's yaw column is fitted on the ``yaw_mask`` samples only
+    (:func:`yaw_defined`; default all)."""
+    mean, std = state["mean"].double().numpy(), state["std"].double().numpy()
+    n = mean.size
+    codes, targets = np.asarray(codes, dtype=float), np.asarray(targets, dtype=float).reshape(-1, 3)
+    weight, bias = np.zeros((n, codes.shape[1])), np.zeros(n)
+    keep_yaw = np.ones(len(codes), dtype=bool) if yaw_mask is None else np.asarray(yaw_mask, dtype=bool)
+    for cols, keep in ((slice(0, 2), np.ones(len(codes), dtype=bool)), (slice(2, n), keep_yaw)):
+        if cols.stop <= cols.start:
+            continue
+        m, s, w, b = ridge_fit(codes[keep], targets[keep][:, cols], alpha)
+        # ridge: ((x - m) / s) @ w + b (m); the head: (W x + c) * std + mean, so W = (w / s).T / std.
+        weight[cols] = ((w / s[:, None]) / std[None, cols]).T
+        bias[cols] = (b - (m / s) @ w - mean[cols]) / std[cols]
+    out = {k: v.clone() for k, v in state.items()}
+    out["linear.weight"] = torch.as_tensor(weight, dtype=torch.float32)
+    out["linear.bias"] = torch.as_tensor(bias, dtype=torch.float32)
+    return out
 
 
 def head_probe(state: dict | None, codes: np.ndarray, hole_pose: np.ndarray, shape=None, aim=None) -> dict:

@@ -56,6 +56,7 @@ from robosuite_peg.fusion.checkpoint import (  # noqa: F401  (re-exported: the o
     resolve_device,
     save_checkpoint,
 )
+from robosuite_peg.fusion.labels import aim_labels, hole_head_for, robot_base_xy  # noqa: F401  (re-exported)
 from robosuite_peg.fusion.model import (  # noqa: F401  (HoleHead re-exported: it used to live here)
     ARCH_VERSION,
     CODE_DIM,
@@ -66,12 +67,14 @@ from robosuite_peg.fusion.model import (  # noqa: F401  (HoleHead re-exported: i
 )
 from robosuite_peg.fusion.preprocess import PREPROCESS_VERSION, pose_stats, preprocess
 from robosuite_peg.fusion.probes import (  # noqa: F401  (re-exported: they used to live here)
+    HOLE_RIDGE_ALPHA,
     HOLE_STATIC_STD_M,
     HOLE_STATIC_YAW_STD_RAD,
     head_probe,
     hole_probe,
     linear_probes,
     ridge_fit,
+    ridge_head_state,
     ridge_predict,
     yaw_defined,
     yaw_probe,
@@ -85,6 +88,8 @@ HOLE_LOSS_KEY = "hole"
 """The auxiliary hole loss's key in the losses and the history (only when ``TrainConfig.hole_weight > 0``)."""
 HOLE_TARGETS = ("hole", "aim")
 """What the hole head can learn (``TrainConfig.hole_target``)."""
+HOLE_FITS = ("sgd", "ridge")
+"""How the served hole head is fitted (``TrainConfig.hole_fit``)."""
 
 
 @dataclass(frozen=True)
@@ -125,6 +130,11 @@ class TrainConfig:
     """What the hole head learns: ``"hole"``, the hole's world (x, y[, yaw]); ``"aim"``, the world (x, y) the robot's
     *nominal* tip must reach for its true tip to be over the hole (:func:`aim_labels`: the hole less the in-hand
     offset, which the camera sees, the peg and the hole in one picture, and the tip reading does not)."""
+    hole_fit: str = "sgd"
+    """The hole head ``fusion.pt`` serves: ``"sgd"``, the best epoch's head as trained jointly with the encoder;
+    ``"ridge"``, refitted after training by closed-form ridge regression (:func:`ridge_head_state`) on the best
+    epoch's frozen code of the training split (the least-squares head of that code; the joint head lags the moving
+    code). ``metrics.json``'s probe then reports the joint head's test error as ``hole_head_sgd_rmse_mm``."""
     init_from: str | None = None
     """Warm start: the model's and the hole head's weights from this ``fusion.pt`` (same architecture; a head
     only if it has the same outputs); the optimiser starts afresh. ``None``: initialised from ``seed``."""
@@ -144,15 +154,19 @@ class TrainConfig:
                 raise ValueError(f"{name}={value!r} must be a finite number >= 0")
         if self.hole_target not in HOLE_TARGETS:
             raise ValueError(f"hole_target={self.hole_target!r}; valid targets are {list(HOLE_TARGETS)}")
-        if self.hole_target != "hole" and self.hole_weight <= 0:
-            raise ValueError(f"hole_target={self.hole_target!r} needs the hole head: set hole_weight > 0 (it is 0)")
+        if self.hole_fit not in HOLE_FITS:
+            raise ValueError(f"hole_fit={self.hole_fit!r}; valid fits are {list(HOLE_FITS)}")
+        for name, default in (("hole_target", "hole"), ("hole_fit", "sgd")):
+            if getattr(self, name) != default and self.hole_weight <= 0:
+                raise ValueError(f"{name}={getattr(self, name)!r} needs the hole head: set hole_weight > 0 (it is 0)")
         if self.init_from is not None and not Path(self.init_from).is_file():
             raise ValueError(f"init_from={self.init_from!r} is not a file (give a run's fusion.pt)")
 
     def to_dict(self) -> dict:
-        """The fields, less ``hole_target`` and ``init_from`` at their defaults: a study's or a pipeline's config
-        hash from before they existed stays the same, so those runs still resume."""
-        return {k: v for k, v in asdict(self).items() if (k, v) not in (("hole_target", "hole"), ("init_from", None))}
+        """The fields, less ``hole_target``, ``hole_fit`` and ``init_from`` at their defaults: a study's or a
+        pipeline's config hash from before they existed stays the same, so those runs still resume."""
+        return {k: v for k, v in asdict(self).items()
+                if (k, v) not in (("hole_target", "hole"), ("hole_fit", "sgd"), ("init_from", None))}
 
     @property
     def weights(self) -> dict[str, float]:
@@ -160,54 +174,6 @@ class TrainConfig:
 
 
 # ---------------------------------------------------------------------------------------- training
-
-
-def robot_base_xy(tag: dict) -> np.ndarray:
-    """(2,) world x, y of the robot's base (its mounting, fixed for a task) in the dataset's ``tag`` condition."""
-    import robosuite
-
-    env = robosuite.make("PegInHoleMultiShape", condition=tag["condition"], **tag["task_kwargs"],
-                         has_renderer=False, has_offscreen_renderer=False, use_camera_obs=False)
-    try:
-        env.reset()
-        return np.asarray(env.base_to_world(np.zeros(3))[:2], dtype=np.float64)
-    finally:
-        env.close()
-
-
-def aim_labels(hole_pose, pose, target_offset, base_xy):
-    """The aim point, per sample: ``hole_pose`` with its (x, y) replaced by the nominal tip's world (x, y) (``pose``,
-    the base-frame reading, + ``base_xy``) less the true tip's offset from the hole target (``target_offset``):
-    the hole less the in-hand offset. Works on numpy arrays and on tensors; ``base_xy=None`` returns ``hole_pose``."""
-    if base_xy is None:
-        return hole_pose
-    out = hole_pose.clone() if isinstance(hole_pose, torch.Tensor) else np.array(hole_pose, dtype=float).reshape(-1, 3)
-    out[:, :2] = pose[:, :2] + base_xy - target_offset[:, :2]
-    return out
-
-
-def hole_head_for(labels: dict, data_dir, base_xy=None) -> HoleHead:
-    """A :class:`HoleHead` standardised on the hole positions (with ``base_xy``: the :func:`aim_labels`) of a
-    training split's ``labels()``.
-
-    Raises:
-        ValueError: the hole does not move in the training split (the ``paper`` condition): nothing to learn.
-    """
-    pose = labels["hole_pose"] if base_xy is None else aim_labels(labels["hole_pose"], labels["pose"],
-                                                                 labels["target_offset"], base_xy)
-    pose = np.asarray(pose, dtype=float).reshape(-1, 3)
-    hole = pose[:, :2]
-    std = hole.std(0) if len(hole) else np.zeros(2)
-    if np.any(std < HOLE_STATIC_STD_M):
-        raise ValueError(f"hole_weight > 0 needs a dataset whose hole moves, but in {data_dir}'s training split the "
-                         f"hole's x, y std is {(1000 * std).round(4).tolist()} mm; collect one under a condition "
-                         "with a moving hole (e.g. --condition moving_hole) or use --hole-weight 0")
-    turning = pose[yaw_defined(labels["shape"])] if "shape" in labels else pose
-    yaw_std = float(turning[:, 2].std()) if len(turning) else 0.0
-    if yaw_std >= HOLE_STATIC_YAW_STD_RAD:
-        # The hole turns too (``tight``): the head estimates its yaw beside its position.
-        return HoleHead(pose.mean(0), np.append(std, yaw_std))
-    return HoleHead(hole.mean(0), std)
 
 
 def _batches(loader, device, stats, scale):
@@ -459,7 +425,7 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
     writer.close()
     if best_epoch < 0:
         raise ValueError("no epoch was trained (epochs already reached?)")
-    return _finish(run, train_set, test_set, history, best_epoch, device, tag, best_head)
+    return _finish(run, train_set, test_set, history, best_epoch, device, tag, best_head, config)
 
 
 def _hole_head(config: TrainConfig, train_set, data_dir, tag: dict, device, fresh: FusionModel | None):
@@ -501,10 +467,16 @@ def _read_best(run: Path) -> dict:
     return read_checkpoint(run / "fusion.pt")["model"]
 
 
-def _finish(run: Path, train_set, test_set, history, best_epoch, device, tag: dict, best_head: dict | None = None) -> dict:
+def _finish(run: Path, train_set, test_set, history, best_epoch, device, tag: dict, best_head: dict | None = None,
+            config: TrainConfig | None = None) -> dict:
     encoder = load_encoder(run / "fusion.pt", device=str(device.type))
     tr_x, tr_y = codes_and_labels(encoder, train_set)
     te_x, te_y = codes_and_labels(encoder, test_set)
+    fitted = {}
+    if best_head is not None and config is not None and config.hole_fit == "ridge":
+        sgd = head_probe(best_head, te_x, te_y["hole_pose"], te_y["shape"])["hole_head_rmse_mm"]
+        best_head = _ridge_head(run / "fusion.pt", run / "fusion.pt", best_head, tr_x, tr_y, tag, config.hole_target)
+        fitted = {"hole_fit": "ridge", "hole_head_sgd_rmse_mm": sgd}
     best = next(h for h in history if h["epoch"] == best_epoch)
     metrics = {
         **tag,
@@ -513,7 +485,7 @@ def _finish(run: Path, train_set, test_set, history, best_epoch, device, tag: di
         "history": history,
         "probe": {**linear_probes(tr_x, tr_y, te_x, te_y),
                   **_head_probe(best_head, te_x, te_y["hole_pose"], te_y["shape"],
-                                _test_aim(te_y, tag) if best_head is not None else None)},
+                                _test_aim(te_y, tag) if best_head is not None else None), **fitted},
         "paper_test": {"total": 1.5e-3, "rgb": 8.7e-4, "depth": 6.3e-4, "pose": 1.05e-5},
         "train_samples_per_s": float(np.median([h["train_samples_per_s"] for h in history if "train_samples_per_s" in h])),
     }
@@ -521,6 +493,47 @@ def _finish(run: Path, train_set, test_set, history, best_epoch, device, tag: di
     plot_curves(history, run / "loss_curves.png")
     plot_predictions(run / "fusion.pt", test_set, run / "predictions.png", device)
     return metrics
+
+
+def _ridge_head(source: Path, out: Path, head: dict, codes, labels: dict, tag: dict, hole_target: str,
+                alpha: float = HOLE_RIDGE_ALPHA) -> dict:
+    """``source``'s checkpoint with its hole head replaced by :func:`ridge_head_state` of ``codes`` and ``labels``
+    (a split's :func:`codes_and_labels`; the aim point with ``hole_target="aim"``), written atomically to ``out``;
+    returns the new head's state."""
+    targets = _test_aim(labels, tag) if hole_target == "aim" else labels["hole_pose"]
+    new = ridge_head_state(head, codes, targets, yaw_defined(labels["shape"]), alpha)
+    ckpt = read_checkpoint(source)
+    tmp = Path(out).with_suffix(".tmp")
+    torch.save({**ckpt, "hole_head": new, "hole_fit": "ridge"}, tmp)
+    tmp.replace(out)
+    return new
+
+
+def refit_hole_head(checkpoint: str | Path, data_dir: str | Path, out: str | Path, hole_target: str = "hole",
+                    alpha: float = HOLE_RIDGE_ALPHA) -> dict:
+    """``TrainConfig.hole_fit="ridge"`` for an encoder already trained: ``checkpoint``'s hole head refitted on the
+    frozen code of ``data_dir``'s training split (a dataset of the encoder's condition; its own, for the numbers
+    of its ``metrics.json``), written to ``out`` (a new file: ``checkpoint`` is kept). ``hole_target``: what its
+    head learned (``"aim"`` for ``--hole-target aim``). Returns the test split's ``hole_head_rmse_mm`` (refitted),
+    ``hole_head_sgd_rmse_mm`` (the source's head) and the same on the training split (``train_*``)."""
+    if Path(out).resolve() == Path(checkpoint).resolve():
+        raise ValueError(f"out={str(out)!r} is the source checkpoint; give a new path (the source is kept)")
+    if hole_target not in HOLE_TARGETS:
+        raise ValueError(f"hole_target={hole_target!r}; valid targets are {list(HOLE_TARGETS)}")
+    ckpt = read_checkpoint(checkpoint)
+    encoder = load_encoder(checkpoint, device="cpu")
+    encoder.require_hole_head(f"the fusion encoder {checkpoint}", "a hole head refit")
+    condition, kwargs = checkpoint_condition(ckpt)
+    train_set, test_set, tag = _open_dataset(data_dir, condition, kwargs)
+    (tr_x, tr_y), (te_x, te_y) = codes_and_labels(encoder, train_set), codes_and_labels(encoder, test_set)
+    new = _ridge_head(Path(checkpoint), Path(out), ckpt["hole_head"], tr_x, tr_y, tag, hole_target, alpha)
+
+    def err(state, x, y):
+        return head_probe(state, x, y["hole_pose"], y["shape"])["hole_head_rmse_mm"]
+
+    return {"hole_head_rmse_mm": err(new, te_x, te_y), "hole_head_sgd_rmse_mm": err(ckpt["hole_head"], te_x, te_y),
+            "train_hole_head_rmse_mm": err(new, tr_x, tr_y),
+            "train_hole_head_sgd_rmse_mm": err(ckpt["hole_head"], tr_x, tr_y), "alpha": alpha, "out": str(out)}
 
 
 def _test_aim(labels: dict, tag: dict) -> np.ndarray:
