@@ -224,6 +224,10 @@ def test_the_hole_loss_applies_only_to_the_conditions_whose_hole_moves():
         assert encoder_config(c.fusion, fixed) == replace(c.fusion, hole_weight=0.0)
     with pytest.raises(ValueError, match="hole_weight=-1.0 must be a finite number >= 0"):
         resolve_study_config("quick", None, ["fusion.hole_weight=-1.0"])
+    # The head's target and fit go with the head: a fixed hole's encoder has neither (not a refused config).
+    head = resolve_study_config("quick", None, ["fusion.hole_weight=1", 'fusion.hole_target="aim"', 'fusion.hole_fit="ridge"'])
+    assert encoder_config(head.fusion, "uncertain") == head.fusion
+    assert encoder_config(head.fusion, "paper") == replace(head.fusion, hole_weight=0.0, hole_target="hole", hole_fit="sgd")
 
 
 def test_the_aim_head_setting_reaches_the_study_and_leaves_old_config_hashes_alone():

@@ -220,11 +220,12 @@ class StudyConfig:
 
 def encoder_config(config: TrainConfig, condition: str) -> TrainConfig:
     """The fusion settings for ``condition``'s encoders: ``fusion.hole_weight`` (the auxiliary hole loss) applies
-    only where the condition's hole moves; under a fixed hole (``paper``, ``tight_fit``) it is 0."""
+    only where the condition's hole moves; under a fixed hole (``paper``, ``tight_fit``) it is 0, and the head's
+    target and fit (``hole_target``, ``hole_fit``) are their defaults (there is no head)."""
     from robosuite_peg.environments.peg_in_hole import resolve_condition
 
     if config.hole_weight > 0 and resolve_condition(condition)["hole_pose_range"] is None:
-        return replace(config, hole_weight=0.0)
+        return replace(config, hole_weight=0.0, hole_target="hole", hole_fit="sgd")
     return config
 
 
