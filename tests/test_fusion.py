@@ -485,6 +485,12 @@ def test_a_ridge_refitted_head_is_served_and_an_old_encoder_can_be_refitted(unce
     torch.testing.assert_close(refit["linear.weight"], served["linear.weight"], atol=1e-5, rtol=1e-4)
     with pytest.raises(ValueError, match="is the source checkpoint; give a new path"):
         refit_hole_head(tmp_path / "sgd" / "fusion.pt", data, tmp_path / "sgd" / "fusion.pt")
+    # A run from before the field existed (no hole_fit in last.pt) resumes as the sgd fit it was.
+    last = torch.load(tmp_path / "sgd" / "last.pt", weights_only=True)
+    del last["resolved"]["train"]["hole_fit"]
+    torch.save(last, tmp_path / "sgd" / "last.pt")
+    more = train_fusion(data, tmp_path / "sgd", TrainConfig(**{**common, "epochs": 2}), resume=True, progress=False)
+    assert [h["epoch"] for h in more["history"]] == [0, 1, 2]
     with pytest.raises(ValueError, match="needs a fusion encoder trained with the auxiliary hole loss"):
         refit_hole_head(uncertain_run[1] / "fusion.pt", data, tmp_path / "nohead.pt")
 

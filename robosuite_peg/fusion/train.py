@@ -252,7 +252,7 @@ def _resume_from(last: Path, run: Path, resolved: dict, data_dir, head, config, 
     # Extending the run (more epochs, other patience, device or loader workers) is allowed.
     free = ("epochs", "patience", "device", "num_workers")
     # A run from before the hole loss existed was one without it.
-    same = {k: v for k, v in {"hole_weight": 0.0, "hole_target": "hole", "init_from": None,
+    same = {k: v for k, v in {"hole_weight": 0.0, "hole_target": "hole", "hole_fit": "sgd", "init_from": None,
                               **ckpt.get("resolved", {}).get("train", {})}.items() if k not in free}
     if same != {k: v for k, v in resolved["train"].items() if k not in free} or {"use_pose": True, "use_skips": True, **ckpt["arch"]} != resolved["arch"]:
         raise ValueError(f"{last} was trained with other settings; resume with the same ones or use another --out")
