@@ -110,10 +110,11 @@ def ridge_head_state(state: dict, codes, targets, yaw_mask=None, alpha: float = 
     n = mean.size
     codes, targets = np.asarray(codes, dtype=float), np.asarray(targets, dtype=float).reshape(-1, 3)
     weight, bias = np.zeros((n, codes.shape[1])), np.zeros(n)
-    keep_yaw = np.ones(len(codes), dtype=bool) if yaw_mask is None else np.asarray(yaw_mask, dtype=bool)
-    for cols, keep in ((slice(0, 2), np.ones(len(codes), dtype=bool)), (slice(2, n), keep_yaw)):
-        if cols.stop <= cols.start:
-            continue
+    every = np.ones(len(codes), dtype=bool)
+    fits = [(slice(0, 2), every)]  # x, y on every sample; a yaw head's yaw on the samples that have one
+    if n == 3:
+        fits.append((slice(2, 3), every if yaw_mask is None else np.asarray(yaw_mask, dtype=bool)))
+    for cols, keep in fits:
         m, s, w, b = ridge_fit(codes[keep], targets[keep][:, cols], alpha)
         # ridge: ((x - m) / s) @ w + b (m); the head: (W x + c) * std + mean, so W = (w / s).T / std.
         weight[cols] = ((w / s[:, None]) / std[None, cols]).T

@@ -485,7 +485,7 @@ def _finish(run: Path, train_set, test_set, history, best_epoch, device, tag: di
         "history": history,
         "probe": {**linear_probes(tr_x, tr_y, te_x, te_y),
                   **_head_probe(best_head, te_x, te_y["hole_pose"], te_y["shape"],
-                                _test_aim(te_y, tag) if best_head is not None else None), **fitted},
+                                _aim_of(te_y, tag) if best_head is not None else None), **fitted},
         "paper_test": {"total": 1.5e-3, "rgb": 8.7e-4, "depth": 6.3e-4, "pose": 1.05e-5},
         "train_samples_per_s": float(np.median([h["train_samples_per_s"] for h in history if "train_samples_per_s" in h])),
     }
@@ -500,7 +500,7 @@ def _ridge_head(source: Path, out: Path, head: dict, codes, labels: dict, tag: d
     """``source``'s checkpoint with its hole head replaced by :func:`ridge_head_state` of ``codes`` and ``labels``
     (a split's :func:`codes_and_labels`; the aim point with ``hole_target="aim"``), written atomically to ``out``;
     returns the new head's state."""
-    targets = _test_aim(labels, tag) if hole_target == "aim" else labels["hole_pose"]
+    targets = _aim_of(labels, tag) if hole_target == "aim" else labels["hole_pose"]
     new = ridge_head_state(head, codes, targets, yaw_defined(labels["shape"]), alpha)
     ckpt = read_checkpoint(source)
     tmp = Path(out).with_suffix(".tmp")
@@ -536,8 +536,8 @@ def refit_hole_head(checkpoint: str | Path, data_dir: str | Path, out: str | Pat
             "train_hole_head_sgd_rmse_mm": err(ckpt["hole_head"], tr_x, tr_y), "alpha": alpha, "out": str(out)}
 
 
-def _test_aim(labels: dict, tag: dict) -> np.ndarray:
-    """The test split's :func:`aim_labels` (``labels``: :func:`codes_and_labels`'s, ``tag``: the dataset's condition)."""
+def _aim_of(labels: dict, tag: dict) -> np.ndarray:
+    """A split's :func:`aim_labels` (``labels``: :func:`codes_and_labels`'s, ``tag``: the dataset's condition)."""
     return aim_labels(labels["hole_pose"], labels["pose"], labels["target_offset"], robot_base_xy(tag))
 
 
