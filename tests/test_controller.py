@@ -519,6 +519,41 @@ def test_reference_lead_bounds_the_windup_of_a_blocked_tool():
     assert lift is not None and lift <= 2, results
 
 
+def _steps_to_slide(env, press_steps: int = 30, slide_steps: int = 30) -> int | None:
+    """Press the peg on the block top 5 mm beside the hole axis, then command 2 mm per step towards the axis
+    under a light press: the steps until the tip has slid 1 mm (``None``: it never did)."""
+    env.reset()
+    entry = env.hole_entry_pos.copy()
+    env.place_tip(entry + np.array([0.005, 0.0, 0.002]))
+    for _ in range(press_steps):
+        env.step(np.array([0.0, 0.0, -1.0]))
+    x0 = env.peg_tip_pos[0]
+    for k in range(slide_steps):
+        env.step(np.array([-0.2, 0.0, -0.1]))
+        if x0 - env.peg_tip_pos[0] > 1e-3:
+            return k + 1
+    return None
+
+
+def test_reference_lead_lets_a_pressed_peg_slide_to_the_hole():
+    """The `uncertain` policies' *contact* failure (docs/reliable-learning.md, sixth session): a peg pressed on
+    the block top a few mm beside the hole, its reference wound 25-55 mm down, presses at ~10 N, so friction
+    holds it against the lateral lead a policy's small corrections build (K * lead, 200 N/m). Without the
+    leash >= 15 steps of 2 mm-per-step corrections pass before the tip moves 1 mm; with the 10 mm leash the
+    press stays ~3 N and the tip slides within 3 steps."""
+    from controller_experiments import make_push_env
+
+    steps = {}
+    for lead in (None, 0.01):
+        env = make_push_env("admittance", reference_lead_m=lead)
+        try:
+            steps[lead] = _steps_to_slide(env)
+        finally:
+            env.close()
+    assert steps[None] is None or steps[None] >= 15, steps
+    assert steps[0.01] is not None and steps[0.01] <= 3, steps
+
+
 def test_reference_lead_changes_nothing_in_free_space():
     """Free motion never lags the reference by the leash: the same states bit for bit with and without it."""
     from controller_experiments import make_push_env
