@@ -352,6 +352,10 @@ def test_reliable_presets_carry_the_demos_recipe_and_the_hole_state():
     assert paper.conditions == ("paper",) and paper.seeds == (0, 1, 2, 3, 4) and len(paper.scenarios) == 5
     assert unc.conditions == ("uncertain",) and unc.states == ("fusion_hole", "pose_ft") and unc.fusion.hole_weight == 5.0
     assert {s for _, s, _ in unc.trials()} == {"fusion_hole", "pose_ft"} and len(unc.trials()) == 6
+    # The controller's leash reaches every uncertain-family trial (training, demos, evaluation), not the paper's.
+    for preset in (unc, get_study_preset("tight"), get_study_preset("randomized")):
+        assert all(preset.sac_config(*t).task_kwargs == {"reference_lead_m": 0.01} for t in preset.trials()), preset.name
+    assert paper.task_kwargs == {} and paper.sac_config(*paper.trials()[0]).task_kwargs == {}
 
 
 def test_zero_shot_preset_evaluates_unseen_polygons_with_the_reliable_recipe():

@@ -274,6 +274,10 @@ PRESETS: dict[str, StudyConfig] = {
         sac=SACConfig(total_steps=40_000, eval_freq=5_000, eval_episodes=5, checkpoint_freq=5_000),
         conditions=("uncertain",), states=("fusion_hole", "pose_ft"), seeds=(0, 1, 2), scenarios=("random",),
         eval_episodes=50, probes=(), eval_seed=777, workers=2,
+        # The controller's 10 mm anti-windup leash, in training, the demonstrations and every evaluation: without it
+        # a peg pressed on the block top beside the hole winds its reference 25-55 mm down and friction holds it
+        # there (the contact failures; docs/reliable-learning.md, sixth session).
+        task_kwargs={"reference_lead_m": 0.01},
     ),
     "full": StudyConfig(
         name="full", description="every state, 5 seeds, the paper's budgets and 50 episodes: for a cluster or a GPU",

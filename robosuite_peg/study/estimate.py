@@ -24,16 +24,18 @@ SMOKE_TIMINGS = {
     "collect_s_per_sample": 0.05,
     "fusion_s_per_sample_epoch": 0.015,
     "fusion_overhead_s": 20.0,
-    "sac_s_per_step": {"camera": 0.038, "lowdim": 0.029},
+    "sac_s_per_step": {"camera": 0.055, "lowdim": 0.045},
     "eval_s_per_step": {"camera": 0.025, "lowdim": 0.012},
     "trial_overhead_s": {"camera": 10.0, "lowdim": 5.0},
     "eval_call_overhead_s": 4.0,
     "eval_steps_per_episode": 150,
 }
-"""The default per-unit costs of :func:`estimate`: the quiet 2-core machine with 2 workers. SAC: the quiet
-``benchmarks/sac_speed.py`` rates (35 fused / 45 12-d steps/s in one process) slowed 1.3x for two trials
-sharing the two cores; the rest: :data:`MEASURED_SMOKE_TIMINGS` divided by its ~5x load factor (fusion
-training: the README's 66-117 samples/s). Evaluation episodes of untrained policies run to the 200-step
+"""The default per-unit costs of :func:`estimate`: the 2-core machine, one process per core. SAC: the default
+``demos`` recipe's 40K-step ``uncertain`` trials (2026-12-22), wall time per step times the SAC processes per core
+they ran at (2.3-2.5): 0.053-0.058 s (fused, camera) and ~0.045 s (12-d); the n-step buffer rules out
+``--overlap``, so this is ~1.5x the quiet ``benchmarks/sac_speed.py`` rates slowed 1.3x for two trials, which
+the estimate used before (and which the ``paper`` recipe with ``--overlap`` still gets near). The rest:
+:data:`MEASURED_SMOKE_TIMINGS` divided by its ~5x load factor (fusion training: the README's 66-117 samples/s). Evaluation episodes of untrained policies run to the 200-step
 limit, trained ones end earlier: ``eval_steps_per_episode`` is a middle value."""
 
 
