@@ -481,6 +481,20 @@ def test_legacy_overrides_restore_the_old_failure():
     assert res.chatter() > 0.5
 
 
+def _per_lead(measure, leads) -> dict:
+    """``{lead: measure(env)}`` on a fresh admittance push env per leash length (``None``: no leash)."""
+    from controller_experiments import make_push_env
+
+    out = {}
+    for lead in leads:
+        env = make_push_env("admittance", reference_lead_m=lead)
+        try:
+            out[lead] = measure(env)
+        finally:
+            env.close()
+    return out
+
+
 def _push_then_pull(env, push_steps: int = 40, pull_steps: int = 20) -> tuple[float, float, int | None]:
     """Push down on the block top for ``push_steps``, then command full up: (mean force of the last 10
     push steps N, the reference's lead below the tool mm, pull steps until the tip rose 1 mm)."""
@@ -502,15 +516,7 @@ def test_reference_lead_bounds_the_windup_of_a_blocked_tool():
     needs >= 10 steps of full reverse action to move; with the 20 mm leash the lead stays within the leash
     plus one slow-zone step (3 mm), the push settles near K * lead (200 N/m * 23 mm = 4.6 N) and one step
     of reverse action lifts the tool."""
-    from controller_experiments import make_push_env
-
-    results = {}
-    for lead in (None, 0.02):
-        env = make_push_env("admittance", reference_lead_m=lead)
-        try:
-            results[lead] = _push_then_pull(env)
-        finally:
-            env.close()
+    results = _per_lead(_push_then_pull, (None, 0.02))
     force, lead_mm, lift = results[None]
     assert lead_mm > 40.0 and (lift is None or lift >= 10), results
     force, lead_mm, lift = results[0.02]
@@ -541,15 +547,7 @@ def test_reference_lead_lets_a_pressed_peg_slide_to_the_hole():
     holds it against the lateral lead a policy's small corrections build (K * lead, 200 N/m). Without the
     leash >= 15 steps of 2 mm-per-step corrections pass before the tip moves 1 mm; with the 10 mm leash the
     press stays ~3 N and the tip slides within 3 steps."""
-    from controller_experiments import make_push_env
-
-    steps = {}
-    for lead in (None, 0.01):
-        env = make_push_env("admittance", reference_lead_m=lead)
-        try:
-            steps[lead] = _steps_to_slide(env)
-        finally:
-            env.close()
+    steps = _per_lead(_steps_to_slide, (None, 0.01))
     assert steps[None] is None or steps[None] >= 15, steps
     assert steps[0.01] is not None and steps[0.01] <= 3, steps
 
