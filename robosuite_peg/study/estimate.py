@@ -31,11 +31,12 @@ SMOKE_TIMINGS = {
     "eval_steps_per_episode": 150,
 }
 """The default per-unit costs of :func:`estimate`: the 2-core machine, one process per core. SAC: the default
-``demos`` recipe's 40K-step ``uncertain`` trials (2026-12-22), wall time per step times the SAC processes per core
-they ran at (2.3-2.5): 0.053-0.058 s (fused, camera) and ~0.045 s (12-d); the n-step buffer rules out
-``--overlap``, so this is ~1.5x the quiet ``benchmarks/sac_speed.py`` rates slowed 1.3x for two trials, which
-the estimate used before (and which the ``paper`` recipe with ``--overlap`` still gets near). The rest:
-:data:`MEASURED_SMOKE_TIMINGS` divided by its ~5x load factor (fusion training: the README's 66-117 samples/s). Evaluation episodes of untrained policies run to the 200-step
+``demos`` recipe's 40K-step ``uncertain`` trials (2026-12-22), wall time per step divided by the SAC processes per
+core they ran at (2.3-2.5): 0.053-0.058 s (fused, camera) and ~0.045 s (12-d). The n-step buffer rules out
+``--overlap``, so this is ~1.5x what the estimate used before (the quiet ``benchmarks/sac_speed.py`` rates slowed
+1.3x for two trials; the ``paper`` recipe with ``--overlap`` still gets near those). The rest:
+:data:`MEASURED_SMOKE_TIMINGS` divided by its ~5x load factor (fusion training: the README's 66-117 samples/s).
+Evaluation episodes of untrained policies run to the 200-step
 limit, trained ones end earlier: ``eval_steps_per_episode`` is a middle value."""
 
 
