@@ -21,7 +21,7 @@ import robosuite_peg  # noqa: F401
 
 import argparse
 import json
-import re
+import xml.etree.ElementTree as ET
 import zlib
 from pathlib import Path
 
@@ -36,19 +36,16 @@ from robosuite_peg.fusion.checkpoint import load_encoder
 CAPTURE_RADIUS_MM = 1.25
 """Half the radial play at the default 2 mm clearance, plus no chamfer: inside it the peg drops in without a search."""
 
-_CAMERA = re.compile(r'<camera name="workspace"[^>]*pos="([^"]+)"[^>]*quat="([^"]+)"')
-
-
 def camera_poses(data: Path) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """``{episode id: (pos m, quat wxyz)}`` of the workspace camera, from each episode's recorded model."""
     out = {}
     for path in sorted(data.glob("shard_*.h5")):
         with h5py.File(path, "r") as f:
             for eid, blob in zip(f["episodes/id"][:], f["episodes/model_xml"][:], strict=True):
-                match = _CAMERA.search(zlib.decompress(bytes(blob)).decode())
-                if match is None:
+                cam = ET.fromstring(zlib.decompress(bytes(blob))).find(".//camera[@name='workspace']")
+                if cam is None or "pos" not in cam.attrib or "quat" not in cam.attrib:
                     raise ValueError(f"{path}: episode {int(eid)} has no workspace camera with a pos and a quat")
-                out[int(eid)] = (np.array(match.group(1).split(), float), np.array(match.group(2).split(), float))
+                out[int(eid)] = (np.array(cam.get("pos").split(), float), np.array(cam.get("quat").split(), float))
     return out
 
 
