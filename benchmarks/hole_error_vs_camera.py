@@ -6,7 +6,8 @@ Run (docs/harder-worlds.md, seventh session)::
         --data RUN/randomized/data [--split test] [--out hole_error_vs_camera.json]
 
 For every sample of the dataset's ``split``, the encoder's hole head estimate is compared with the true hole
-(x, y). The episode's ``workspace`` camera pose is read back from the episode's recorded MJCF (the
+(x, y); a head that learned the hole relative to the peg (``--hole-target relative``) serves the aim point (the
+nominal tip plus its output) and is compared with that (the hole less the in-hand offset). The episode's ``workspace`` camera pose is read back from the episode's recorded MJCF (the
 ``randomized`` condition writes every draw into the model). Its jitter is taken against the median pose over
 the dataset's episodes. The script fits the error (mm) linearly on the jitter (dx, dy, dz in mm, rotation
 vector in degrees, plus a bias) and prints: the RMS radial error; the share of the error variance that the
@@ -32,6 +33,7 @@ from scipy.spatial.transform import Rotation
 
 from robosuite_peg.data.dataset import load_dataset
 from robosuite_peg.fusion.checkpoint import load_encoder
+from robosuite_peg.fusion.train import aim_labels, dataset_condition, robot_base_xy
 
 CAPTURE_RADIUS_MM = 1.25
 """Half the radial play at the default 2 mm clearance, plus no chamfer: inside it the peg drops in without a search."""
@@ -54,12 +56,19 @@ def measure(encoder: str, data: Path, split: str) -> dict:
     enc = load_encoder(encoder, device="cpu")
     enc.require_hole_head(encoder)
     cams = camera_poses(data)
-    loader = torch.utils.data.DataLoader(load_dataset(data, split), batch_size=64, shuffle=False)
+    dataset = load_dataset(data, split)
+    condition, task_kwargs = dataset_condition(dataset)
+    base_xy = robot_base_xy({"condition": condition, "task_kwargs": task_kwargs}) if enc.hole_relative else None
+    loader = torch.utils.data.DataLoader(dataset, batch_size=64, shuffle=False)
     err, episodes = [], []
     with torch.no_grad():
         for b in loader:
-            est = enc.hole_xy(enc({k: b[k] for k in ("rgb", "depth", "pose")})).numpy()
-            err.append(est - b["hole_pose"][:, :2].numpy())
+            tip = None if base_xy is None else b["pose"][:, :2].double().numpy() + base_xy
+            est = enc.hole_xy(enc({k: b[k] for k in ("rgb", "depth", "pose")}), tip).double().numpy()
+            truth = b["hole_pose"].double().numpy()
+            if base_xy is not None:
+                truth = aim_labels(truth, b["pose"].double().numpy(), b["target_offset"].double().numpy(), base_xy)
+            err.append(est - truth[:, :2])
             episodes.append(b["episode"].numpy())
     err, episodes = np.concatenate(err) * 1000.0, np.concatenate(episodes)
     pos = np.array([cams[int(e)][0] for e in episodes])
@@ -73,6 +82,7 @@ def measure(encoder: str, data: Path, split: str) -> dict:
     resid = err - x @ coef
     radial, radial_resid = np.linalg.norm(err, axis=1), np.linalg.norm(resid, axis=1)
     return {
+        "compared_with": "aim point" if base_xy is not None else "hole",
         "samples": int(len(err)), "episodes": int(len(set(episodes.tolist()))),
         "rmse_mm": float(np.sqrt((radial ** 2).mean())), "rmse_mm_per_axis": np.sqrt((err ** 2).mean(0)).tolist(),
         "share_of_error_variance_explained_by_camera_jitter":

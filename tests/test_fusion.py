@@ -387,12 +387,62 @@ def test_the_aim_point_is_the_hole_less_the_in_hand_offset():
     as_tensor = aim_labels(torch.as_tensor(hole), torch.as_tensor(pose), torch.as_tensor(offset), torch.as_tensor(base_xy))
     np.testing.assert_allclose(as_tensor.numpy(), aim)
     assert aim_labels(hole, pose, offset, None) is hole
-    with pytest.raises(ValueError, match=r"hole_target='tip'; valid targets are \['hole', 'aim'\]"):
+    with pytest.raises(ValueError, match=r"hole_target='tip'; valid targets are \['hole', 'aim', 'relative'\]"):
         TrainConfig(hole_target="tip")
     with pytest.raises(ValueError, match=r"hole_target='aim' needs the hole head: set hole_weight > 0"):
         TrainConfig(hole_target="aim")
     with pytest.raises(ValueError, match="init_from='/nope/fusion.pt' is not a file"):
         TrainConfig(init_from="/nope/fusion.pt")
+
+
+def test_the_relative_target_is_the_hole_less_the_true_tip_and_scaled_by_the_holes_spread():
+    from robosuite_peg.fusion.train import aim_labels, head_labels, hole_head_for, relative_labels
+
+    rng = np.random.default_rng(0)
+    hole = np.c_[rng.uniform(-0.08, -0.04, 50), rng.uniform(-0.02, 0.02, 50), np.zeros(50)]
+    offset = np.c_[rng.uniform(-0.1, 0.1, (50, 2)), rng.uniform(0.0, 0.1, 50)]  # true tip - hole target
+    pose, base_xy = np.c_[rng.normal(size=(50, 2)) * 0.05, np.zeros((50, 4))], np.array([-0.5, 0.1])
+    rel = relative_labels(hole, offset)
+    np.testing.assert_array_equal(rel[:, :2], -offset[:, :2])
+    assert np.array_equal(rel[:, 2], hole[:, 2]) and rel is not hole
+    # The nominal tip plus the relative label is the aim point: what the served estimate stands for.
+    np.testing.assert_allclose(pose[:, :2] + base_xy + rel[:, :2], aim_labels(hole, pose, offset, base_xy)[:, :2],
+                               atol=1e-12)
+    np.testing.assert_array_equal(head_labels("relative", hole, pose, offset), rel)
+    assert head_labels("hole", hole, pose, offset) is hole
+    head = hole_head_for({"hole_pose": hole, "pose": pose, "target_offset": offset}, "d", hole_target="relative")
+    np.testing.assert_allclose(head.mean.numpy(), rel[:, :2].mean(0), atol=1e-6)
+    np.testing.assert_allclose(head.std.numpy(), hole[:, :2].std(0), rtol=1e-5)  # the hole's spread, not the offset's
+    with pytest.raises(ValueError, match="needs a dataset whose hole moves"):
+        still = np.tile(hole[:1], (50, 1))
+        hole_head_for({"hole_pose": still, "pose": pose, "target_offset": offset}, "d", hole_target="relative")
+
+
+@pytest.mark.slow  # a tiny fusion run with the relative hole head (~10 s)
+def test_a_relative_head_is_trained_recorded_probed_and_refitted(uncertain_run, tmp_path):
+    from robosuite_peg.fusion import TrainConfig, train_fusion
+    from robosuite_peg.fusion.train import codes_and_labels, refit_hole_head, robot_base_xy
+
+    data, _, _ = uncertain_run
+    run = train_fusion(data, tmp_path / "rel", TrainConfig(epochs=1, batch_size=16, max_batches=3, seed=0,
+                                                           hole_weight=1.0, hole_target="relative"), progress=False)
+    assert read_checkpoint(tmp_path / "rel" / "fusion.pt")["hole_target"] == "relative"
+    assert run["probe"]["hole_target"] == "relative"
+    encoder = load_encoder(tmp_path / "rel" / "fusion.pt", device="cpu")
+    assert encoder.hole_relative
+    # The probe's aim error is the head's own error against the hole less the true tip.
+    codes, labels = codes_and_labels(encoder, load_dataset(data, "test"))
+    out = encoder.hole_head.predict_m(torch.as_tensor(codes)).double().numpy()
+    own = 1000 * np.sqrt(((out + labels["target_offset"][:, :2]) ** 2).sum(1).mean())
+    assert run["probe"]["aim_rmse_mm"] == pytest.approx(own, rel=1e-4)
+    tip = labels["pose"][:, :2] + robot_base_xy({"condition": "uncertain", "task_kwargs": {"clearance": 0.001}})
+    hole_err = 1000 * np.sqrt(((out + tip - labels["hole_pose"][:, :2]) ** 2).sum(1).mean())
+    assert run["probe"]["hole_head_rmse_mm"] == pytest.approx(hole_err, rel=1e-4)
+    refit = refit_hole_head(tmp_path / "rel" / "fusion.pt", data, tmp_path / "ridge.pt")
+    assert read_checkpoint(tmp_path / "ridge.pt")["hole_target"] == "relative"
+    assert refit["train_hole_head_rmse_mm"] <= refit["train_hole_head_sgd_rmse_mm"] + 1e-6  # least squares on train
+    with pytest.raises(ValueError, match="learned the hole relative to the peg"):
+        refit_hole_head(tmp_path / "rel" / "fusion.pt", data, tmp_path / "aim.pt", hole_target="aim")
 
 
 @pytest.mark.slow  # two tiny fusion runs with the hole loss (~15 s)

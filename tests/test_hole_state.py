@@ -76,6 +76,52 @@ def test_the_estimate_is_the_tip_reading_minus_the_heads_hole(tmp_path):
             e.close()
 
 
+def _relative_checkpoint(path, rel_xy):
+    """An untrained network under ``moving_hole`` whose hole head learned the hole relative to the peg
+    (``hole_target="relative"``) and reads ``rel_xy`` (hole less tip, m) whatever the code."""
+    torch.manual_seed(0)
+    head = HoleHead(rel_xy, (0.01, 0.01))
+    with torch.no_grad():
+        head.linear.weight.zero_()
+        head.linear.bias.zero_()
+    save_checkpoint(path, FusionModel(), STATS, 0.01, {"condition": "moving_hole", "hole_target": "relative",
+                                                       "hole_head": {k: v.clone() for k, v in head.state_dict().items()}})
+    return path
+
+
+def test_a_relative_head_answers_from_the_tip_it_is_given(tmp_path):
+    enc = load_encoder(_relative_checkpoint(tmp_path / "r.pt", [0.012, -0.004]), device="cpu")
+    assert enc.hole_relative and not load_encoder(_checkpoint(tmp_path / "h.pt", HOLE[:2]), device="cpu").hole_relative
+    tip = torch.tensor([[-0.05, 0.01], [0.1, -0.2]])
+    est = enc.hole_pose(torch.zeros(2, 128), tip)
+    assert torch.allclose(est[:, :2], tip + torch.tensor([0.012, -0.004]), atol=1e-7) and torch.all(est[:, 2] == 0)
+    assert torch.allclose(enc.hole_xy(torch.zeros(2, 128), tip), est[:, :2])
+    with pytest.raises(ValueError, match="learned the hole relative to the peg .*give tip_xy"):
+        enc.hole_xy(torch.zeros(1, 128))
+    # A world head ignores the tip.
+    world = load_encoder(_checkpoint(tmp_path / "w.pt", HOLE[:2]), device="cpu")
+    assert torch.equal(world.hole_xy(torch.zeros(2, 128), tip), world.hole_xy(torch.zeros(2, 128)))
+
+
+@pytest.mark.slow  # a camera env (~3 s)
+def test_the_state_of_a_relative_head_is_minus_its_output_wherever_the_tip_is(tmp_path):
+    """The state's offset is the nominal tip less (the nominal tip + the head's hole-less-tip): minus the head's
+    output at every step, however far the peg moves."""
+    env = make_state_env("fusion_hole", _relative_checkpoint(tmp_path / "r.pt", [0.012, -0.004]), device="cpu",
+                         condition="moving_hole")
+    try:
+        obs, _ = env.reset(seed=3, options={"hole_pose": HOLE})
+        tips = []
+        for _ in range(3):
+            assert obs.shape == (137,)
+            np.testing.assert_allclose(obs[134:136], np.array([-0.012, 0.004]) / POS_SCALE_M, atol=1e-5)
+            tips.append(env.unwrapped.robosuite_env.peg_tip_pos.copy())
+            obs = env.step(np.array([0.8, -0.6, -0.5]))[0]
+        assert np.linalg.norm(tips[-1] - tips[0]) > 0.005  # the tip moved, the offset did not
+    finally:
+        env.close()
+
+
 # ------------------------------------------------------------------------------------------ the hole's yaw
 TIGHT_HOLE = [-0.052, 0.006, 0.05]  # inside tight's +-20 mm and +-5 deg
 

@@ -240,7 +240,7 @@ def test_the_aim_head_setting_reaches_the_study_and_leaves_old_config_hashes_alo
     aim = resolve_study_config("quick", None, ["fusion.hole_weight=1", 'fusion.hole_target="aim"'])
     assert aim.fusion.hole_target == "aim" and aim.to_dict()["fusion"]["hole_target"] == "aim"
     assert _config_sha(aim) != _config_sha(replace(aim, fusion=replace(aim.fusion, hole_target="hole")))
-    with pytest.raises(ValueError, match=r"hole_target='tip'; valid targets are \['hole', 'aim'\]"):
+    with pytest.raises(ValueError, match=r"hole_target='tip'; valid targets are \['hole', 'aim', 'relative'\]"):
         resolve_study_config("quick", None, ['fusion.hole_target="tip"'])
 
 

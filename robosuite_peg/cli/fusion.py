@@ -28,9 +28,11 @@ def add_parser(sub) -> None:
     p.add_argument("--hole-weight", type=float, default=fus.hole_weight,
                    help="weight of an auxiliary loss: a linear head predicts the hole's (x, y) from the code "
                         "(0: the paper's network; needs a dataset whose hole moves)")
-    p.add_argument("--hole-target", choices=("hole", "aim"), default=fus.hole_target,
-                   help="what that head learns: the hole's (x, y), or the aim point (the hole less the in-hand "
-                        "offset: the fusion_hole state then reads the true tip's offset)")
+    p.add_argument("--hole-target", choices=("hole", "aim", "relative"), default=fus.hole_target,
+                   help="what that head learns: the hole's (x, y); the aim point (the hole less the in-hand "
+                        "offset: the fusion_hole state then reads the true tip's offset); or the hole relative to "
+                        "the peg (the same aim point, learned as the hole less the true tip: a camera that moved "
+                        "shifts both alike)")
     p.add_argument("--hole-fit", choices=("sgd", "ridge"), default=fus.hole_fit,
                    help="the head fusion.pt serves: as trained with the encoder, or refitted after training by "
                         "ridge regression on the frozen code of the training split (sharper; the probe reports both)")

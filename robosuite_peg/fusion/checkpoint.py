@@ -110,11 +110,16 @@ class FrozenEncoder(torch.nn.Module):
     ``condition`` and ``task_kwargs`` name the task condition of the dataset it was trained on. ``hole_head``:
     the auxiliary hole loss's :class:`~robosuite_peg.fusion.model.HoleHead` trained with it (``train-fusion
     --hole-weight``; frozen too), or ``None``: :meth:`hole_xy` reads the hole's position from a code.
+    ``hole_relative``: the head learned the hole relative to the peg (``--hole-target relative``), so its estimate
+    is the nominal tip (``tip_xy``) plus the head's output.
     """
 
     def __init__(self, encoder: FusionEncoder, stats: dict, action_scale_m: float, condition: str = LEGACY_CONDITION,
-                 task_kwargs: dict | None = None, hole_head: HoleHead | None = None):
+                 task_kwargs: dict | None = None, hole_head: HoleHead | None = None, hole_relative: bool = False):
         super().__init__()
+        if hole_relative and hole_head is None:
+            raise ValueError("hole_relative=True describes a hole head, but hole_head is None")
+        self.hole_relative = bool(hole_relative)
         self.hole_head = None if hole_head is None else hole_head.eval()
         if hole_head is not None:
             for p in hole_head.parameters():
@@ -156,29 +161,32 @@ class FrozenEncoder(torch.nn.Module):
         """Whether the encoder was trained with the auxiliary hole loss (and so can estimate the hole)."""
         return self.hole_head is not None
 
-    def hole_xy(self, code: torch.Tensor) -> torch.Tensor:
-        """(B, 128) code -> (B, 2) the hole's world (x, y) estimate, m (the trained hole head).
-
-        Raises:
-            ValueError: the encoder has no hole head (trained with ``--hole-weight 0``).
-        """
-        self.require_hole_head()
-        return self.hole_head.predict_m(code)[..., :2]
+    def hole_xy(self, code: torch.Tensor, tip_xy: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, 128) code -> (B, 2) the hole's world (x, y) estimate, m (the trained hole head); :meth:`hole_pose`."""
+        return self.hole_pose(code, tip_xy)[..., :2]
 
     @property
     def has_hole_yaw(self) -> bool:
         """Whether the hole head also estimates the hole's yaw (trained on data where the hole turns)."""
         return self.hole_head is not None and self.hole_head.has_yaw
 
-    def hole_pose(self, code: torch.Tensor) -> torch.Tensor:
+    def hole_pose(self, code: torch.Tensor, tip_xy: torch.Tensor | None = None) -> torch.Tensor:
         """(B, 128) code -> (B, 3) the hole's world (x, y, yaw) estimate (m, m, rad); yaw 0 from a head without
-        one (trained where the hole does not turn).
+        one (trained where the hole does not turn). ``tip_xy`` (B, 2): the nominal tip's world (x, y), which a
+        :attr:`hole_relative` head's estimate is relative to (required there, ignored by the others).
 
         Raises:
-            ValueError: the encoder has no hole head (trained with ``--hole-weight 0``).
+            ValueError: the encoder has no hole head (trained with ``--hole-weight 0``), or a relative head was
+                given no ``tip_xy``.
         """
         self.require_hole_head()
         out = self.hole_head.predict_m(code)
+        if self.hole_relative:
+            if tip_xy is None:
+                raise ValueError("this fusion encoder's hole head learned the hole relative to the peg "
+                                 "(--hole-target relative): give tip_xy, the nominal tip's world (x, y)")
+            tip = torch.as_tensor(tip_xy, dtype=out.dtype, device=out.device).reshape(*out.shape[:-1], 2)
+            out = torch.cat([out[..., :2] + tip, out[..., 2:]], dim=-1)
         return out if out.shape[-1] == 3 else torch.cat([out, torch.zeros_like(out[..., :1])], dim=-1)
 
     def require_hole_head(self, source: str = "this fusion encoder", needed_by: str = "the hole estimate") -> None:
@@ -204,5 +212,6 @@ def load_encoder(checkpoint: str | Path, device: str = "auto") -> FrozenEncoder:
             head.load_state_dict(ckpt["hole_head"])
         except RuntimeError as exc:
             raise ValueError(f"{checkpoint}: its hole_head does not match a HoleHead: {exc}") from exc
-    return FrozenEncoder(model.encoder, ckpt["stats"], ckpt["action_scale_m"], condition, task_kwargs, head).to(
-        resolve_device(device))
+    relative = head is not None and ckpt.get("hole_target", "hole") == "relative"
+    return FrozenEncoder(model.encoder, ckpt["stats"], ckpt["action_scale_m"], condition, task_kwargs, head,
+                         relative).to(resolve_device(device))

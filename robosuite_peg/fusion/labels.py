@@ -1,8 +1,10 @@
-"""The hole head's labels: the hole's world pose or the aim point, and the head standardised on them.
+"""The hole head's labels: the hole's world pose, the aim point or the hole relative to the peg, and the head
+standardised on them.
 
 :func:`aim_labels` (``TrainConfig.hole_target="aim"``) needs the robot base's world x, y (:func:`robot_base_xy`);
-:func:`hole_head_for` builds the :class:`~robosuite_peg.fusion.model.HoleHead` for a training split (with yaw where
-the hole turns). :mod:`robosuite_peg.fusion.train` uses and re-exports them.
+:func:`relative_labels` (``"relative"``) needs only the tip's offset from the hole; :func:`head_labels` picks one by
+name; :func:`hole_head_for` builds the :class:`~robosuite_peg.fusion.model.HoleHead` for a training split (with yaw
+where the hole turns). :mod:`robosuite_peg.fusion.train` uses and re-exports them.
 """
 
 from __future__ import annotations
@@ -38,17 +40,42 @@ def aim_labels(hole_pose, pose, target_offset, base_xy):
     return out
 
 
-def hole_head_for(labels: dict, data_dir, base_xy=None) -> HoleHead:
-    """A :class:`HoleHead` standardised on the hole positions (with ``base_xy``: the :func:`aim_labels`) of a
-    training split's ``labels()``.
+def relative_labels(hole_pose, target_offset):
+    """The hole relative to the peg, per sample (``TrainConfig.hole_target="relative"``): ``hole_pose`` with its
+    (x, y) replaced by the hole target less the *true* tip, ``-target_offset`` (world frame, m). The camera sees
+    both in one picture, so a camera that moved shifts the two alike and leaves their difference; the served
+    estimate, the nominal tip plus this difference, is the :func:`aim_labels` aim point. Works on numpy arrays and on
+    tensors."""
+    out = hole_pose.clone() if isinstance(hole_pose, torch.Tensor) else np.array(hole_pose, dtype=float).reshape(-1, 3)
+    out[:, :2] = -target_offset[:, :2]
+    return out
+
+
+def head_labels(hole_target: str, hole_pose, pose, target_offset, base_xy=None):
+    """What a head of ``hole_target`` learns, per sample: the hole (``"hole"``), the :func:`aim_labels` (``"aim"``,
+    with ``base_xy``) or the :func:`relative_labels` (``"relative"``)."""
+    if hole_target == "relative":
+        return relative_labels(hole_pose, target_offset)
+    if hole_target == "aim":
+        return aim_labels(hole_pose, pose, target_offset, base_xy)
+    return hole_pose
+
+
+def hole_head_for(labels: dict, data_dir, base_xy=None, hole_target: str | None = None) -> HoleHead:
+    """A :class:`HoleHead` standardised on what a head of ``hole_target`` learns (:func:`head_labels`; ``base_xy``
+    for ``"aim"``; ``None``: ``"aim"`` with a ``base_xy``, else ``"hole"``) in a training split's ``labels()``. A
+    ``"relative"`` head's (x, y) is scaled by the *hole's* spread, not its own (the peg's start distance, several
+    times larger): the loss then weighs a millimetre as a ``"hole"`` head's does, and ``hole_weight`` keeps its
+    meaning.
 
     Raises:
         ValueError: the hole does not move in the training split (the ``paper`` condition): nothing to learn.
     """
-    pose = labels["hole_pose"] if base_xy is None else aim_labels(labels["hole_pose"], labels["pose"],
-                                                                 labels["target_offset"], base_xy)
+    hole_target = hole_target or ("aim" if base_xy is not None else "hole")
+    pose = labels["hole_pose"] if hole_target == "hole" else head_labels(hole_target, labels["hole_pose"],
+                                                                         labels["pose"], labels["target_offset"], base_xy)
     pose = np.asarray(pose, dtype=float).reshape(-1, 3)
-    hole = pose[:, :2]
+    hole = np.asarray(labels["hole_pose"], dtype=float).reshape(-1, 3)[:, :2] if hole_target == "relative" else pose[:, :2]
     std = hole.std(0) if len(hole) else np.zeros(2)
     if np.any(std < HOLE_STATIC_STD_M):
         raise ValueError(f"hole_weight > 0 needs a dataset whose hole moves, but in {data_dir}'s training split the "
@@ -59,4 +86,4 @@ def hole_head_for(labels: dict, data_dir, base_xy=None) -> HoleHead:
     if yaw_std >= HOLE_STATIC_YAW_STD_RAD:
         # The hole turns too (``tight``): the head estimates its yaw beside its position.
         return HoleHead(pose.mean(0), np.append(std, yaw_std))
-    return HoleHead(hole.mean(0), std)
+    return HoleHead(pose[:, :2].mean(0), std)

@@ -125,19 +125,23 @@ def ridge_head_state(state: dict, codes, targets, yaw_mask=None, alpha: float = 
     return out
 
 
-def head_probe(state: dict | None, codes: np.ndarray, hole_pose: np.ndarray, shape=None, aim=None) -> dict:
+def head_probe(state: dict | None, codes: np.ndarray, hole_pose: np.ndarray, shape=None, aim=None,
+               tip_xy=None) -> dict:
     """With the hole loss (``state``: the best epoch's head, as in ``fusion.pt``): ``hole_head_rmse_mm``, the
     Euclidean error of the head's (x, y) on the test split against the hole, with ``aim`` (the split's
     :func:`~robosuite_peg.fusion.train.aim_labels`) ``aim_rmse_mm`` against the aim point (the error of the true tip offset the
     ``fusion_hole`` state reads, whatever the head learned), and ``hole_head_yaw_rmse_deg`` (``None`` without a
-    yaw head; over the holes that have a yaw, :func:`yaw_defined`)."""
+    yaw head; over the holes that have a yaw, :func:`yaw_defined`). ``tip_xy`` (N, 2): each sample's nominal tip in
+    the world, added to the head's (x, y): the served estimate of a ``"relative"`` head."""
     if state is None:
         return {}
-    extra = {} if aim is None else {"aim_rmse_mm": head_probe(state, codes, aim)["hole_head_rmse_mm"]}
+    extra = {} if aim is None else {"aim_rmse_mm": head_probe(state, codes, aim, tip_xy=tip_xy)["hole_head_rmse_mm"]}
     head = HoleHead(state["mean"], state["std"])
     head.load_state_dict(state)
     with torch.no_grad():
         pred = head.predict_m(torch.as_tensor(codes, dtype=torch.float32)).double().numpy()
+    if tip_xy is not None:
+        pred[:, :2] += np.asarray(tip_xy, dtype=float)
     pose = np.asarray(hole_pose, dtype=float).reshape(-1, 3)
     err = pred[:, :2] - pose[:, :2]
     keep = np.ones(len(pose), dtype=bool) if shape is None else yaw_defined(shape)

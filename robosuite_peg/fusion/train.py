@@ -20,7 +20,11 @@ frozen encoder loads it, and the ``fusion_hole`` policy state reads its estimate
 test error (``hole_head_rmse_mm``). With ``TrainConfig.hole_target="aim"`` the head learns the *aim point* instead
 (:func:`aim_labels`): the hole less the episode's in-hand offset, so that the ``fusion_hole`` state (the nominal
 tip minus the estimate) reads the *true* tip's offset from the hole; the probe reports every head's error against
-both (``hole_head_rmse_mm``, ``aim_rmse_mm``). ``TrainConfig.init_from`` warm-starts a run from another run's weights.
+both (``hole_head_rmse_mm``, ``aim_rmse_mm``). With ``TrainConfig.hole_target="relative"`` the head learns the hole
+relative to the peg (:func:`relative_labels`: the hole less the true tip, both in the one picture, so that a camera
+that moved shifts them alike); ``fusion.pt`` records the target (``hole_target``) and the served estimate is the
+nominal tip plus the head's output, the aim point again. ``TrainConfig.init_from`` warm-starts a run from another
+run's weights.
 
 Checkpoints (:mod:`robosuite_peg.fusion.checkpoint`, the serving side this trainer imports) hold only
 tensors and plain Python values, so they load with ``torch.load(path, weights_only=True)``. A checkpoint
@@ -56,7 +60,13 @@ from robosuite_peg.fusion.checkpoint import (  # noqa: F401  (re-exported: the o
     resolve_device,
     save_checkpoint,
 )
-from robosuite_peg.fusion.labels import aim_labels, hole_head_for, robot_base_xy  # noqa: F401  (re-exported)
+from robosuite_peg.fusion.labels import (  # noqa: F401  (re-exported)
+    aim_labels,
+    head_labels,
+    hole_head_for,
+    relative_labels,
+    robot_base_xy,
+)
 from robosuite_peg.fusion.model import (  # noqa: F401  (HoleHead re-exported: it used to live here)
     ARCH_VERSION,
     CODE_DIM,
@@ -86,7 +96,7 @@ _head_probe = head_probe  # the old private name (tests, scripts)
 LOSS_KEYS = ("total", "rgb", "depth", "pose")
 HOLE_LOSS_KEY = "hole"
 """The auxiliary hole loss's key in the losses and the history (only when ``TrainConfig.hole_weight > 0``)."""
-HOLE_TARGETS = ("hole", "aim")
+HOLE_TARGETS = ("hole", "aim", "relative")
 """What the hole head can learn (``TrainConfig.hole_target``)."""
 HOLE_FITS = ("sgd", "ridge")
 """How the served hole head is fitted (``TrainConfig.hole_fit``)."""
@@ -129,7 +139,9 @@ class TrainConfig:
     hole_target: str = "hole"
     """What the hole head learns: ``"hole"``, the hole's world (x, y[, yaw]); ``"aim"``, the world (x, y) the robot's
     *nominal* tip must reach for its true tip to be over the hole (:func:`aim_labels`: the hole less the in-hand
-    offset, which the camera sees, the peg and the hole in one picture, and the tip reading does not)."""
+    offset, which the camera sees, the peg and the hole in one picture, and the tip reading does not); ``"relative"``,
+    the hole less the true tip (:func:`relative_labels`), which a camera that moved leaves alone: the served estimate
+    (the nominal tip plus it) is the aim point."""
     hole_fit: str = "sgd"
     """The hole head ``fusion.pt`` serves: ``"sgd"``, the best epoch's head as trained jointly with the encoder;
     ``"ridge"``, refitted after training by closed-form ridge regression (:func:`ridge_head_state`) on the best
@@ -183,13 +195,15 @@ def _batches(loader, device, stats, scale):
 
 
 def _losses(model: FusionModel, raw, x, weights, head: HoleHead | None, hole_weight: float,
-            base_xy: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
+            base_xy: torch.Tensor | None = None, hole_target: str = "hole") -> dict[str, torch.Tensor]:
     """:func:`fusion_losses`, plus the auxiliary hole loss (added to ``total`` with ``hole_weight``) with a head
-    (against the :func:`aim_labels` with ``base_xy``)."""
+    (against the :func:`head_labels` of ``hole_target``; ``"hole"`` with a ``base_xy``: the aim point)."""
     out = model(x)
     losses = fusion_losses(out, x, weights)
     if head is not None:
-        target = aim_labels(raw["hole_pose"], raw["pose"], raw["target_offset"], base_xy)
+        if hole_target == "hole" and base_xy is not None:
+            hole_target = "aim"
+        target = head_labels(hole_target, raw["hole_pose"], raw["pose"], raw["target_offset"], base_xy)
         losses[HOLE_LOSS_KEY] = head.loss(out["code"], target, yaw_defined(raw["shape"]) if "shape" in raw else None)
         losses["total"] = losses["total"] + hole_weight * losses[HOLE_LOSS_KEY]
     return losses
@@ -197,14 +211,14 @@ def _losses(model: FusionModel, raw, x, weights, head: HoleHead | None, hole_wei
 
 @torch.no_grad()
 def evaluate(model: FusionModel, loader, device, stats, scale, weights, head: HoleHead | None = None,
-             hole_weight: float = 0.0, base_xy: torch.Tensor | None = None) -> dict[str, float]:
+             hole_weight: float = 0.0, base_xy: torch.Tensor | None = None, hole_target: str = "hole") -> dict[str, float]:
     """Mean losses over ``loader`` (sample-weighted); with a ``head``, the hole loss too."""
     model.eval()
     keys = LOSS_KEYS + ((HOLE_LOSS_KEY,) if head is not None else ())
     sums = dict.fromkeys(keys, 0.0)
     n = 0
     for raw, x in _batches(loader, device, stats, scale):
-        losses = _losses(model, raw, x, weights, head, hole_weight, base_xy)
+        losses = _losses(model, raw, x, weights, head, hole_weight, base_xy, hole_target)
         b = x["rgb"].shape[0]
         for k in keys:
             sums[k] += float(losses[k]) * b
@@ -273,7 +287,7 @@ def _resume_from(last: Path, run: Path, resolved: dict, data_dir, head, config, 
         best_model.load_state_dict(ckpt["best_model"])
         save_checkpoint(run / "fusion.pt", best_model, ckpt["stats"], scale,
                         {"epoch": best_epoch, "test_losses": next(h["test"] for h in history if h["epoch"] == best_epoch),
-                         **_head_extra(ckpt.get("best_hole_head")), **tag})
+                         **_head_extra(ckpt.get("best_hole_head"), config.hole_target), **tag})
     return {"model": model, "optimizer": optimizer, "history": history, "best": ckpt["best"], "best_epoch": best_epoch,
             "best_head": ckpt.get("best_hole_head"), "stats": ckpt["stats"], "rng_state": ckpt.get("shuffle_rng")}
 
@@ -294,7 +308,7 @@ def _train_epoch(model, loader, device, stats: dict, scale: float, config, head,
     for i, (raw, x) in enumerate(_batches(loader, device, stats, scale)):
         if i >= n_batches:
             break
-        losses = _losses(model, raw, x, config.weights, head, config.hole_weight, base_xy)
+        losses = _losses(model, raw, x, config.weights, head, config.hole_weight, base_xy, config.hole_target)
         optimizer.zero_grad(set_to_none=True)
         losses["total"].backward()
         optimizer.step()
@@ -392,7 +406,7 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
     writer = SummaryWriter(str(run / "tb"))
     if not history:  # epoch 0 = the untrained network, so the curves show the drop
         history.append({"epoch": 0, **{split: evaluate(model, loader, device, stats, scale, config.weights, head,
-                                                       config.hole_weight, base_xy)
+                                                       config.hole_weight, base_xy, config.hole_target)
                                        for split, loader in (("train", train_loader), ("test", test_loader))},
                         "seconds": 0.0})
         start_epoch = 1
@@ -405,7 +419,7 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
         train_losses, n = _train_epoch(model, train_loader, device, stats, scale, config, head, optimizer, keys, epoch,
                                        progress, base_xy)
         test_losses = evaluate(model, test_loader, device, stats, scale, config.weights, head, config.hole_weight,
-                               base_xy)
+                               base_xy, config.hole_target)
         seconds = time.perf_counter() - t0
         history.append({"epoch": epoch, "train": train_losses, "test": test_losses, "seconds": seconds,
                         "train_samples_per_s": n / seconds})
@@ -414,7 +428,8 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
             best, best_epoch, stale = test_losses["total"], epoch, 0
             best_state, best_head = _cpu_state(model), _cpu_state(head)
             save_checkpoint(run / "fusion.pt", model, stats, scale,
-                            {"epoch": epoch, "test_losses": test_losses, **_head_extra(best_head), **tag})
+                            {"epoch": epoch, "test_losses": test_losses, **_head_extra(best_head, config.hole_target),
+                             **tag})
         else:
             stale += 1
             best_state = best_state if best_state is not None else _read_best(run)
@@ -435,7 +450,7 @@ def _hole_head(config: TrainConfig, train_set, data_dir, tag: dict, device, fres
     labels = train_set.labels() if config.hole_weight > 0 else None
     aim_xy = robot_base_xy(tag) if labels is not None and config.hole_target == "aim" else None
     base_xy = None if aim_xy is None else torch.as_tensor(aim_xy, dtype=torch.float32, device=device)
-    head = hole_head_for(labels, data_dir, aim_xy).to(device) if labels is not None else None
+    head = hole_head_for(labels, data_dir, aim_xy, config.hole_target).to(device) if labels is not None else None
     if config.init_from is not None and fresh is not None:
         _warm_start(config.init_from, fresh, head, fresh.arch)
     return labels, head, base_xy
@@ -458,9 +473,12 @@ def _cpu_state(module: torch.nn.Module | None) -> dict | None:
     return None if module is None else {k: v.detach().cpu().clone() for k, v in module.state_dict().items()}
 
 
-def _head_extra(state: dict | None) -> dict:
-    """``fusion.pt``'s ``hole_head`` entry (the auxiliary head of that epoch; served by FrozenEncoder.hole_xy)."""
-    return {} if state is None else {"hole_head": state}
+def _head_extra(state: dict | None, hole_target: str = "hole") -> dict:
+    """``fusion.pt``'s ``hole_head`` entry (the auxiliary head of that epoch; served by FrozenEncoder.hole_xy) and,
+    for a ``"relative"`` head, its ``hole_target`` (the server adds the tip; the other heads answer in the world)."""
+    if state is None:
+        return {}
+    return {"hole_head": state, **({"hole_target": hole_target} if hole_target == "relative" else {})}
 
 
 def _read_best(run: Path) -> dict:
@@ -472,10 +490,15 @@ def _finish(run: Path, train_set, test_set, history, best_epoch, device, tag: di
     encoder = load_encoder(run / "fusion.pt", device=str(device.type))
     tr_x, tr_y = codes_and_labels(encoder, train_set)
     te_x, te_y = codes_and_labels(encoder, test_set)
-    fitted = {}
+    fitted, aim, tip = {}, None, None
+    hole_target = config.hole_target if config is not None else "hole"
+    if best_head is not None:
+        base_xy = robot_base_xy(tag)
+        aim = aim_labels(te_y["hole_pose"], te_y["pose"], te_y["target_offset"], base_xy)
+        tip = te_y["pose"][:, :2] + base_xy if hole_target == "relative" else None  # the nominal tip, world
     if best_head is not None and config is not None and config.hole_fit == "ridge":
-        sgd = head_probe(best_head, te_x, te_y["hole_pose"], te_y["shape"])["hole_head_rmse_mm"]
-        best_head = _ridge_head(run / "fusion.pt", run / "fusion.pt", best_head, tr_x, tr_y, tag, config.hole_target)
+        sgd = head_probe(best_head, te_x, te_y["hole_pose"], te_y["shape"], tip_xy=tip)["hole_head_rmse_mm"]
+        best_head = _ridge_head(run / "fusion.pt", run / "fusion.pt", best_head, tr_x, tr_y, tag, hole_target)
         fitted = {"hole_fit": "ridge", "hole_head_sgd_rmse_mm": sgd}
     best = next(h for h in history if h["epoch"] == best_epoch)
     metrics = {
@@ -484,8 +507,9 @@ def _finish(run: Path, train_set, test_set, history, best_epoch, device, tag: di
         "test": best["test"],
         "history": history,
         "probe": {**linear_probes(tr_x, tr_y, te_x, te_y),
-                  **_head_probe(best_head, te_x, te_y["hole_pose"], te_y["shape"],
-                                _aim_of(te_y, tag) if best_head is not None else None), **fitted},
+                  **_head_probe(best_head, te_x, te_y["hole_pose"], te_y["shape"], aim, tip_xy=tip),
+                  **({"hole_target": hole_target} if best_head is not None and hole_target != "hole" else {}),
+                  **fitted},
         "paper_test": {"total": 1.5e-3, "rgb": 8.7e-4, "depth": 6.3e-4, "pose": 1.05e-5},
         "train_samples_per_s": float(np.median([h["train_samples_per_s"] for h in history if "train_samples_per_s" in h])),
     }
@@ -500,7 +524,8 @@ def _ridge_head(source: Path, out: Path, head: dict, codes, labels: dict, tag: d
     """``source``'s checkpoint with its hole head replaced by :func:`ridge_head_state` of ``codes`` and ``labels``
     (a split's :func:`codes_and_labels`; the aim point with ``hole_target="aim"``), written atomically to ``out``;
     returns the new head's state."""
-    targets = _aim_of(labels, tag) if hole_target == "aim" else labels["hole_pose"]
+    targets = head_labels(hole_target, labels["hole_pose"], labels["pose"], labels["target_offset"],
+                          robot_base_xy(tag) if hole_target == "aim" else None)
     new = ridge_head_state(head, codes, targets, yaw_defined(labels["shape"]), alpha)
     ckpt = read_checkpoint(source)
     tmp = Path(out).with_suffix(".tmp")
@@ -514,31 +539,38 @@ def refit_hole_head(checkpoint: str | Path, data_dir: str | Path, out: str | Pat
     """``TrainConfig.hole_fit="ridge"`` for an encoder already trained: ``checkpoint``'s hole head refitted on the
     frozen code of ``data_dir``'s training split (a dataset of the encoder's condition; its own, for the numbers
     of its ``metrics.json``), written to ``out`` (a new file: ``checkpoint`` is kept). ``hole_target``: what its
-    head learned (``"aim"`` for ``--hole-target aim``). Returns the test split's ``hole_head_rmse_mm`` (refitted),
+    head learned (``"aim"`` for ``--hole-target aim``; a ``"relative"`` head says so in its checkpoint). Returns the test split's ``hole_head_rmse_mm`` (refitted),
     ``hole_head_sgd_rmse_mm`` (the source's head) and the same on the training split (``train_*``)."""
     if Path(out).resolve() == Path(checkpoint).resolve():
         raise ValueError(f"out={str(out)!r} is the source checkpoint; give a new path (the source is kept)")
     if hole_target not in HOLE_TARGETS:
         raise ValueError(f"hole_target={hole_target!r}; valid targets are {list(HOLE_TARGETS)}")
     ckpt = read_checkpoint(checkpoint)
+    saved = ckpt.get("hole_target", "hole")
+    if saved == "relative" and hole_target not in ("hole", "relative"):
+        raise ValueError(f"hole_target={hole_target!r}, but {checkpoint}'s head learned the hole relative to the peg "
+                         "(hole_target 'relative')")
+    if hole_target == "relative" and saved != "relative":
+        raise ValueError(f"hole_target='relative', but {checkpoint}'s head learned the hole in the world; give the "
+                         "target it was trained with ('hole' or 'aim')")
+    hole_target = "relative" if saved == "relative" else hole_target
     encoder = load_encoder(checkpoint, device="cpu")
     encoder.require_hole_head(f"the fusion encoder {checkpoint}", "a hole head refit")
     condition, kwargs = checkpoint_condition(ckpt)
     train_set, test_set, tag = _open_dataset(data_dir, condition, kwargs)
     (tr_x, tr_y), (te_x, te_y) = codes_and_labels(encoder, train_set), codes_and_labels(encoder, test_set)
     new = _ridge_head(Path(checkpoint), Path(out), ckpt["hole_head"], tr_x, tr_y, tag, hole_target, alpha)
+    base_xy = robot_base_xy(tag) if hole_target == "relative" else None
 
     def err(state, x, y):
-        return head_probe(state, x, y["hole_pose"], y["shape"])["hole_head_rmse_mm"]
+        tip = None if base_xy is None else y["pose"][:, :2] + base_xy
+        return head_probe(state, x, y["hole_pose"], y["shape"], tip_xy=tip)["hole_head_rmse_mm"]
 
     return {"hole_head_rmse_mm": err(new, te_x, te_y), "hole_head_sgd_rmse_mm": err(ckpt["hole_head"], te_x, te_y),
             "train_hole_head_rmse_mm": err(new, tr_x, tr_y),
             "train_hole_head_sgd_rmse_mm": err(ckpt["hole_head"], tr_x, tr_y), "alpha": alpha, "out": str(out)}
 
 
-def _aim_of(labels: dict, tag: dict) -> np.ndarray:
-    """A split's :func:`aim_labels` (``labels``: :func:`codes_and_labels`'s, ``tag``: the dataset's condition)."""
-    return aim_labels(labels["hole_pose"], labels["pose"], labels["target_offset"], robot_base_xy(tag))
 
 
 def plot_curves(history: list[dict], path: Path) -> None:

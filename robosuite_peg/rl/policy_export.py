@@ -72,7 +72,7 @@ class DeployedPolicy(torch.nn.Module):
             parts.append(ft_scaled)
         if self.hole:
             tip = peg_pose[:, :3] @ self.base_rot.T + self.base_pos
-            pose = self.encoder.hole_pose(code)
+            pose = self.encoder.hole_pose(code, tip[:, :2])
             target = torch.cat([pose[:, :2], torch.full_like(pose[:, :1], self.target_z)], dim=1)
             parts.append((tip - target) / self.hole_scale)
             if self.hole_yaw:

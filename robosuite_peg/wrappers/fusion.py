@@ -101,7 +101,8 @@ class FusionObservation(gymnasium.ObservationWrapper):
             if self.with_ft:
                 parts.append(scale_ft(frame["ft"]).numpy())
             if self.hole_offset_scale is not None:
-                hole = self.encoder.hole_pose(codes)[0].cpu().numpy()
+                tip = self.env.unwrapped.robosuite_env.base_to_world(np.asarray(observation["peg_pose"], dtype=float)[:3])
+                hole = self.encoder.hole_pose(codes, torch.as_tensor(tip[None, :2])).cpu().numpy()[0]
                 parts.append(self.hole_offset(observation["peg_pose"], hole[:2]))
                 if self.hole_yaw:
                     parts.append(np.array([hole[2] - float(observation["peg_pose"][5])]))
