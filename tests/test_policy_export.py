@@ -101,3 +101,33 @@ def test_fused_policy_graph_equals_the_torch_policy_in_the_env_loop(fusion_run, 
         assert policy(*example_inputs()).shape == (1, 3)
     res = check_export(run, tmp_path / "p.onnx", episodes=2, horizon=20)
     assert res["steps"] == 40 and res["max_abs_diff"] <= 1e-5 and res["same_outcomes"]
+
+
+@pytest.mark.slow  # a tiny SAC run on a camera env (~20 s)
+def test_a_relative_hole_heads_state_exports_with_the_tip_added_back(tmp_path):
+    """The graph of a ``fusion_hole`` policy whose encoder learned the hole relative to the peg: the state's
+    offset is the nominal tip less (the tip + the head's output), as the env's wrapper computes it; a graph that
+    served the head's output as a world position would differ by the tip."""
+    from robosuite_peg.fusion.checkpoint import save_checkpoint
+    from robosuite_peg.fusion.model import FusionModel, HoleHead
+    from robosuite_peg.rl.policy_export import check_export, export_policy
+    from robosuite_peg.rl.states import make_state_env
+
+    torch.manual_seed(0)
+    head = HoleHead([0.01, -0.005], [0.01, 0.01])
+    with torch.no_grad():
+        head.linear.weight.normal_(0.0, 0.05)  # the estimate moves with the code
+    checkpoint = tmp_path / "rel.pt"
+    save_checkpoint(checkpoint, FusionModel(), {"pose_mean": [0.0] * 6, "pose_std": [1.0] * 6}, 0.01,
+                    {"condition": "moving_hole", "hole_target": "relative",
+                     "hole_head": {k: v.clone() for k, v in head.state_dict().items()}})
+    run = tmp_path / "run"
+    train_sac(run, SACConfig(state="fusion_hole", condition="moving_hole", seed=0, **TINY), encoder=checkpoint)
+    export_policy(run, tmp_path / "p.onnx")
+    env = make_state_env("fusion_hole", str(checkpoint), device="cpu", condition="moving_hole")
+    try:
+        _check_graph_matches_torch(run, tmp_path / "p.onnx", env.observation)
+    finally:
+        env.close()
+    res = check_export(run, tmp_path / "p.onnx", episodes=1, horizon=20)
+    assert res["steps"] == 20 and res["max_abs_diff"] <= 1e-5 and res["same_outcomes"]

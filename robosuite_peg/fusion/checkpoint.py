@@ -185,7 +185,7 @@ class FrozenEncoder(torch.nn.Module):
             if tip_xy is None:
                 raise ValueError("this fusion encoder's hole head learned the hole relative to the peg "
                                  "(--hole-target relative): give tip_xy, the nominal tip's world (x, y)")
-            tip = torch.as_tensor(tip_xy, dtype=out.dtype, device=out.device).reshape(*out.shape[:-1], 2)
+            tip = torch.as_tensor(tip_xy).to(dtype=out.dtype, device=out.device)  # (B, 2), or broadcast to it
             out = torch.cat([out[..., :2] + tip, out[..., 2:]], dim=-1)
         return out if out.shape[-1] == 3 else torch.cat([out, torch.zeros_like(out[..., :1])], dim=-1)
 
