@@ -233,8 +233,11 @@ def test_resume_continues_like_an_uninterrupted_run(small_dataset, fusion_run, t
 
     run, metrics = fusion_run  # epochs=3, batch 16, seed 0
     train_fusion(small_dataset, tmp_path / "r", TrainConfig(epochs=2, batch_size=16, seed=0), progress=False)
-    resumed = train_fusion(small_dataset, tmp_path / "r", TrainConfig(epochs=3, batch_size=16, seed=0), resume=True,
-                           progress=False)
+    before = torch.get_num_threads()
+    # Resumed with another thread count (a runtime knob: allowed), which holds for the call only.
+    resumed = train_fusion(small_dataset, tmp_path / "r", TrainConfig(epochs=3, batch_size=16, seed=0, torch_threads=1),
+                           resume=True, progress=False)
+    assert torch.get_num_threads() == before
     assert [h["epoch"] for h in resumed["history"]] == [0, 1, 2, 3]
     for a, b in zip(resumed["history"], metrics["history"], strict=True):
         assert a["test"]["total"] == pytest.approx(b["test"]["total"], rel=1e-4)
@@ -254,6 +257,17 @@ def test_train_fusion_cli_bad_input(small_dataset, tmp_path, capsys):
     assert "lr=-1" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["train-fusion", "--data", str(small_dataset), "--out", str(tmp_path / "r"), "--device", "tpu"])
+    with pytest.raises(SystemExit):
+        main(["train-fusion", "--data", str(small_dataset), "--out", str(tmp_path / "r"), "--torch-threads", "0"])
+
+
+@pytest.mark.parametrize("threads", [0, -1, 1.5, True, "2"])
+def test_torch_threads_is_validated_and_left_out_of_the_config_hash(threads):
+    from robosuite_peg.fusion import TrainConfig
+
+    with pytest.raises(ValueError, match=f"torch_threads={threads!r} must be None or an integer >= 1"):
+        TrainConfig(torch_threads=threads)
+    assert TrainConfig(torch_threads=1).to_dict() == TrainConfig().to_dict()
 
 
 # ---------------------------------------------------------------------------------------- task conditions

@@ -38,6 +38,9 @@ def add_parser(sub) -> None:
                         "ridge regression on the frozen code of the training split (sharper; the probe reports both)")
     p.add_argument("--init-from", default=None, metavar="FUSION_PT",
                    help="warm start from this run's weights (same architecture); the optimiser starts afresh")
+    p.add_argument("--torch-threads", type=positive_int, default=None,
+                   help="torch CPU threads while training (default: torch's, one per core; 1 beside another busy "
+                        "process on a small machine: docs/performance.md)")
     add_task_args(p, None, "the dataset's, recorded in fusion.pt; given, the dataset must have it")
     p.add_argument("--resume", action="store_true", help="continue from RUN/last.pt")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -50,7 +53,8 @@ def handle(args: argparse.Namespace) -> int:
     config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, device=args.device, seed=args.seed,
                          patience=args.patience, num_workers=args.num_workers, rgb_weight=args.rgb_weight,
                          depth_weight=args.depth_weight, pose_weight=args.pose_weight, hole_weight=args.hole_weight,
-                         hole_target=args.hole_target, hole_fit=args.hole_fit, init_from=args.init_from)
+                         hole_target=args.hole_target, hole_fit=args.hole_fit, init_from=args.init_from,
+                         torch_threads=args.torch_threads)
     metrics = train_fusion(args.data, args.out, config, resume=args.resume, progress=not args.quiet,
                            condition=args.condition, task_kwargs=task_kwargs_arg(args))
     t, p = metrics["test"], metrics["probe"]

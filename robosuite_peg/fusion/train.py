@@ -150,6 +150,10 @@ class TrainConfig:
     init_from: str | None = None
     """Warm start: the model's and the hole head's weights from this ``fusion.pt`` (same architecture; a head
     only if it has the same outputs); the optimiser starts afresh. ``None``: initialised from ``seed``."""
+    torch_threads: int | None = None
+    """Torch CPU threads while training (``None``: torch's default, one per core). ``1`` beside another busy process
+    on a small machine: two threads sharing one core wait for each other at every operation (docs/performance.md,
+    the trap at its end). A runtime knob: it is left out of :meth:`to_dict`, so a study's hash does not see it."""
 
     def __post_init__(self):
         for name in ("epochs", "batch_size", "patience"):
@@ -171,14 +175,18 @@ class TrainConfig:
         for name, default in (("hole_target", "hole"), ("hole_fit", "sgd")):
             if getattr(self, name) != default and self.hole_weight <= 0:
                 raise ValueError(f"{name}={getattr(self, name)!r} needs the hole head: set hole_weight > 0 (it is 0)")
+        if self.torch_threads is not None and (isinstance(self.torch_threads, bool) or not isinstance(self.torch_threads, int)
+                                               or self.torch_threads < 1):
+            raise ValueError(f"torch_threads={self.torch_threads!r} must be None or an integer >= 1")
         if self.init_from is not None and not Path(self.init_from).is_file():
             raise ValueError(f"init_from={self.init_from!r} is not a file (give a run's fusion.pt)")
 
     def to_dict(self) -> dict:
-        """The fields, less ``hole_target``, ``hole_fit`` and ``init_from`` at their defaults: a study's or a
-        pipeline's config hash from before they existed stays the same, so those runs still resume."""
-        return {k: v for k, v in asdict(self).items()
-                if (k, v) not in (("hole_target", "hole"), ("hole_fit", "sgd"), ("init_from", None))}
+        """The fields, less ``hole_target``, ``hole_fit`` and ``init_from`` at their defaults (a study's or a
+        pipeline's config hash from before they existed stays the same, so those runs still resume) and less the
+        runtime ``torch_threads``."""
+        return {k: v for k, v in asdict(self).items() if k != "torch_threads"
+                and (k, v) not in (("hole_target", "hole"), ("hole_fit", "sgd"), ("init_from", None))}
 
     @property
     def weights(self) -> dict[str, float]:
@@ -263,8 +271,8 @@ def _resume_from(last: Path, run: Path, resolved: dict, data_dir, head, config, 
     """The state of an interrupted run from ``last.pt`` (same settings and condition checked); ``fusion.pt`` rewritten
     from it. Returns ``{"model", "optimizer", "history", "best", "best_epoch", "best_head", "stats", "rng_state"}``."""
     ckpt = read_checkpoint(last)
-    # Extending the run (more epochs, other patience, device or loader workers) is allowed.
-    free = ("epochs", "patience", "device", "num_workers")
+    # Extending the run (more epochs, other patience, device, loader workers or threads) is allowed.
+    free = ("epochs", "patience", "device", "num_workers", "torch_threads")
     # A run from before the hole loss existed was one without it.
     same = {k: v for k, v in {"hole_weight": 0.0, "hole_target": "hole", "hole_fit": "sgd", "init_from": None,
                               **ckpt.get("resolved", {}).get("train", {})}.items() if k not in free}
@@ -368,8 +376,20 @@ def train_fusion(data_dir: str | Path, run_dir: str | Path, config: TrainConfig 
 
     ``condition``, ``task_kwargs``: what the dataset must have been collected under (``None``: whatever it was;
     ``ValueError`` otherwise); the dataset's own values are recorded in ``config.json`` and ``fusion.pt`` either way.
+    ``config.torch_threads`` holds for the call only: the process's thread count is restored after it.
     """
     config = config or TrainConfig()
+    if config.torch_threads is None:
+        return _train_fusion(data_dir, run_dir, config, arch, resume, progress, condition, task_kwargs)
+    before = torch.get_num_threads()
+    torch.set_num_threads(config.torch_threads)
+    try:
+        return _train_fusion(data_dir, run_dir, config, arch, resume, progress, condition, task_kwargs)
+    finally:
+        torch.set_num_threads(before)
+
+
+def _train_fusion(data_dir, run_dir, config: TrainConfig, arch, resume, progress, condition, task_kwargs) -> dict:
     arch = arch or ArchConfig()
     run = Path(run_dir)
     if run.exists() and not run.is_dir():
