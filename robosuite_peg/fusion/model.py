@@ -193,6 +193,12 @@ def endpoint_error(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return torch.linalg.vector_norm(pred - target, dim=1).mean()
 
 
+LOSS_KEYS = ("total", "rgb", "depth", "pose")
+"""The keys of :func:`fusion_losses` (the paper's losses), in the order the history and the plots show them."""
+HOLE_LOSS_KEY = "hole"
+"""The auxiliary hole loss's key in the losses and the history (only when ``TrainConfig.hole_weight > 0``)."""
+
+
 def fusion_losses(outputs: dict[str, torch.Tensor], targets: dict[str, torch.Tensor],
                   weights: dict[str, float] | None = None) -> dict[str, torch.Tensor]:
     """``rgb``, ``depth`` (endpoint errors), ``pose`` (MSE) and their weighted sum ``total``."""

@@ -70,11 +70,14 @@ from robosuite_peg.fusion.labels import (  # noqa: F401  (re-exported)
 from robosuite_peg.fusion.model import (  # noqa: F401  (HoleHead re-exported: it used to live here)
     ARCH_VERSION,
     CODE_DIM,
+    HOLE_LOSS_KEY,
+    LOSS_KEYS,
     ArchConfig,
     FusionModel,
     HoleHead,
     fusion_losses,
 )
+from robosuite_peg.fusion.plots import plot_curves, plot_predictions  # noqa: F401  (re-exported: they used to live here)
 from robosuite_peg.fusion.preprocess import PREPROCESS_VERSION, pose_stats, preprocess
 from robosuite_peg.fusion.probes import (  # noqa: F401  (re-exported: they used to live here)
     HOLE_RIDGE_ALPHA,
@@ -93,9 +96,6 @@ from robosuite_peg.fusion.probes import (  # noqa: F401  (re-exported: they used
 logger = logging.getLogger(__name__)
 _head_probe = head_probe  # the old private name (tests, scripts)
 
-LOSS_KEYS = ("total", "rgb", "depth", "pose")
-HOLE_LOSS_KEY = "hole"
-"""The auxiliary hole loss's key in the losses and the history (only when ``TrainConfig.hole_weight > 0``)."""
 HOLE_TARGETS = ("hole", "aim", "relative")
 """What the hole head can learn (``TrainConfig.hole_target``)."""
 HOLE_FITS = ("sgd", "ridge")
@@ -589,62 +589,3 @@ def refit_hole_head(checkpoint: str | Path, data_dir: str | Path, out: str | Pat
     return {"hole_head_rmse_mm": err(new, te_x, te_y), "hole_head_sgd_rmse_mm": err(ckpt["hole_head"], te_x, te_y),
             "train_hole_head_rmse_mm": err(new, tr_x, tr_y),
             "train_hole_head_sgd_rmse_mm": err(ckpt["hole_head"], tr_x, tr_y), "alpha": alpha, "out": str(out)}
-
-
-
-
-def plot_curves(history: list[dict], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    keys = [k for k in (*LOSS_KEYS, HOLE_LOSS_KEY) if k in history[0]["train"]]
-    fig, axes = plt.subplots(1, len(keys), figsize=(3.5 * len(keys), 3.2))
-    epochs = [h["epoch"] for h in history]
-    for ax, k in zip(axes, keys, strict=True):
-        ax.plot(epochs, [h["train"][k] for h in history], label="train")
-        ax.plot(epochs, [h["test"][k] for h in history], label="test")
-        ax.set_title(k)
-        ax.set_xlabel("epoch")
-        ax.set_yscale("log")
-    axes[0].legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-
-
-@torch.no_grad()
-def plot_predictions(checkpoint: Path, dataset, path: Path, device, n: int = 4) -> None:
-    """Rows of current / true next / predicted next RGB and depth for ``n`` test samples."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    ckpt = read_checkpoint(checkpoint)
-    model = build_model(ckpt).to(device).eval()
-    idx = np.linspace(0, len(dataset) - 1, n).astype(int)
-    batch = {k: torch.stack([dataset[int(i)][k] for i in idx]).to(device)
-             for k in ("rgb", "depth", "pose", "action", "next_rgb", "next_depth", "next_pose")}
-    x = preprocess(batch, ckpt["stats"], ckpt["action_scale_m"])
-    out = model(x)
-    cols = [("rgb", x["rgb"], "current RGB"), ("rgb", x["next_rgb"], "true next RGB"),
-            ("rgb", out["next_rgb"], "predicted next RGB"), ("depth", x["depth"], "current depth"),
-            ("depth", x["next_depth"], "true next depth"), ("depth", out["next_depth"], "predicted next depth")]
-    fig, axes = plt.subplots(n, len(cols), figsize=(2 * len(cols), 2 * n))
-    for r in range(n):
-        for c, (kind, t, title) in enumerate(cols):
-            ax = axes[r, c]
-            img = t[r].cpu().numpy()
-            if kind == "rgb":
-                ax.imshow(np.clip(img.transpose(1, 2, 0), 0, 1))
-            else:
-                ax.imshow(img[0], cmap="viridis", vmin=0, vmax=1)
-            ax.set_xticks([])
-            ax.set_yticks([])
-            if r == 0:
-                ax.set_title(title, fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
