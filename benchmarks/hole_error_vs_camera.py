@@ -33,7 +33,7 @@ from scipy.spatial.transform import Rotation
 
 from robosuite_peg.data.dataset import load_dataset
 from robosuite_peg.fusion.checkpoint import load_encoder
-from robosuite_peg.fusion.train import aim_labels, dataset_condition, robot_base_xy
+from robosuite_peg.fusion.train import aim_labels, dataset_condition, nominal_tip_xy, robot_base_xy
 
 CAPTURE_RADIUS_MM = 1.25
 """Half the radial play at the default 2 mm clearance, plus no chamfer: inside it the peg drops in without a search."""
@@ -63,7 +63,7 @@ def measure(encoder: str, data: Path, split: str) -> dict:
     err, episodes = [], []
     with torch.no_grad():
         for b in loader:
-            tip = None if base_xy is None else b["pose"][:, :2].double().numpy() + base_xy
+            tip = None if base_xy is None else nominal_tip_xy(b["pose"].double().numpy(), base_xy)
             est = enc.hole_xy(enc({k: b[k] for k in ("rgb", "depth", "pose")}), tip).double().numpy()
             truth = b["hole_pose"].double().numpy()
             if base_xy is not None:

@@ -29,6 +29,12 @@ def robot_base_xy(tag: dict) -> np.ndarray:
         env.close()
 
 
+def nominal_tip_xy(pose, base_xy):
+    """(N, 2) the robot's nominal tip in the world (x, y), from its base-frame reading ``pose`` (N, >= 2) and the
+    base's world ``base_xy`` (:func:`robot_base_xy`; the mounting is not turned). Numpy arrays or tensors."""
+    return pose[:, :2] + base_xy
+
+
 def aim_labels(hole_pose, pose, target_offset, base_xy):
     """The aim point, per sample: ``hole_pose`` with its (x, y) replaced by the nominal tip's world (x, y) (``pose``,
     the base-frame reading, + ``base_xy``) less the true tip's offset from the hole target (``target_offset``):
@@ -36,7 +42,7 @@ def aim_labels(hole_pose, pose, target_offset, base_xy):
     if base_xy is None:
         return hole_pose
     out = hole_pose.clone() if isinstance(hole_pose, torch.Tensor) else np.array(hole_pose, dtype=float).reshape(-1, 3)
-    out[:, :2] = pose[:, :2] + base_xy - target_offset[:, :2]
+    out[:, :2] = nominal_tip_xy(pose, base_xy) - target_offset[:, :2]
     return out
 
 

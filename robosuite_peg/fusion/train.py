@@ -64,6 +64,7 @@ from robosuite_peg.fusion.labels import (  # noqa: F401  (re-exported)
     aim_labels,
     head_labels,
     hole_head_for,
+    nominal_tip_xy,
     relative_labels,
     robot_base_xy,
 )
@@ -515,7 +516,7 @@ def _finish(run: Path, train_set, test_set, history, best_epoch, device, tag: di
     if best_head is not None:
         base_xy = robot_base_xy(tag)
         aim = aim_labels(te_y["hole_pose"], te_y["pose"], te_y["target_offset"], base_xy)
-        tip = te_y["pose"][:, :2] + base_xy if hole_target == "relative" else None  # the nominal tip, world
+        tip = nominal_tip_xy(te_y["pose"], base_xy) if hole_target == "relative" else None
     if best_head is not None and config is not None and config.hole_fit == "ridge":
         sgd = head_probe(best_head, te_x, te_y["hole_pose"], te_y["shape"], tip_xy=tip)["hole_head_rmse_mm"]
         best_head = _ridge_head(run / "fusion.pt", run / "fusion.pt", best_head, tr_x, tr_y, tag, hole_target)
@@ -583,7 +584,7 @@ def refit_hole_head(checkpoint: str | Path, data_dir: str | Path, out: str | Pat
     base_xy = robot_base_xy(tag) if hole_target == "relative" else None
 
     def err(state, x, y):
-        tip = None if base_xy is None else y["pose"][:, :2] + base_xy
+        tip = None if base_xy is None else nominal_tip_xy(y["pose"], base_xy)
         return head_probe(state, x, y["hole_pose"], y["shape"], tip_xy=tip)["hole_head_rmse_mm"]
 
     return {"hole_head_rmse_mm": err(new, te_x, te_y), "hole_head_sgd_rmse_mm": err(ckpt["hole_head"], te_x, te_y),

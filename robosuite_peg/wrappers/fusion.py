@@ -101,9 +101,9 @@ class FusionObservation(gymnasium.ObservationWrapper):
             if self.with_ft:
                 parts.append(scale_ft(frame["ft"]).numpy())
             if self.hole_offset_scale is not None:
-                tip = self.env.unwrapped.robosuite_env.base_to_world(np.asarray(observation["peg_pose"], dtype=float)[:3])
+                tip = self._nominal_tip(observation["peg_pose"])
                 hole = self.encoder.hole_pose(codes, torch.as_tensor(tip[None, :2])).cpu().numpy()[0]
-                parts.append(self.hole_offset(observation["peg_pose"], hole[:2]))
+                parts.append(self._offset(tip, hole[:2]))
                 if self.hole_yaw:
                     parts.append(np.array([hole[2] - float(observation["peg_pose"][5])]))
         return np.concatenate(parts).astype(np.float32)
@@ -111,10 +111,15 @@ class FusionObservation(gymnasium.ObservationWrapper):
     def hole_offset(self, peg_pose: np.ndarray, hole_xy: np.ndarray) -> np.ndarray:
         """(3,) the nominal tip (``peg_pose``, base frame) minus the estimated hole target (world x, y of
         ``hole_xy``; the target's fixed height), / ``hole_offset_scale``."""
-        task = self.env.unwrapped.robosuite_env
-        tip = task.base_to_world(np.asarray(peg_pose, dtype=float)[:3])
+        return self._offset(self._nominal_tip(peg_pose), hole_xy)
+
+    def _nominal_tip(self, peg_pose: np.ndarray) -> np.ndarray:
+        """(3,) the robot's tip reading ``peg_pose`` (base frame) in the world."""
+        return self.env.unwrapped.robosuite_env.base_to_world(np.asarray(peg_pose, dtype=float)[:3])
+
+    def _offset(self, tip: np.ndarray, hole_xy: np.ndarray) -> np.ndarray:
         # Only the target's height is read from the task: the block moves in x, y and yaw, never in z.
-        target = np.array([hole_xy[0], hole_xy[1], task.hole_target_pos[2]])
+        target = np.array([hole_xy[0], hole_xy[1], self.env.unwrapped.robosuite_env.hole_target_pos[2]])
         return (tip - target) / self.hole_offset_scale
 
 
