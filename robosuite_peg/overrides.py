@@ -209,6 +209,8 @@ def apply_overrides(obj: Any, overrides: dict[str, Any], where: str = "--set", p
                                  f"({', '.join(valid_keys(current, prefix + head + '.'))})")
             nested.setdefault(head, {})[rest] = value
         elif rest:
+            if current is None and dict in typing.get_args(hints[head]):
+                current = {}  # an optional mapping that is off (``search``): a key into it turns it on
             if not isinstance(current, dict):
                 raise ValueError(f"{where}: {prefix + head!r} is {_describe(hints[head])}, it has no key {rest!r}")
             direct[head] = set_path(direct.get(head, current), rest, value)

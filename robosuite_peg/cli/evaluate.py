@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 from robosuite_peg.cli.common import (
@@ -40,11 +41,28 @@ def add_parser(sub) -> None:
     p.add_argument("--stochastic", action="store_true",
                    help="a SAC policy samples its actions as in training (seeded per episode) instead of the mean "
                         "action; results named <state>_sac_stochastic")
+    p.add_argument("--search", nargs="?", const="{}", default=None, metavar="JSON",
+                   help="wrap the policy's actions in the touch search (robosuite_peg.policies.TouchSearch): feel for the "
+                        "hole where the peg stalls on the block; optional JSON of SearchConfig fields (default: its "
+                        "defaults); results named <name>_search in RUN/eval...-search")
     add_task_args(p, None, "the policy's training condition, paper for the baselines; another one is a "
                             "generalisation probe, written to RUN/eval-CONDITION")
     add_engine_args(p)
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=handle)
+
+
+def search_arg(text: str | None) -> dict | None:
+    """``--search``'s JSON (``None``: off); not JSON, or not an object, is a clear error."""
+    if text is None:
+        return None
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise SystemExit(f"--search {text!r} is not JSON ({exc}); give an object of SearchConfig fields") from exc
+    if not isinstance(value, dict):
+        raise SystemExit(f"--search {text!r} must be a JSON object of SearchConfig fields")
+    return value
 
 
 def handle(args: argparse.Namespace) -> int:
@@ -54,7 +72,7 @@ def handle(args: argparse.Namespace) -> int:
                        workers=args.workers, device=args.device, shape=args.shape, video_episodes=args.video_episodes,
                        progress=not args.quiet, success_force=args.success_force, condition=args.condition,
                        task_kwargs=task_kwargs_arg(args), engine=args.engine, ray_address=args.ray_address,
-                       stochastic=args.stochastic, checkpoint=args.checkpoint)
+                       stochastic=args.stochastic, checkpoint=args.checkpoint, search=search_arg(args.search))
     first = next(iter(results.values()))
     trained = first["train_condition"]
     print(f"condition {first['condition']}" + (f", task kwargs {first['task_kwargs']}" if first["task_kwargs"] else "")

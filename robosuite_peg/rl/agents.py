@@ -44,6 +44,17 @@ class PolicySpec:
     """A robustness probe's episode settings (the ablation study's): ``sensor_noise`` (an env kwarg beside
     the task kwargs) and ``hole_offset_m`` (``(dx, dy)`` m: every episode's hole at that offset from the
     nominal hole, yaw 0, a held-out pose). Empty: none."""
+    search: dict | None = None
+    """The touch search wrapped around the policy's actions (:class:`robosuite_peg.policies.TouchSearch`): the
+    :class:`~robosuite_peg.policies.SearchConfig` fields to set (``{}``: its defaults); ``None``: none."""
+
+    def make_search(self):
+        """A fresh :class:`~robosuite_peg.policies.TouchSearch` of :attr:`search`, or ``None`` when it is off."""
+        if self.search is None:
+            return None
+        from robosuite_peg.policies import SearchConfig, TouchSearch
+
+        return TouchSearch(SearchConfig.from_dict(self.search))
 
     def open(self) -> Agent:
         if self.policy in BASELINE_POLICIES:
@@ -161,6 +172,8 @@ class BaselineAgent(Agent):
         return self._policy(task, force_reading_n(self.state, obs))
 
 
-def variant_suffix(checkpoint: str, stochastic: bool, sep: str) -> str:
-    """What a result name (``sep`` ``_``) and its default folder (``-``) add for the best checkpoint and sampled actions."""
-    return (f"{sep}best" if checkpoint == "best" else "") + (f"{sep}stochastic" if stochastic else "")
+def variant_suffix(checkpoint: str, stochastic: bool, sep: str, search: bool = False) -> str:
+    """What a result name (``sep`` ``_``) and its default folder (``-``) add for the best checkpoint, sampled
+    actions and the touch search."""
+    return ((f"{sep}best" if checkpoint == "best" else "") + (f"{sep}stochastic" if stochastic else "")
+            + (f"{sep}search" if search else ""))

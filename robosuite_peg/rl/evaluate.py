@@ -151,17 +151,8 @@ def run_scenario(spec: PolicySpec, scenario: str, episodes: int, seed: int, trac
     env = agent.make_env(peg_shape=shape, horizon=EVAL_HORIZON, condition=spec.condition, **spec.task_kwargs, **extra,
                          success_force=success_force)
     task = env.unwrapped.robosuite_env
-    model = getattr(agent, "model", None)
-    if model is not None and model.observation_space.shape != env.observation_space.shape:
-        env.close()
-        raise ValueError(f"{agent.run / 'policy.zip'} expects observations of shape {model.observation_space.shape}, "
-                         f"but state {agent.state!r} gives {env.observation_space.shape}")
-    if model is not None and model.action_space.shape != env.action_space.shape:
-        env.close()
-        raise ValueError(f"{agent.run / 'policy.zip'} acts in {model.action_space.shape[0]}-D (trained under condition "
-                         f"{agent.condition!r}), but condition {spec.condition!r} with task kwargs {spec.task_kwargs} "
-                         f"has {env.action_space.shape[0]}-D actions (action_space {task.action_space_name!r}); set "
-                         "the action space with --task-kwargs '{\"action_space\": ...}'")
+    _check_spaces(agent, env, spec, task)
+    search = spec.make_search()
     t0 = time.perf_counter()
     fixed = None
     if scenario == "fixed":
@@ -181,11 +172,16 @@ def run_scenario(spec: PolicySpec, scenario: str, episodes: int, seed: int, trac
                 options = {**(options or {}), "hole_pose": [HOLE_XY[0] + dx, HOLE_XY[1] + dy, 0.0]}
             obs, _ = env.reset(seed=s, options=options)
             agent.reset(s)
+            if search is not None:
+                search.reset()
             total, infos = 0.0, []
             trace = {"ft": [], "depth_mm": [], "peak_force_n": []} if i < trace_episodes else None
             info = {}
             for _ in range(EVAL_HORIZON):
-                obs, reward, terminated, truncated, info = env.step(agent.act(obs, task))
+                action = agent.act(obs, task)
+                if search is not None:
+                    action = search(action, task)
+                obs, reward, terminated, truncated, info = env.step(action)
                 total += reward
                 infos.append(info)
                 if trace is not None:
@@ -203,6 +199,7 @@ def run_scenario(spec: PolicySpec, scenario: str, episodes: int, seed: int, trac
                 "outcome": info["outcome"], "success": bool(info["is_success"]), "steps": int(info["step"]),
                 "final_depth_mm": round(info["insertion_depth_mm"], 3), "final_distance_mm": round(info["distance_mm"], 3),
                 "cumulative_reward": round(total, 3), **episode_force_metrics(infos), "sim_error": info.get("sim_error"),
+                **({} if search is None else {"searched": search.searches > 0, "search_probes": search.probes}),
             })
             if trace is not None:
                 trace.update(episode=i, outcome=info["outcome"], shape=shape)
@@ -211,6 +208,21 @@ def run_scenario(spec: PolicySpec, scenario: str, episodes: int, seed: int, trac
     finally:
         env.close()
     return {"records": records, "traces": traces, "frames": frames, "wall_s": time.perf_counter() - t0}
+
+
+def _check_spaces(agent: Agent, env, spec: PolicySpec, task) -> None:
+    """A SAC model whose observation or action space is not the env's is a clear error (the env is closed)."""
+    model = getattr(agent, "model", None)
+    if model is not None and model.observation_space.shape != env.observation_space.shape:
+        env.close()
+        raise ValueError(f"{agent.run / 'policy.zip'} expects observations of shape {model.observation_space.shape}, "
+                         f"but state {agent.state!r} gives {env.observation_space.shape}")
+    if model is not None and model.action_space.shape != env.action_space.shape:
+        env.close()
+        raise ValueError(f"{agent.run / 'policy.zip'} acts in {model.action_space.shape[0]}-D (trained under condition "
+                         f"{agent.condition!r}), but condition {spec.condition!r} with task kwargs {spec.task_kwargs} "
+                         f"has {env.action_space.shape[0]}-D actions (action_space {task.action_space_name!r}); set "
+                         "the action space with --task-kwargs '{\"action_space\": ...}'")
 
 
 def _render_front(task, size: int) -> np.ndarray:
@@ -269,7 +281,7 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
              progress: bool = False, name: str | None = None, success_force: str = DEFAULT_SUCCESS_FORCE,
              condition: str | None = None, task_kwargs: dict | None = None, engine: str | Engine = "local",
              ray_address: str | None = None, chunk_episodes: int | None = None, probe: dict | None = None,
-             stochastic: bool = False, checkpoint: str = "final") -> dict:
+             stochastic: bool = False, checkpoint: str = "final", search: dict | bool | None = None) -> dict:
     """Evaluate ``policy`` (a SAC run dir, ``"scripted"`` or ``"random"``) on ``scenarios``.
 
     Args:
@@ -287,6 +299,8 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
             ``<state>_sac_stochastic`` and record ``"actions": "stochastic"``); default: the mean action.
         checkpoint: ``"final"`` (default) or ``"best"`` (:attr:`PolicySpec.checkpoint`; results named
             ``<state>_sac_best``, recording ``"checkpoint": "best"``).
+        search: the touch search around the policy's actions (:attr:`PolicySpec.search`, :func:`resolve_search`);
+            results named ``<name>_search``, recording ``"search"``, each episode ``searched`` and ``search_probes``.
         progress: a progress bar over all the episodes, and a line per finished scenario.
 
     Writes into ``out_dir`` (default for a SAC run: :func:`default_eval_dir`, ``RUN/eval``, ``RUN/eval-<condition>``
@@ -304,7 +318,8 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
     scenarios = validate_scenarios(scenarios)
     validate_success_force(success_force)
     _validate_counts(episodes, workers, chunk_episodes)
-    spec = PolicySpec(str(policy), device, shape, checkpoint=checkpoint, stochastic=bool(stochastic))
+    search = resolve_search(search)
+    spec = PolicySpec(str(policy), device, shape, checkpoint=checkpoint, stochastic=bool(stochastic), search=search)
     agent = spec.open()  # validates the policy (and its encoder) before any worker starts
     cond, kwargs = resolve_task(agent, condition, task_kwargs)
     # Absolute: a Ray worker's working directory is not the driver's.
@@ -312,11 +327,11 @@ def evaluate(policy: str, scenarios=SCENARIOS, episodes: int = 50, seed: int = 0
                    policy=str(agent.run.resolve()) if isinstance(agent, SACAgent) else spec.policy)
     task = {"condition": cond, "task_kwargs": kwargs, "train_condition": agent.condition,
             **({"probe": json.loads(json.dumps(probe))} if probe else {}), **({"actions": "stochastic"} if stochastic else {}),
-            **({"checkpoint": checkpoint} if checkpoint != "final" else {})}
-    name = name or agent.name
+            **({"checkpoint": checkpoint} if checkpoint != "final" else {}), **({"search": search} if search else {})}
+    name = name or agent.name + variant_suffix("final", False, "_", search is not None)
     if out_dir is None:
         if isinstance(agent, SACAgent):
-            out_dir = agent.run / default_eval_dir(cond, agent.condition, checkpoint, stochastic)
+            out_dir = agent.run / default_eval_dir(cond, agent.condition, checkpoint, stochastic, search is not None)
         else:
             raise ValueError(f"--policy {policy} needs --out (where to write its results)")
     out = Path(out_dir)
@@ -395,12 +410,24 @@ def _scenarios_as_they_finish(results, chunks: dict[str, int]):
                        "wall_s": sum(r["wall_s"] for r in ordered)}
 
 
-def default_eval_dir(condition: str, train_condition: str, checkpoint: str = "final", stochastic: bool = False) -> str:
+def default_eval_dir(condition: str, train_condition: str, checkpoint: str = "final", stochastic: bool = False,
+                     search: bool = False) -> str:
     """The folder of a SAC run that an evaluation writes into without ``out_dir``: ``eval``, then
-    ``-<condition>`` under another condition than the training one, ``-best`` for the best checkpoint and
-    ``-stochastic`` for sampled actions (each result name in a folder of its own, so none overwrites another's
-    episodes)."""
-    return "eval" + ("" if condition == train_condition else f"-{condition}") + variant_suffix(checkpoint, stochastic, "-")
+    ``-<condition>`` under another condition than the training one, ``-best`` for the best checkpoint,
+    ``-stochastic`` for sampled actions and ``-search`` with the touch search (each result name in a folder of
+    its own, so none overwrites another's episodes)."""
+    return ("eval" + ("" if condition == train_condition else f"-{condition}")
+            + variant_suffix(checkpoint, stochastic, "-", search))
+
+
+def resolve_search(search: dict | bool | None) -> dict | None:
+    """The touch search's full settings (every :class:`~robosuite_peg.policies.SearchConfig` field) from
+    ``True`` / a dict of fields to set, or ``None`` for ``None`` / ``False``; bad settings are a clear error."""
+    if search is None or search is False:
+        return None
+    from robosuite_peg.policies import SearchConfig
+
+    return SearchConfig.from_dict({} if search is True else search).to_dict()
 
 
 def _read_episodes(path: Path) -> dict:

@@ -143,6 +143,10 @@ class StudyConfig:
     """The model each trial evaluates: ``"final"`` (the policy after the last step) or ``"best"`` (the periodic
     evaluation with the highest success rate, ties broken by reward; needs ``sac.eval_freq`` > 0). Why
     ``"best"``: 30K-step SAC runs under a moving hole peaked and then collapsed (README, Ablation study)."""
+    search: dict | None = None
+    """The touch search (:class:`robosuite_peg.policies.TouchSearch`) around every trial's policy in its
+    evaluations (the protocol and the probes; training is unchanged): ``{}`` for its defaults, or
+    :class:`~robosuite_peg.policies.SearchConfig` fields; ``None`` (default): the policy alone."""
     workers: int = 2
     """Trials (and shards) run at once on the local engine."""
     n_boot: int = N_BOOTSTRAP
@@ -186,6 +190,10 @@ class StudyConfig:
         if self.checkpoint == "best" and self.sac.eval_freq <= 0:
             raise ValueError(f"study checkpoint='best' needs periodic evaluations to choose from: sac.eval_freq="
                              f"{self.sac.eval_freq} must be > 0")
+        if self.search is not None:
+            from robosuite_peg.policies import SearchConfig
+
+            SearchConfig.from_dict(self.search)  # a clear error for a bad setting, before anything runs
         for name in ("eval_episodes", "probe_episodes", "workers", "n_boot"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -207,6 +215,8 @@ class StudyConfig:
         d["sac"], d["fusion"] = self.sac.to_dict(), self.fusion.to_dict()
         if not d["task_kwargs"]:
             del d["task_kwargs"]  # the default: studies from before the field keep their config hash (and resume)
+        if d["search"] is None:
+            del d["search"]  # likewise
         recipe_fields = ("demo_episodes", "n_steps", "bc_weight")
         if d["sac"]["recipe"] == "paper" and all(d["sac"][k] is None for k in recipe_fields):
             # How every study before recipes trained: those keep their hash (resume with --recipe paper).

@@ -1,0 +1,195 @@
+"""Touch search: a pecking finish for a policy that lands beside the hole (any policy: a SAC run, a baseline, yours).
+
+A camera-based hole estimate has an error of a few millimetres under a moved camera (``randomized``), and the
+capture radius of the ``uncertain`` fit is 1.25 mm (0.25 mm of clearance + the 1 mm chamfer): a policy that aims
+at its estimate ends *on the block top*, pressing down beside the hole, until the episode runs out. A real cell's
+answer is the industrial search: feel for the hole around where the peg landed until it drops in.
+
+:class:`TouchSearch` wraps any policy's action with that search and reads only what a real cell has: the robot's
+nominal tip (forward kinematics, ``peg_pose``) and the noisy F/T force reading; never the hole's pose, the true
+tip or the contact state. Phases:
+
+1. *policy*: the wrapped policy acts. The search watches for a *stall*: an axial force above ``press_force_n``
+   while the tip has not gone down by more than ``stall_m`` (nor moved sideways by ``settle_m``) over the last
+   ``stall_steps`` steps;
+2. *probe*: it pecks the points of a square grid (``pitch_m`` apart) about the stall point, nearest first, out
+   to ``radius_m``: move over the next point ``lift_m`` above the stall height, press ``press_m`` below it and
+   hold the press a step, and see whether the tip went down (three steps a point); after the last point it
+   starts again. A peck, not a slide: sliding a pressed peg across the block needs a set-point far ahead of the tip
+   to beat friction through the admittance, and the tip then does not follow the path;
+3. *insert*: once a press takes the tip ``drop_m`` below the stall height (it found the hole), it descends at
+   ``insert_speed`` of full scale to the end of the episode, its set-point holding x/y where the tip went in (the
+   admittance lets the chamfer and the walls centre the peg) and leading it down by ``press_m``. A
+   tip that stops within ``jam_depth_m`` of the stall height sits on the chamfer off the axis (the corner of a
+   polygonal peg jams there): it pecks a grid ``pitch_m / 3`` apart about that point, then inserts again.
+
+It never reads the state kind of the wrapped policy, so it serves a SAC run, a baseline or a user's policy alike
+(:attr:`robosuite_peg.rl.agents.PolicySpec.search`).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+__all__ = ["SearchConfig", "TouchSearch", "grid_points"]
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """Settings of :class:`TouchSearch` (lengths in m; defaults sized to the ``uncertain`` fit's 1.25 mm capture)."""
+
+    press_force_n: float = 2.0
+    """Axial force (compression) above which a stalled tip counts as resting on a surface, N."""
+    stall_steps: int = 3
+    """Steps over which the tip must have settled (``stall_m``, ``settle_m``) to trigger the search."""
+    stall_m: float = 0.0003
+    """Descent over ``stall_steps`` below which the tip counts as stalled, m."""
+    settle_m: float = 0.001
+    """Lateral travel over ``stall_steps`` below which the tip counts as settled (the policy has arrived where it
+    aims, not sliding across the block on its way), m."""
+    pitch_m: float = 0.0015
+    """Spacing of the probe grid, m: below 2x the capture half-width, so a hole between points is not missed."""
+    radius_m: float = 0.008
+    """Largest distance of a probe point from the stall point, m."""
+    lift_m: float = 0.001
+    """Height above the stall height the tip moves between points at, m (clear of the block: no friction)."""
+    press_m: float = 0.002
+    """Depth below the stall height a peck presses to, m."""
+    drop_m: float = 0.00025
+    """Descent below the stall height that says the peg went into the hole (the chamfer starts it), m."""
+    insert_speed: float = 0.15
+    """Largest descent per step once in the hole, as a fraction of the full-scale action."""
+    jam_depth_m: float = 0.003
+    """A tip that stops going down less than this below the stall height is jammed on the entry (a corner on the
+    chamfer): the search pecks again about it on a grid a third as fine, m."""
+
+    @classmethod
+    def from_dict(cls, values: dict) -> SearchConfig:
+        """A config from ``{field: value}`` (JSON, a study's settings); an unknown field is a clear error."""
+        if not isinstance(values, dict):
+            raise ValueError(f"search settings {values!r} must be a dict of SearchConfig fields")
+        unknown = sorted(set(values) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise ValueError(f"unknown search setting(s) {unknown}; valid: {sorted(cls.__dataclass_fields__)}")
+        return cls(**values)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def __post_init__(self):
+        for name, value in asdict(self).items():
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+                raise ValueError(f"SearchConfig.{name}={value!r} must be a finite number > 0")
+        if not isinstance(self.stall_steps, int):
+            raise ValueError(f"SearchConfig.stall_steps={self.stall_steps!r} must be an integer >= 1")
+        if self.insert_speed > 1.0:
+            raise ValueError(f"SearchConfig.insert_speed={self.insert_speed} must lie in (0, 1] of full scale")
+        if self.pitch_m > self.radius_m:
+            raise ValueError(f"SearchConfig.pitch_m={self.pitch_m} must not exceed radius_m={self.radius_m}")
+        if self.drop_m >= self.press_m:
+            raise ValueError(f"SearchConfig.drop_m={self.drop_m} must be below press_m={self.press_m}: a press that "
+                             "cannot reach the drop depth never finds the hole")
+
+
+def grid_points(pitch_m: float, radius_m: float) -> np.ndarray:
+    """(N, 2) the square grid of spacing ``pitch_m`` within ``radius_m`` of the origin, nearest first (ties by
+    angle, so the order is fixed), the origin itself left out (the policy already pressed there)."""
+    n = int(radius_m // pitch_m)
+    ij = np.array([(i, j) for i in range(-n, n + 1) for j in range(-n, n + 1) if (i, j) != (0, 0)], dtype=float)
+    pts = ij * pitch_m
+    r = np.linalg.norm(pts, axis=1)
+    keep = r <= radius_m + 1e-12
+    pts, r = pts[keep], r[keep]
+    order = np.lexsort((np.arctan2(pts[:, 1], pts[:, 0]), np.round(r, 9)))
+    return pts[order]
+
+
+class TouchSearch:
+    """Wrap a policy's actions with the touch search (see the module docstring).
+
+    Call :meth:`reset` at every episode start and :meth:`__call__` with the policy's action and the task (the
+    robosuite env, or a Gymnasium env whose ``unwrapped.robosuite_env`` is one) every step; it returns the
+    action to send. ``phase`` is ``"policy"``, ``"probe"`` or ``"insert"``; ``searches`` counts the searches
+    started this episode (one, or none), ``probes`` the points pecked and ``regrips`` the fine searches after a
+    jam at the entry.
+    """
+
+    def __init__(self, config: SearchConfig | None = None):
+        self.config = cfg = SearchConfig() if config is None else config
+        self._coarse = grid_points(cfg.pitch_m, cfg.radius_m)
+        self._fine = grid_points(cfg.pitch_m / 3.0, cfg.pitch_m)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the episode: back to the policy's phase."""
+        self.phase = "policy"
+        self.searches = self.probes = self.regrips = 0
+        self._tips: list[np.ndarray] = []
+        self._grid, self._index, self._beat = self._coarse, 0, 0
+        self._centre = np.zeros(2)
+        self._stall_z = self._floor = self._press_z = 0.0
+        self._offset = np.zeros(3)
+        self._hold = np.zeros(2)
+
+    @staticmethod
+    def _readings(task) -> tuple[np.ndarray, float]:
+        tip = np.asarray(task.base_to_world(task.peg_pose()[:3]), dtype=float)
+        force_z = float(np.asarray(task._observables["ft"].obs, dtype=float)[2])
+        return tip, force_z
+
+    def _stalled(self, tip: np.ndarray) -> bool:
+        old = self._tips[0]
+        return (len(self._tips) > self.config.stall_steps and old[2] - tip[2] < self.config.stall_m
+                and float(np.linalg.norm(tip[:2] - old[:2])) < self.config.settle_m)
+
+    def _probe(self, grid: np.ndarray, tip: np.ndarray) -> None:
+        """Peck ``grid`` about the tip, a drop below where it is now ending the search."""
+        self.phase, self._grid, self._index, self._beat = "probe", grid, 0, 0
+        self._centre = tip[:2].copy()
+        self._floor, self._press_z = float(tip[2]) - self.config.drop_m, float(tip[2]) - self.config.press_m
+
+    def __call__(self, action, task) -> np.ndarray:
+        cfg = self.config
+        task = getattr(getattr(task, "unwrapped", task), "robosuite_env", task)
+        action = np.asarray(action, dtype=float).copy()
+        tip, force_z = self._readings(task)
+        self._tips = (self._tips + [tip])[-(cfg.stall_steps + 1):]
+        if self.phase == "policy":
+            if not (self._stalled(tip) and -force_z > cfg.press_force_n):
+                return action
+            self.searches += 1
+            self._stall_z = float(tip[2])
+            # The nominal tip's offset from the controlled point (the arm's end-effector site): the search moves
+            # the set-point, not the tip, so a press does not wind up while the tip rests on the block.
+            self._offset = tip - np.asarray(task.controller.ref_pos, dtype=float)
+            self._probe(self._coarse, tip)
+        elif self.phase == "probe" and tip[2] < self._floor:
+            self.phase, self._tips, self._hold = "insert", [tip], tip[:2].copy()
+        elif self.phase == "insert" and self._stalled(tip) and tip[2] > self._stall_z - cfg.jam_depth_m:
+            # Jammed on the entry (a corner on the chamfer): the hole is within a pitch; peck about here, finer.
+            self.regrips += 1
+            self._probe(self._fine, tip)
+        setpoint = np.asarray(task.controller.goal_pos, dtype=float) + self._offset
+        if self.phase == "probe":
+            point = self._centre + self._grid[self._index % len(self._grid)]
+            beat = self._beat % 3
+            if beat == 0:  # over the next point, clear of the block
+                goal = np.array([*point, self._stall_z + cfg.lift_m])
+            else:  # press, then hold the press a step: the next call sees whether the tip went down
+                goal = np.array([*point, self._press_z])
+                if beat == 2:
+                    self._index += 1
+                    self.probes += 1
+            self._beat += 1
+            step = np.clip((goal - setpoint) / task.action_scale_m, -1.0, 1.0)
+        else:  # insert: the set-point holds x/y where the tip went in (the admittance lets the chamfer and the walls
+            # centre the peg; a set-point that chased the tip would run away with it) and leads it down by press_m at
+            # most, at insert_speed (a bounded push: no wind-up against a jam)
+            goal = np.array([self._hold[0], self._hold[1], tip[2] - cfg.press_m])
+            step = np.clip((goal - setpoint) / task.action_scale_m, -1.0, 1.0)
+            step[2] = np.clip(step[2], -cfg.insert_speed, cfg.insert_speed)  # unwinds a policy's deep set-point gently
+        action[:3] = step
+        return action

@@ -1,0 +1,181 @@
+"""The touch search (robosuite_peg.policies.search): its grid, its settings, and a biased policy it rescues."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+from conftest import make_env
+
+from robosuite_peg.models.arenas import HOLE_XY
+from robosuite_peg.policies import ScriptedInserter, SearchConfig, TouchSearch
+from robosuite_peg.policies.search import grid_points
+from robosuite_peg.rl.evaluate import resolve_search
+from robosuite_peg.study.config import resolve_study_config
+
+# ------------------------------------------------------------------------------------------ grid and settings
+
+
+def test_the_grid_is_nearest_first_and_leaves_no_hole_between_its_points():
+    pitch, radius = 0.0015, 0.008
+    pts = grid_points(pitch, radius)
+    r = np.linalg.norm(pts, axis=1)
+    assert np.all(np.diff(r) >= -1e-12)  # nearest first
+    assert r.max() <= radius + 1e-12 and r.min() == pytest.approx(pitch)  # the origin is left out
+    assert len({tuple(p) for p in np.round(pts, 9)}) == len(pts)
+    # Any hole within radius - pitch of the start has a grid point (or the start) within pitch / 2 on each axis.
+    rng = np.random.default_rng(0)
+    holes = rng.uniform(-1, 1, size=(2000, 2)) * (radius - pitch)
+    holes = holes[np.linalg.norm(holes, axis=1) <= radius - pitch]
+    with_start = np.vstack([np.zeros(2), pts])
+    per_axis = np.abs(holes[:, None, :] - with_start[None]).max(axis=2).min(axis=1)
+    assert per_axis.max() <= pitch / 2 + 1e-12
+    np.testing.assert_array_equal(grid_points(pitch, radius), pts)  # a fixed order
+
+
+@pytest.mark.parametrize("field, value, match", [
+    ("pitch_m", 0.0, "pitch_m=0.0 must be a finite number > 0"),
+    ("radius_m", math.nan, "radius_m=nan must be a finite number > 0"),
+    ("insert_speed", 1.5, r"insert_speed=1.5 must lie in \(0, 1\]"),
+    ("stall_steps", 2.5, "stall_steps=2.5 must be an integer"),
+    ("drop_m", 0.003, "drop_m=0.003 must be below press_m=0.002"),
+    ("pitch_m", 0.01, "pitch_m=0.01 must not exceed radius_m=0.008"),
+])
+def test_bad_search_settings_are_refused_with_the_value_and_the_range(field, value, match):
+    with pytest.raises(ValueError, match=match):
+        SearchConfig(**{field: value})
+
+
+def test_search_settings_round_trip_and_unknown_ones_are_named():
+    cfg = SearchConfig.from_dict({"pitch_m": 0.001})
+    assert cfg.pitch_m == 0.001 and SearchConfig.from_dict(cfg.to_dict()) == cfg
+    with pytest.raises(ValueError, match=r"unknown search setting\(s\) \['pich_m'\]; valid: .*pitch_m"):
+        SearchConfig.from_dict({"pich_m": 0.001})
+    assert resolve_search(None) is None and resolve_search(False) is None
+    assert resolve_search(True) == SearchConfig().to_dict()
+    assert resolve_search({"radius_m": 0.006})["radius_m"] == 0.006
+
+
+def test_a_study_takes_the_search_and_keeps_old_hashes_without_it():
+    plain = resolve_study_config("randomized", None, [])
+    assert plain.search is None and "search" not in plain.to_dict()
+    on = resolve_study_config("randomized", None, ["search.radius_m=0.006"])
+    assert on.search == {"radius_m": 0.006} and on.to_dict()["search"] == {"radius_m": 0.006}
+    with pytest.raises(ValueError, match="unknown search setting"):
+        resolve_study_config("randomized", None, ['search={"radius": 1}'])
+
+
+# ------------------------------------------------------------------------------------------ in the task
+
+
+class _BiasedView:
+    """The env as a policy with a biased hole estimate sees it: the hole entry moved by ``bias`` (m)."""
+
+    def __init__(self, env, bias):
+        self._env, self._bias = env, np.array([*bias, 0.0])
+
+    @property
+    def hole_entry_pos(self):
+        return self._env.hole_entry_pos + self._bias
+
+    def __getattr__(self, name):
+        return getattr(self._env, name)
+
+
+class _RealCellView:
+    """The env with what a real cell cannot read taken away: the search must not need it."""
+
+    HIDDEN = ("peg_tip_pos", "hole_pose", "hole_entry_pos", "hole_target_pos", "ft_true", "in_contact", "in_hand_error")
+
+    def __init__(self, env):
+        self._env = env
+
+    def __getattr__(self, name):
+        if name in self.HIDDEN:
+            raise AssertionError(f"the touch search read the privileged {name!r}")
+        return getattr(self._env, name)
+
+
+@pytest.fixture
+def fixed_hole_env():
+    env = make_env(condition="uncertain", peg_shape="square", seed=5)
+    yield env
+    env.close()
+
+
+def _episode(env, bias, search):
+    env.set_next_hole_pose([HOLE_XY[0] + 0.003, HOLE_XY[1] - 0.002, 0.0])
+    env.set_next_start(offset=[0.06, 0.06, 0.06])
+    obs = env.reset()
+    policy = ScriptedInserter()
+    policy.reset()
+    if search is not None:
+        search.reset()
+    view, cell, info, peak = _BiasedView(env, bias), _RealCellView(env), {}, 0.0
+    for _ in range(200):
+        action = policy(view, obs["ft"])
+        if search is not None:
+            action = search(action, cell)
+        obs, _, done, info = env.step(action)
+        peak = max(peak, info["peak_force_n"])
+        if info["is_success"] or done:
+            break
+    return info, peak
+
+
+@pytest.mark.slow  # two 200-step episodes without a camera (~8 s)
+@pytest.mark.parametrize("bias", [(0.003, 0.002), (-0.0035, 0.0)])
+def test_the_search_puts_in_a_peg_aimed_millimetres_off(fixed_hole_env, bias):
+    """A policy whose hole estimate is 3.5-3.6 mm off presses beside the hole for the whole episode; the search,
+    reading only the robot's own tip and the noisy F/T force, finds the hole and puts the peg in."""
+    info, _ = _episode(fixed_hole_env, bias, None)
+    assert not info["is_success"] and info["outcome"] == "contact", info["outcome"]
+    search = TouchSearch()
+    info, peak = _episode(fixed_hole_env, bias, search)
+    assert info["is_success"], (info["outcome"], info["insertion_depth_mm"], search.phase, search.probes)
+    assert search.searches == 1 and search.phase == "insert"
+    assert 1 <= search.probes <= len(grid_points(SearchConfig().pitch_m, SearchConfig().radius_m))
+    assert peak < 50.0
+
+
+def test_the_search_passes_the_policys_action_through_until_the_tip_stalls(fixed_hole_env):
+    env = fixed_hole_env
+    env.reset()
+    search = TouchSearch()
+    for _ in range(5):  # in free space: no force, so no stall
+        action = np.array([0.1, -0.2, -0.05])
+        out = search(action, _RealCellView(env))
+        np.testing.assert_array_equal(out, action)
+        env.step(out)
+    assert search.phase == "policy" and search.searches == 0
+
+
+@pytest.mark.slow  # two scripted episodes through evaluate (~6 s)
+def test_evaluate_wears_the_search_and_records_it(tmp_path):
+    from robosuite_peg.rl import evaluate
+
+    out = tmp_path / "eval"
+    results = evaluate("scripted", scenarios=("random",), episodes=2, seed=3, out_dir=out, video_episodes=0,
+                       condition="uncertain", search={"radius_m": 0.006})
+    summary = results["random"]
+    assert summary["search"] == {**SearchConfig().to_dict(), "radius_m": 0.006}
+    saved = json.loads((out / "random" / "episodes.json").read_text())
+    assert saved["policy"] == "scripted_search"
+    for rec in saved["records"]:
+        assert isinstance(rec["searched"], bool) and rec["search_probes"] >= 0
+    # The same episodes without the search are another result, in its own name.
+    plain = evaluate("scripted", scenarios=("random",), episodes=2, seed=3, out_dir=tmp_path / "plain", video_episodes=0,
+                     condition="uncertain")
+    assert "search" not in plain["random"]
+    with pytest.raises(ValueError, match="unknown search setting"):
+        evaluate("scripted", scenarios=("random",), episodes=1, out_dir=tmp_path / "bad", search={"radius": 1})
+
+
+def test_the_cli_refuses_a_search_that_is_not_a_json_object():
+    from robosuite_peg.cli.evaluate import search_arg
+
+    assert search_arg(None) is None and search_arg("{}") == {}
+    with pytest.raises(SystemExit, match="is not JSON"):
+        search_arg("{radius_m: 1}")
+    with pytest.raises(SystemExit, match="must be a JSON object"):
+        search_arg("[1]")
