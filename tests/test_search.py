@@ -134,7 +134,7 @@ def test_the_search_puts_in_a_peg_aimed_millimetres_off(fixed_hole_env, bias):
     info, peak = _episode(fixed_hole_env, bias, search)
     assert info["is_success"], (info["outcome"], info["insertion_depth_mm"], search.phase, search.probes)
     assert search.searches == 1 and search.phase == "insert"
-    assert 1 <= search.probes <= len(grid_points(SearchConfig().pitch_m, SearchConfig().radius_m))
+    assert 1 <= search.probes <= len(grid_points(SearchConfig().pitch_m, SearchConfig().radius_m)) + 8
     assert peak < 50.0
 
 

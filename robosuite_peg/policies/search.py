@@ -12,8 +12,8 @@ tip or the contact state. Phases:
 1. *policy*: the wrapped policy acts. The search watches for a *stall*: an axial force above ``press_force_n``
    while the tip has not gone down by more than ``stall_m`` (nor moved sideways by ``settle_m``) over the last
    ``stall_steps`` steps;
-2. *probe*: it pecks the points of a square grid (``pitch_m`` apart) about the stall point, nearest first, out
-   to ``radius_m``: move over the next point ``lift_m`` above the stall height, press ``press_m`` below it and
+2. *probe*: it pecks the 8 points ``pitch_m / 3`` apart round the stall point, then those of a square grid
+   (``pitch_m`` apart) about it, nearest first, out to ``radius_m``: move over the next point ``lift_m`` above the stall height, press ``press_m`` below it and
    hold the press a step, and see whether the tip went down (three steps a point); after the last point it
    starts again. A peck, not a slide: sliding a pressed peg across the block needs a set-point far ahead of the tip
    to beat friction through the admittance, and the tip then does not follow the path;
@@ -21,7 +21,7 @@ tip or the contact state. Phases:
    ``insert_speed`` of full scale to the end of the episode, its set-point holding x/y where the tip went in (the
    admittance lets the chamfer and the walls centre the peg) and leading it down by ``press_m``. A
    tip that stops within ``jam_depth_m`` of the stall height sits on the chamfer off the axis (the corner of a
-   polygonal peg jams there): it pecks a grid ``pitch_m / 3`` apart about that point, then inserts again.
+   polygonal peg jams there): it pecks the 8 fine points round that point, then inserts again.
 
 It never reads the state kind of the wrapped policy, so it serves a SAC run, a baseline or a user's policy alike
 (:attr:`robosuite_peg.rl.agents.PolicySpec.search`).
@@ -119,8 +119,11 @@ class TouchSearch:
 
     def __init__(self, config: SearchConfig | None = None):
         self.config = cfg = SearchConfig() if config is None else config
-        self._coarse = grid_points(cfg.pitch_m, cfg.radius_m)
-        self._fine = grid_points(cfg.pitch_m / 3.0, cfg.pitch_m)
+        # Round the stall point a pitch wide on a grid a third as fine first (a policy stalls on the chamfer's corner
+        # too, within a millimetre of the axis, where the coarse grid's first ring is already too far), then the
+        # coarse grid; after a jam on the entry, the fine one alone.
+        self._fine = grid_points(cfg.pitch_m / 3.0, cfg.pitch_m / 2.0)
+        self._coarse = np.vstack([self._fine, grid_points(cfg.pitch_m, cfg.radius_m)])
         self.reset()
 
     def reset(self) -> None:
