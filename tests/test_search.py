@@ -179,3 +179,26 @@ def test_the_cli_refuses_a_search_that_is_not_a_json_object():
         search_arg("{radius_m: 1}")
     with pytest.raises(SystemExit, match="must be a JSON object"):
         search_arg("[1]")
+
+
+def test_the_search_gain_benchmark_pairs_the_episodes_and_refuses_other_ones(tmp_path):
+    from conftest import benchmark_module
+
+    gain = benchmark_module("search_gain")
+
+    def write(name, outcomes, seeds=None):
+        recs = [{"seed": s, "success": bool(o), "outcome": "success" if o else "contact", "searched": True}
+                for s, o in zip(seeds or range(len(outcomes)), outcomes, strict=True)]
+        path = tmp_path / f"{name}.json"
+        path.write_text(json.dumps({"records": recs}))
+        return str(path)
+
+    pairs = [("s0", write("p0", [0, 0, 1, 1]), write("q0", [1, 1, 1, 1])),
+             ("s1", write("p1", [0, 1, 1, 1]), write("q1", [1, 1, 1, 0]))]
+    out = gain.compare(pairs)
+    assert out["pairs"]["s0"]["plain"]["success_rate"] == 0.5 and out["pairs"]["s0"]["search"]["success_rate"] == 1.0
+    assert out["search_minus_plain"]["diff"] == pytest.approx((1.0 + 0.75) / 2 - (0.5 + 0.75) / 2)
+    assert out["search_minus_plain"]["a_only"] == 3 and out["search_minus_plain"]["b_only"] == 1
+    assert out["pairs"]["s1"]["search"]["failures"] == {"contact": 1}
+    with pytest.raises(ValueError, match="hold different episodes"):
+        gain.compare([("s0", write("p2", [0, 1]), write("q2", [0, 1], seeds=[5, 6]))])
