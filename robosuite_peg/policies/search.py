@@ -11,7 +11,8 @@ tip or the contact state. Phases:
 
 1. *policy*: the wrapped policy acts. The search watches for a *stall*: an axial force above ``press_force_n``
    while the tip has not gone down by more than ``stall_m`` (nor moved sideways by ``settle_m``) over the last
-   ``stall_steps`` steps;
+   ``stall_steps`` steps. It first pushes down where the tip stalled (phase 3): a tip caught on the chamfer goes in;
+   one that does not go down ``drop_m`` rests on the flat top, and the probing starts;
 2. *probe*: it pecks the 8 points ``pitch_m / 3`` apart round the stall point, then those of a square grid
    (``pitch_m`` apart) about it, nearest first, out to ``radius_m``: move over the next point ``lift_m`` above the stall height, press ``press_m`` below it and
    hold the press a step, and see whether the tip went down (three steps a point); after the last point it
@@ -19,9 +20,10 @@ tip or the contact state. Phases:
    to beat friction through the admittance, and the tip then does not follow the path;
 3. *insert*: once a press takes the tip ``drop_m`` below the stall height (it found the hole), it descends at
    ``insert_speed`` of full scale to the end of the episode, its set-point holding x/y where the tip went in (the
-   admittance lets the chamfer and the walls centre the peg) and leading it down by ``press_m``. A
+   admittance lets the chamfer and the walls centre the peg), wiggling it on a ``wiggle_m`` circle near the entry,
+   and leading it down by ``press_m``. A
    tip that stops within ``jam_depth_m`` of the stall height sits on the chamfer off the axis (the corner of a
-   polygonal peg jams there): it pecks the 8 fine points round that point, then inserts again.
+   polygonal peg jams there): it pecks again about that point (the 8 fine points, then outwards).
 
 It never reads the state kind of the wrapped policy, so it serves a SAC run, a baseline or a user's policy alike
 (:attr:`robosuite_peg.rl.agents.PolicySpec.search`).
@@ -62,6 +64,9 @@ class SearchConfig:
     """Descent below the stall height that says the peg went into the hole (the chamfer starts it), m."""
     insert_speed: float = 0.15
     """Largest descent per step once in the hole, as a fraction of the full-scale action."""
+    wiggle_m: float = 0.0004
+    """Radius of the circle the set-point wiggles on (a quarter turn a step) while the tip is within ``jam_depth_m``
+    of the stall height in the insert phase: it walks a peg caught on the chamfer over the way in, m."""
     jam_depth_m: float = 0.003
     """A tip that stops going down less than this below the stall height is jammed on the entry (a corner on the
     chamfer): the search pecks again about it on a grid a third as fine, m."""
@@ -121,9 +126,8 @@ class TouchSearch:
         self.config = cfg = SearchConfig() if config is None else config
         # Round the stall point a pitch wide on a grid a third as fine first (a policy stalls on the chamfer's corner
         # too, within a millimetre of the axis, where the coarse grid's first ring is already too far), then the
-        # coarse grid; after a jam on the entry, the fine one alone.
-        self._fine = grid_points(cfg.pitch_m / 3.0, cfg.pitch_m / 2.0)
-        self._coarse = np.vstack([self._fine, grid_points(cfg.pitch_m, cfg.radius_m)])
+        # coarse grid.
+        self._coarse = np.vstack([grid_points(cfg.pitch_m / 3.0, cfg.pitch_m / 2.0), grid_points(cfg.pitch_m, cfg.radius_m)])
         self.reset()
 
     def reset(self) -> None:
@@ -136,6 +140,7 @@ class TouchSearch:
         self._stall_z = self._floor = self._press_z = 0.0
         self._offset = np.zeros(3)
         self._hold = np.zeros(2)
+        self._first_try = False
 
     @staticmethod
     def _readings(task) -> tuple[np.ndarray, float]:
@@ -168,13 +173,17 @@ class TouchSearch:
             # The nominal tip's offset from the controlled point (the arm's end-effector site): the search moves
             # the set-point, not the tip, so a press does not wind up while the tip rests on the block.
             self._offset = tip - np.asarray(task.controller.ref_pos, dtype=float)
-            self._probe(self._coarse, tip)
+            # First push down where it stalled: a tip caught on the chamfer goes in (the coarse grid would take it
+            # away from the hole); one on the flat top does not go down, and the pecking starts.
+            self.phase, self._tips, self._hold, self._beat, self._first_try = "insert", [tip], tip[:2].copy(), 0, True
         elif self.phase == "probe" and tip[2] < self._floor:
-            self.phase, self._tips, self._hold = "insert", [tip], tip[:2].copy()
+            self.phase, self._tips, self._hold, self._beat = "insert", [tip], tip[:2].copy(), 0
         elif self.phase == "insert" and self._stalled(tip) and tip[2] > self._stall_z - cfg.jam_depth_m:
-            # Jammed on the entry (a corner on the chamfer): the hole is within a pitch; peck about here, finer.
-            self.regrips += 1
-            self._probe(self._fine, tip)
+            # On the flat top (the first push did not go down), or jammed on the entry (a corner on the chamfer):
+            # peck about here, the fine points first, then outwards.
+            self.regrips += not (self._first_try and tip[2] > self._stall_z - cfg.drop_m)
+            self._first_try = False
+            self._probe(self._coarse, tip)
         setpoint = np.asarray(task.controller.goal_pos, dtype=float) + self._offset
         if self.phase == "probe":
             point = self._centre + self._grid[self._index % len(self._grid)]
@@ -192,7 +201,13 @@ class TouchSearch:
             # centre the peg; a set-point that chased the tip would run away with it) and leads it down by press_m at
             # most, at insert_speed (a bounded push: no wind-up against a jam)
             goal = np.array([self._hold[0], self._hold[1], tip[2] - cfg.press_m])
+            if tip[2] > self._stall_z - cfg.jam_depth_m:
+                self._beat += 1
+                goal[:2] += cfg.wiggle_m * np.array([math.cos(self._beat * math.pi / 2), math.sin(self._beat * math.pi / 2)])
             step = np.clip((goal - setpoint) / task.action_scale_m, -1.0, 1.0)
+            # Bounded steps: they unwind the set-point a policy left ahead of the tip gently (a jump would fling
+            # the tip off the chamfer).
+            step[:2] = np.clip(step[:2], -cfg.insert_speed / 3.0, cfg.insert_speed / 3.0)
             step[2] = np.clip(step[2], -cfg.insert_speed, cfg.insert_speed)  # unwinds a policy's deep set-point gently
         action[:3] = step
         return action
