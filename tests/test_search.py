@@ -60,7 +60,11 @@ def test_a_study_takes_the_search_and_keeps_old_hashes_without_it():
     plain = resolve_study_config("randomized", None, [])
     assert plain.search is None and "search" not in plain.to_dict()
     on = resolve_study_config("randomized", None, ["search.radius_m=0.006"])
-    assert on.search == {"radius_m": 0.006} and on.to_dict()["search"] == {"radius_m": 0.006}
+    full = {**SearchConfig().to_dict(), "radius_m": 0.006}
+    assert on.search == full and on.to_dict()["search"] == full  # every field: the hash pins the settings
+    preset = resolve_study_config("randomized-search", None, [])
+    assert preset.search == SearchConfig().to_dict() and preset.fusion.hole_target == "relative"
+    assert preset.conditions == ("randomized",) and preset.probes == ("camera_5mm_1deg",)
     with pytest.raises(ValueError, match="unknown search setting"):
         resolve_study_config("randomized", None, ['search={"radius": 1}'])
 

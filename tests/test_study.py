@@ -161,7 +161,7 @@ def test_study_config_bad_fields_name_the_valid_values(sets, match):
 
 
 def test_study_presets_unknown_and_file(tmp_path):
-    with pytest.raises(ValueError, match=r"study preset='huge'; valid presets are \['full', 'quick', 'randomized', 'reliable-paper', 'reliable-uncertain', 'smoke', 'tight', 'zero-shot'\]"):
+    with pytest.raises(ValueError, match=r"study preset='huge'; valid presets are \['full', 'quick', 'randomized', 'randomized-search', 'reliable-paper', 'reliable-uncertain', 'smoke', 'tight', 'zero-shot'\]"):
         resolve_study_config("huge")
     f = tmp_path / "s.yaml"
     f.write_text("preset: quick\nseeds: [3, 4, 5]\nsac: {total_steps: 8000}\n")

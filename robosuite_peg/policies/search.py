@@ -9,7 +9,7 @@ answer is the industrial search: feel for the hole around where the peg landed u
 nominal tip (forward kinematics, ``peg_pose``) and the noisy F/T force reading; never the hole's pose, the true
 tip or the contact state. Phases:
 
-1. *policy*: the wrapped policy acts. The search watches for a *stall*: an axial force above ``press_force_n``
+1. *policy*: the wrapped policy acts. The search watches for a *stall*: a mean axial force above ``press_force_n``
    while the tip has not gone down by more than ``stall_m`` (nor moved sideways by ``settle_m``) over the last
    ``stall_steps`` steps. It first pushes down where the tip stalled (phase 3): a tip caught on the chamfer goes in;
    one that does not go down ``drop_m`` rests on the flat top, and the probing starts;
@@ -43,8 +43,9 @@ __all__ = ["SearchConfig", "TouchSearch", "grid_points"]
 class SearchConfig:
     """Settings of :class:`TouchSearch` (lengths in m; defaults sized to the ``uncertain`` fit's 1.25 mm capture)."""
 
-    press_force_n: float = 2.0
-    """Axial force (compression) above which a stalled tip counts as resting on a surface, N."""
+    press_force_n: float = 1.5
+    """Mean axial force (compression) over the stall window above which a stalled tip counts as resting on a
+    surface, N (a policy pressing beside the hole reads 2.4-3 N)."""
     stall_steps: int = 3
     """Steps over which the tip must have settled (``stall_m``, ``settle_m``) to trigger the search."""
     stall_m: float = 0.0003
@@ -135,6 +136,7 @@ class TouchSearch:
         self.phase = "policy"
         self.searches = self.probes = self.regrips = 0
         self._tips: list[np.ndarray] = []
+        self._forces: list[float] = []
         self._grid, self._index, self._beat = self._coarse, 0, 0
         self._centre = np.zeros(2)
         self._stall_z = self._floor = self._press_z = 0.0
@@ -153,11 +155,11 @@ class TouchSearch:
         return (len(self._tips) > self.config.stall_steps and old[2] - tip[2] < self.config.stall_m
                 and float(np.linalg.norm(tip[:2] - old[:2])) < self.config.settle_m)
 
-    def _probe(self, grid: np.ndarray, tip: np.ndarray) -> None:
-        """Peck ``grid`` about the tip, a drop below where it is now ending the search."""
+    def _probe(self, grid: np.ndarray, centre: np.ndarray, base_z: float) -> None:
+        """Peck ``grid`` about ``centre`` (x, y), pressing below the contact height ``base_z``; a drop ends it."""
         self.phase, self._grid, self._index, self._beat = "probe", grid, 0, 0
-        self._centre = tip[:2].copy()
-        self._floor, self._press_z = float(tip[2]) - self.config.drop_m, float(tip[2]) - self.config.press_m
+        self._centre = np.array(centre[:2], dtype=float)
+        self._floor, self._press_z = base_z - self.config.drop_m, base_z - self.config.press_m
 
     def __call__(self, action, task) -> np.ndarray:
         cfg = self.config
@@ -165,8 +167,11 @@ class TouchSearch:
         action = np.asarray(action, dtype=float).copy()
         tip, force_z = self._readings(task)
         self._tips = (self._tips + [tip])[-(cfg.stall_steps + 1):]
+        self._forces = (self._forces + [-force_z])[-(cfg.stall_steps + 1):]
         if self.phase == "policy":
-            if not (self._stalled(tip) and -force_z > cfg.press_force_n):
+            # The mean press over the stall window: one reading above the threshold is sensor noise or the arm's
+            # own inertia as often as a contact.
+            if not (self._stalled(tip) and float(np.mean(self._forces)) > cfg.press_force_n):
                 return action
             self.searches += 1
             self._stall_z = float(tip[2])
@@ -181,9 +186,11 @@ class TouchSearch:
         elif self.phase == "insert" and self._stalled(tip) and tip[2] > self._stall_z - cfg.jam_depth_m:
             # On the flat top (the first push did not go down), or jammed on the entry (a corner on the chamfer):
             # peck about here, the fine points first, then outwards.
-            self.regrips += not (self._first_try and tip[2] > self._stall_z - cfg.drop_m)
+            flat = self._first_try and tip[2] > self._stall_z - cfg.drop_m
+            self.regrips += not flat
             self._first_try = False
-            self._probe(self._coarse, tip)
+            # The contact height: the stall's on the flat top (the tip may have lifted since), the jam's on the entry.
+            self._probe(self._coarse, self._hold if flat else tip, self._stall_z if flat else float(tip[2]))
         setpoint = np.asarray(task.controller.goal_pos, dtype=float) + self._offset
         if self.phase == "probe":
             point = self._centre + self._grid[self._index % len(self._grid)]
@@ -208,6 +215,8 @@ class TouchSearch:
             # Bounded steps: they unwind the set-point a policy left ahead of the tip gently (a jump would fling
             # the tip off the chamfer).
             step[:2] = np.clip(step[:2], -cfg.insert_speed / 3.0, cfg.insert_speed / 3.0)
-            step[2] = np.clip(step[2], -cfg.insert_speed, cfg.insert_speed)  # unwinds a policy's deep set-point gently
+            # Down at insert_speed at most; a set-point the policy left deeper than press_m is held, not pulled up
+            # (pulling it up unloads the contact and the arm springs off the block).
+            step[2] = min(max(step[2], -cfg.insert_speed), 0.0)  # unwinds a policy's deep set-point gently
         action[:3] = step
         return action

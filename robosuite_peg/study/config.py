@@ -146,7 +146,8 @@ class StudyConfig:
     search: dict | None = None
     """The touch search (:class:`robosuite_peg.policies.TouchSearch`) around every trial's policy in its
     evaluations (the protocol and the probes; training is unchanged): ``{}`` for its defaults, or
-    :class:`~robosuite_peg.policies.SearchConfig` fields; ``None`` (default): the policy alone."""
+    :class:`~robosuite_peg.policies.SearchConfig` fields (stored with every field filled in); ``None`` (default):
+    the policy alone."""
     workers: int = 2
     """Trials (and shards) run at once on the local engine."""
     n_boot: int = N_BOOTSTRAP
@@ -193,7 +194,8 @@ class StudyConfig:
         if self.search is not None:
             from robosuite_peg.policies import SearchConfig
 
-            SearchConfig.from_dict(self.search)  # a clear error for a bad setting, before anything runs
+            # Every field, so the config hash pins the search's settings (a later default does not change a study).
+            object.__setattr__(self, "search", SearchConfig.from_dict(self.search).to_dict())
         for name in ("eval_episodes", "probe_episodes", "workers", "n_boot"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 1:
@@ -327,6 +329,15 @@ PRESETS["randomized"] = replace(
     fusion=TrainConfig(epochs=10, batch_size=32, seed=0, hole_weight=5.0),
     conditions=("uncertain", "randomized"), states=("fusion_hole",),
     probes=("randomized", "camera_5mm", "camera_1deg", "camera_5mm_1deg"), probe_episodes=50)
+
+# Issue 29, ninth session: the policy trained under ``randomized`` with the hole learned relative to the peg, and
+# the touch search around it in every evaluation (the protocol and the 5 mm / 1 deg camera bump).
+PRESETS["randomized-search"] = replace(
+    PRESETS["randomized"], name="randomized-search",
+    description="randomized: fusion_hole (hole head relative to the peg) x 3 seeds, demos recipe, 40K SAC steps, "
+                "evaluated with the touch search under the spread and with the camera bumped 5 mm / 1 deg",
+    fusion=replace(PRESETS["randomized"].fusion, hole_target="relative"), conditions=("randomized",),
+    probes=("camera_5mm_1deg",), search={})
 
 
 def get_study_preset(name: str) -> StudyConfig:
