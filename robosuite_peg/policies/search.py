@@ -59,6 +59,8 @@ class SearchConfig:
     """Largest distance of a probe point from the stall point, m."""
     lift_m: float = 0.001
     """Height above the stall height the tip moves between points at, m (clear of the block: no friction)."""
+    press_steps: int = 2
+    """Steps a peck presses for (the last one holds the press; the next step sees whether the tip went down)."""
     press_m: float = 0.002
     """Depth below the stall height a peck presses to, m."""
     drop_m: float = 0.00025
@@ -89,8 +91,9 @@ class SearchConfig:
         for name, value in asdict(self).items():
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
                 raise ValueError(f"SearchConfig.{name}={value!r} must be a finite number > 0")
-        if not isinstance(self.stall_steps, int):
-            raise ValueError(f"SearchConfig.stall_steps={self.stall_steps!r} must be an integer >= 1")
+        for name in ("stall_steps", "press_steps"):
+            if not isinstance(getattr(self, name), int):
+                raise ValueError(f"SearchConfig.{name}={getattr(self, name)!r} must be an integer >= 1")
         if self.insert_speed > 1.0:
             raise ValueError(f"SearchConfig.insert_speed={self.insert_speed} must lie in (0, 1] of full scale")
         if self.pitch_m > self.radius_m:
@@ -194,12 +197,12 @@ class TouchSearch:
         setpoint = np.asarray(task.controller.goal_pos, dtype=float) + self._offset
         if self.phase == "probe":
             point = self._centre + self._grid[self._index % len(self._grid)]
-            beat = self._beat % 3
+            beat = self._beat % (1 + cfg.press_steps)
             if beat == 0:  # over the next point, clear of the block
                 goal = np.array([*point, self._stall_z + cfg.lift_m])
             else:  # press, then hold the press a step: the next call sees whether the tip went down
                 goal = np.array([*point, self._press_z])
-                if beat == 2:
+                if beat == cfg.press_steps:
                     self._index += 1
                     self.probes += 1
             self._beat += 1
