@@ -176,13 +176,13 @@ def test_evaluate_wears_the_search_and_records_it(tmp_path):
 
 
 def test_the_cli_refuses_a_search_that_is_not_a_json_object():
-    from robosuite_peg.cli.evaluate import search_arg
+    from robosuite_peg.cli.common import json_object_arg
 
-    assert search_arg(None) is None and search_arg("{}") == {}
-    with pytest.raises(SystemExit, match="is not JSON"):
-        search_arg("{radius_m: 1}")
-    with pytest.raises(SystemExit, match="must be a JSON object"):
-        search_arg("[1]")
+    assert json_object_arg("--search", None, "x") is None and json_object_arg("--search", "{}", "x") == {}
+    with pytest.raises(ValueError, match="--search '{radius_m: 1}' is not valid JSON"):
+        json_object_arg("--search", "{radius_m: 1}", "SearchConfig fields")
+    with pytest.raises(ValueError, match="--search '\\[1\\]' must be a JSON object of SearchConfig fields"):
+        json_object_arg("--search", "[1]", "SearchConfig fields")
 
 
 def test_the_search_gain_benchmark_pairs_the_episodes_and_refuses_other_ones(tmp_path):

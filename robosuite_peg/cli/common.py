@@ -16,18 +16,24 @@ def config_default(cls, name: str):
     return f.default_factory()
 
 
-def task_kwargs_arg(args: argparse.Namespace) -> dict | None:
-    """``--task-kwargs`` parsed (``None``: not given); the configs check the names and values."""
-    text = getattr(args, "task_kwargs", None)
+def json_object_arg(flag: str, text: str | None, what: str) -> dict | None:
+    """A flag's JSON object (``None``: not given); not JSON, or not an object, is a clear error naming ``what``
+    it should hold (e.g. ``"task kwargs, e.g. '{\"clearance\": 0.001}'"``). The configs check names and values."""
     if text is None:
         return None
     try:
         value = json.loads(text)
     except json.JSONDecodeError as exc:
-        raise ValueError(f"--task-kwargs {text!r} is not valid JSON ({exc})") from None
+        raise ValueError(f"{flag} {text!r} is not valid JSON ({exc})") from None
     if not isinstance(value, dict):
-        raise ValueError(f"--task-kwargs {text!r} must be a JSON object of task kwargs, e.g. '{{\"clearance\": 0.001}}'")
+        raise ValueError(f"{flag} {text!r} must be a JSON object of {what}")
     return value
+
+
+def task_kwargs_arg(args: argparse.Namespace) -> dict | None:
+    """``--task-kwargs`` parsed (``None``: not given); the configs check the names and values."""
+    return json_object_arg("--task-kwargs", getattr(args, "task_kwargs", None),
+                           "task kwargs, e.g. '{\"clearance\": 0.001}'")
 
 
 def positive_int(text: str) -> int:

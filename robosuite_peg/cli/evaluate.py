@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from robosuite_peg.cli.common import (
     add_engine_args,
     add_task_args,
+    json_object_arg,
     positive_int,
     scenario_arg,
     shape_arg,
@@ -52,19 +52,6 @@ def add_parser(sub) -> None:
     p.set_defaults(func=handle)
 
 
-def search_arg(text: str | None) -> dict | None:
-    """``--search``'s JSON (``None``: off); not JSON, or not an object, is a clear error."""
-    if text is None:
-        return None
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise SystemExit(f"--search {text!r} is not JSON ({exc}); give an object of SearchConfig fields") from exc
-    if not isinstance(value, dict):
-        raise SystemExit(f"--search {text!r} must be a JSON object of SearchConfig fields")
-    return value
-
-
 def handle(args: argparse.Namespace) -> int:
     from robosuite_peg.rl import evaluate
 
@@ -72,7 +59,7 @@ def handle(args: argparse.Namespace) -> int:
                        workers=args.workers, device=args.device, shape=args.shape, video_episodes=args.video_episodes,
                        progress=not args.quiet, success_force=args.success_force, condition=args.condition,
                        task_kwargs=task_kwargs_arg(args), engine=args.engine, ray_address=args.ray_address,
-                       stochastic=args.stochastic, checkpoint=args.checkpoint, search=search_arg(args.search))
+                       stochastic=args.stochastic, checkpoint=args.checkpoint, search=json_object_arg("--search", args.search, "SearchConfig fields"))
     first = next(iter(results.values()))
     trained = first["train_condition"]
     print(f"condition {first['condition']}" + (f", task kwargs {first['task_kwargs']}" if first["task_kwargs"] else "")
