@@ -19,7 +19,7 @@ tip or the contact state. Phases:
    starts again. A peck, not a slide: sliding a pressed peg across the block needs a set-point far ahead of the tip
    to beat friction through the admittance, and the tip then does not follow the path;
 3. *insert*: once a press takes the tip ``drop_m`` below the stall height (it found the hole), it descends at
-   ``insert_speed`` of full scale to the end of the episode, its set-point holding x/y where the tip went in (the
+   ``insert_speed`` of full scale (``deep_speed`` below ``jam_depth_m``) to the end of the episode, its set-point holding x/y where the tip went in (the
    admittance lets the chamfer and the walls centre the peg), wiggling it on a ``wiggle_m`` circle near the entry,
    and leading it down by ``press_m``. A
    tip that stops within ``jam_depth_m`` of the stall height sits on the chamfer off the axis (the corner of a
@@ -66,7 +66,10 @@ class SearchConfig:
     drop_m: float = 0.00025
     """Descent below the stall height that says the peg went into the hole (the chamfer starts it), m."""
     insert_speed: float = 0.15
-    """Largest descent per step once in the hole, as a fraction of the full-scale action."""
+    """Largest descent per step once in the hole, within ``jam_depth_m`` of the stall height, as a fraction of the
+    full-scale action."""
+    deep_speed: float = 0.4
+    """Largest descent per step deeper than that (the walls guide the peg), as a fraction of the full-scale action."""
     wiggle_m: float = 0.0004
     """Radius of the circle the set-point wiggles on (a quarter turn a step) while the tip is within ``jam_depth_m``
     of the stall height in the insert phase: it walks a peg caught on the chamfer over the way in, m."""
@@ -94,8 +97,9 @@ class SearchConfig:
         for name in ("stall_steps", "press_steps"):
             if not isinstance(getattr(self, name), int):
                 raise ValueError(f"SearchConfig.{name}={getattr(self, name)!r} must be an integer >= 1")
-        if self.insert_speed > 1.0:
-            raise ValueError(f"SearchConfig.insert_speed={self.insert_speed} must lie in (0, 1] of full scale")
+        for name in ("insert_speed", "deep_speed"):
+            if getattr(self, name) > 1.0:
+                raise ValueError(f"SearchConfig.{name}={getattr(self, name)} must lie in (0, 1] of full scale")
         if self.pitch_m > self.radius_m:
             raise ValueError(f"SearchConfig.pitch_m={self.pitch_m} must not exceed radius_m={self.radius_m}")
         if self.drop_m >= self.press_m:
@@ -209,9 +213,10 @@ class TouchSearch:
             step = np.clip((goal - setpoint) / task.action_scale_m, -1.0, 1.0)
         else:  # insert: the set-point holds x/y where the tip went in (the admittance lets the chamfer and the walls
             # centre the peg; a set-point that chased the tip would run away with it) and leads it down by press_m at
-            # most, at insert_speed (a bounded push: no wind-up against a jam)
-            goal = np.array([self._hold[0], self._hold[1], tip[2] - cfg.press_m])
-            if tip[2] > self._stall_z - cfg.jam_depth_m:
+            # most near the entry, at insert_speed (a bounded push: no wind-up against a jam), faster once in
+            near_entry = tip[2] > self._stall_z - cfg.jam_depth_m
+            goal = np.array([self._hold[0], self._hold[1], tip[2] - cfg.press_m * (1 if near_entry else 3)])
+            if near_entry:
                 self._beat += 1
                 goal[:2] += cfg.wiggle_m * np.array([math.cos(self._beat * math.pi / 2), math.sin(self._beat * math.pi / 2)])
             step = np.clip((goal - setpoint) / task.action_scale_m, -1.0, 1.0)
@@ -220,6 +225,6 @@ class TouchSearch:
             step[:2] = np.clip(step[:2], -cfg.insert_speed / 3.0, cfg.insert_speed / 3.0)
             # Down at insert_speed at most; a set-point the policy left deeper than press_m is held, not pulled up
             # (pulling it up unloads the contact and the arm springs off the block).
-            step[2] = min(max(step[2], -cfg.insert_speed), 0.0)  # unwinds a policy's deep set-point gently
+            step[2] = min(max(step[2], -(cfg.insert_speed if near_entry else cfg.deep_speed)), 0.0)
         action[:3] = step
         return action
