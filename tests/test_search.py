@@ -206,3 +206,23 @@ def test_the_search_gain_benchmark_pairs_the_episodes_and_refuses_other_ones(tmp
     assert out["pairs"]["s1"]["search"]["failures"] == {"contact": 1}
     with pytest.raises(ValueError, match="hold different episodes"):
         gain.compare([("s0", write("p2", [0, 1]), write("q2", [0, 1], seeds=[5, 6]))])
+
+
+def test_the_extending_docs_loop_runs_on_a_gymnasium_state_env():
+    """docs/extending.md's snippet: the search takes the Gymnasium env itself (it finds the task inside)."""
+    from robosuite_peg.rl.states import make_state_env
+
+    env = make_state_env("pose_ft", condition="uncertain", peg_shape="square", horizon=30)
+    search = TouchSearch(SearchConfig(radius_m=0.006))
+    obs, _ = env.reset(seed=0)
+    search.reset()
+    steps = 0
+    for _ in range(30):
+        action = search(np.array([0.0, 0.0, -1.0]), env)  # straight down: onto the block, then the search
+        assert action.shape == (3,) and np.all(np.abs(action) <= 1.0)
+        obs, reward, terminated, truncated, info = env.step(action)
+        steps += 1
+        if terminated or truncated:
+            break
+    env.close()
+    assert steps == 30 and search.searches == 1 and search.phase in ("probe", "insert")
