@@ -126,8 +126,8 @@ class TouchSearch:
     Call :meth:`reset` at every episode start and :meth:`__call__` with the policy's action and the task (the
     robosuite env, or a Gymnasium env whose ``unwrapped.robosuite_env`` is one) every step; it returns the
     action to send. ``phase`` is ``"policy"``, ``"probe"`` or ``"insert"``; ``searches`` counts the searches
-    started this episode (one, or none), ``probes`` the points pecked and ``regrips`` the fine searches after a
-    jam at the entry.
+    started this episode (one, or none), ``probes`` the points pecked and ``regrips`` the pecks started again
+    after a jam at the entry.
     """
 
     def __init__(self, config: SearchConfig | None = None):
@@ -135,7 +135,7 @@ class TouchSearch:
         # Round the stall point a pitch wide on a grid a third as fine first (a policy stalls on the chamfer's corner
         # too, within a millimetre of the axis, where the coarse grid's first ring is already too far), then the
         # coarse grid.
-        self._coarse = np.vstack([grid_points(cfg.pitch_m / 3.0, cfg.pitch_m / 2.0), grid_points(cfg.pitch_m, cfg.radius_m)])
+        self._points = np.vstack([grid_points(cfg.pitch_m / 3.0, cfg.pitch_m / 2.0), grid_points(cfg.pitch_m, cfg.radius_m)])
         self.reset()
 
     def reset(self) -> None:
@@ -144,7 +144,7 @@ class TouchSearch:
         self.searches = self.probes = self.regrips = 0
         self._tips: list[np.ndarray] = []
         self._forces: list[float] = []
-        self._grid, self._index, self._beat = self._coarse, 0, 0
+        self._index, self._beat = 0, 0
         self._centre = np.zeros(2)
         self._stall_z = self._floor = self._press_z = 0.0
         self._offset = np.zeros(3)
@@ -154,7 +154,7 @@ class TouchSearch:
     @staticmethod
     def _readings(task) -> tuple[np.ndarray, float]:
         tip = np.asarray(task.base_to_world(task.peg_pose()[:3]), dtype=float)
-        force_z = float(np.asarray(task._observables["ft"].obs, dtype=float)[2])
+        force_z = float(np.asarray(task._observables["ft"].obs, dtype=float)[2])  # the noisy reading (as rl.demos)
         return tip, force_z
 
     def _stalled(self, tip: np.ndarray) -> bool:
@@ -162,9 +162,9 @@ class TouchSearch:
         return (len(self._tips) > self.config.stall_steps and old[2] - tip[2] < self.config.stall_m
                 and float(np.linalg.norm(tip[:2] - old[:2])) < self.config.settle_m)
 
-    def _probe(self, grid: np.ndarray, centre: np.ndarray, base_z: float) -> None:
-        """Peck ``grid`` about ``centre`` (x, y), pressing below the contact height ``base_z``; a drop ends it."""
-        self.phase, self._grid, self._index, self._beat = "probe", grid, 0, 0
+    def _probe(self, centre: np.ndarray, base_z: float) -> None:
+        """Peck the grid about ``centre`` (x, y), pressing below the contact height ``base_z``; a drop ends it."""
+        self.phase, self._index, self._beat = "probe", 0, 0
         self._centre = np.array(centre[:2], dtype=float)
         self._floor, self._press_z = base_z - self.config.drop_m, base_z - self.config.press_m
 
@@ -197,10 +197,10 @@ class TouchSearch:
             self.regrips += not flat
             self._first_try = False
             # The contact height: the stall's on the flat top (the tip may have lifted since), the jam's on the entry.
-            self._probe(self._coarse, self._hold if flat else tip, self._stall_z if flat else float(tip[2]))
+            self._probe(self._hold if flat else tip, self._stall_z if flat else float(tip[2]))
         setpoint = np.asarray(task.controller.goal_pos, dtype=float) + self._offset
         if self.phase == "probe":
-            point = self._centre + self._grid[self._index % len(self._grid)]
+            point = self._centre + self._points[self._index % len(self._points)]
             beat = self._beat % (1 + cfg.press_steps)
             if beat == 0:  # over the next point, clear of the block
                 goal = np.array([*point, self._stall_z + cfg.lift_m])
