@@ -7,6 +7,7 @@ not the success rate (that is the pipeline's job, reported in the README).
 import hashlib
 import importlib
 import json
+import math
 import shutil
 import subprocess
 import sys
@@ -269,6 +270,53 @@ def test_lateral_shaping_is_potential_based():
     assert shaping == pytest.approx([gamma * phi[k + 1] - phi[k] for k in range(3)])
     # Discounted sum = gamma^T phi(s_T) - phi(s_0): independent of the path, so the optimal policy is unchanged.
     assert sum(gamma**k * x for k, x in enumerate(shaping)) == pytest.approx(-phi[0])
+
+
+class _TurningTask(_FakeTask):
+    """A fake task whose yaw error shrinks 4 -> 2 -> 1 -> 0 degrees while the lateral error stays at 30 mm."""
+
+    def reset(self, seed=None, options=None):
+        obs, info = super().reset(seed=seed, options=options)
+        return obs, {**info, "yaw_error_deg": -4.0}
+
+    def step(self, action):
+        obs, reward, term, trunc, info = super().step(action)
+        return obs, reward, term, trunc, {**info, "lateral_error_mm": 30.0, "yaw_error_deg": [2.0, 1.0, 0.0][self.t - 1]}
+
+
+def test_yaw_shaping_is_potential_based_on_the_yaw_error_alone():
+    gamma, w = 0.9, 5.0
+    env = TrainingReward(_TurningTask(), scale=1.0, bonus=0.0, gamma=gamma, yaw_weight=w)
+    env.reset()
+    shaping = []
+    for _ in range(3):
+        _, r, _, _, info = env.step(np.zeros(4))
+        shaping.append(r - info["paper_reward"])
+    phi = [-w * 4.0, -w * 2.0, -w * 1.0, 0.0]  # |yaw error| in degrees (the sign does not matter); 0 once terminated
+    assert shaping == pytest.approx([gamma * phi[k + 1] - phi[k] for k in range(3)])
+    both = TrainingReward(_TurningTask(), scale=1.0, bonus=0.0, lateral_weight=2.0, gamma=gamma, yaw_weight=w)
+    both.reset()
+    _, r, _, _, info = both.step(np.zeros(4))
+    assert r - info["paper_reward"] == pytest.approx(gamma * (-60.0 - 10.0) - (-60.0 - 20.0))
+
+
+@pytest.mark.parametrize("bad", [-1.0, float("nan"), True])
+def test_yaw_shaping_refuses_bad_weights(bad):
+    with pytest.raises(ValueError, match=r"yaw_shaping=.*valid range \[0, inf\)"):
+        SACConfig(yaw_shaping=bad)
+
+
+def test_yaw_shaping_reads_the_task_turn_modulo_the_symmetry():
+    """Without ``yaw_error_deg`` in ``info`` the term reads the task: the square's turn modulo 90 degrees."""
+    from types import SimpleNamespace
+
+    task = SimpleNamespace(peg_shape="square", hole_pose=np.array([0.0, 0.0, math.radians(88.0)]), peg_yaw=math.radians(-1.0))
+    inner = _FakeTask()
+    inner.robosuite_env = task
+    env = TrainingReward(inner, scale=1.0, bonus=0.0, yaw_weight=1.0)
+    assert env._yaw_deg({}) == pytest.approx(1.0)  # 89 degrees apart is 1 degree short of the next side
+    task.peg_shape = "circle"
+    assert env._yaw_deg({}) == 0.0
 
 
 # ---------------------------------------------------------------------------------------- evaluation

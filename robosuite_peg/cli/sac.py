@@ -47,6 +47,8 @@ def add_parser(sub) -> None:
     p.add_argument("--reward-scale", type=float, default=sac.reward_scale, help="multiplies the paper's reward for learning")
     p.add_argument("--lateral-shaping", type=float, default=sac.lateral_shaping,
                    help="weight (per mm) of the potential-based lateral shaping (0: the paper's reward only)")
+    p.add_argument("--yaw-shaping", type=float, default=sac.yaw_shaping,
+                   help="weight (per degree) of the potential-based yaw shaping, for a turning hole (0: off)")
     p.add_argument("--success-bonus", type=float, default=None,
                    help="bonus on the success step (default: 2 * reward_scale * 80 / (1 - gamma))")
     p.add_argument("--force-penalty-weight", type=float, default=sac.force_penalty_weight,
@@ -76,7 +78,7 @@ def handle(args: argparse.Namespace) -> int:
         n_envs=args.n_envs, overlap=args.overlap, spin_wait=args.spin_wait, train_freq=args.train_freq, gradient_steps=args.gradient_steps,
         learning_rate=args.lr, batch_size=args.batch_size, gamma=args.gamma,
         learning_starts=args.learning_starts, reward_scale=args.reward_scale, lateral_shaping=args.lateral_shaping,
-        success_bonus=args.success_bonus, force_penalty_weight=args.force_penalty_weight,
+        yaw_shaping=args.yaw_shaping, success_bonus=args.success_bonus, force_penalty_weight=args.force_penalty_weight,
         force_penalty_threshold_n=args.force_penalty_threshold, eval_freq=args.eval_freq,
         eval_episodes=args.eval_episodes, eval_deterministic=not args.eval_stochastic, checkpoint_freq=args.checkpoint_freq,
         save_replay_buffer=not args.no_replay_buffer, torch_threads=args.torch_threads,

@@ -99,6 +99,12 @@ class SACConfig:
     ``reward_scale``). Near the entry the paper's ``-d`` barely changes with lateral error (``d`` is
     dominated by the 30 mm depth to the target), so centring the peg gets almost no signal; potential-based
     shaping restores it without changing the optimal policy (Ng, Harada & Russell, ICML 1999). 0: off."""
+    yaw_shaping: float = 0.0
+    """Weight ``w`` (per degree) of the same potential-based term for the peg's yaw error, ``phi -= w * |yaw error|``
+    (the smallest turn that aligns the peg with the hole, modulo the shape's symmetry; true values, training
+    only). Where the hole turns (``tight``, 4-D action) the paper's reward does not change with the yaw until the
+    peg is in, and a square peg at 0.2 mm clearance goes in only within ~0.3-0.6 deg (docs/harder-worlds.md):
+    without it the yaw is learned from successes alone. 0: off (the paper's reward)."""
     force_penalty_weight: float = 0.0
     """Weight ``w`` (per N, in the scaled reward's units) of a FORGE-style contact-force penalty
     ``w * relu(F - force_penalty_threshold_n)`` subtracted from the training reward after scaling
@@ -200,8 +206,10 @@ class SACConfig:
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and lo < value <= hi) or (name == "gamma" and value >= 1):
                 raise ValueError(f"{name}={value!r} must lie in ({lo}, {hi}{')' if name == 'gamma' else ']'}")
-        if not (math.isfinite(self.lateral_shaping) and self.lateral_shaping >= 0):
-            raise ValueError(f"lateral_shaping={self.lateral_shaping!r} must be finite and >= 0")
+        for name in ("lateral_shaping", "yaw_shaping"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name}={value!r} must be a finite number >= 0 (valid range [0, inf))")
         for name in ("force_penalty_weight", "force_penalty_threshold_n"):
             value = getattr(self, name)
             if isinstance(value, bool) or not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
