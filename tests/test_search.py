@@ -86,6 +86,20 @@ class _BiasedView:
         return getattr(self._env, name)
 
 
+class _TurnedView(_BiasedView):
+    """... and the hole's yaw turned by ``yaw`` (rad): a policy whose yaw estimate is off by that much."""
+
+    def __init__(self, env, bias, yaw):
+        super().__init__(env, bias)
+        self._yaw = float(yaw)
+
+    @property
+    def hole_pose(self):
+        pose = np.array(self._env.hole_pose, dtype=float)
+        pose[2] += self._yaw
+        return pose
+
+
 class _RealCellView:
     """The env with what a real cell cannot read taken away: the search must not need it."""
 
@@ -140,6 +154,42 @@ def test_the_search_puts_in_a_peg_aimed_millimetres_off(fixed_hole_env, bias):
     assert search.searches == 1 and search.phase == "insert"
     assert 1 <= search.probes <= len(grid_points(SearchConfig().pitch_m, SearchConfig().radius_m)) + 8
     assert peak < 50.0
+
+
+@pytest.mark.slow  # two 200-step tight episodes without a camera (~8 s)
+@pytest.mark.parametrize("yaw_deg", [0.6, -0.6])
+def test_the_search_turns_a_peg_wedged_a_little_off_yaw_into_a_tight_hole(yaw_deg):
+    """Under ``tight`` (0.2 mm, 4-D action) a square aimed on the axis but 0.6 deg off the hole's yaw enters the
+    chamfer and wedges there; the search's yaw sweep (reading only the tip and the noisy F/T) turns it in."""
+    env = make_env(condition="tight", peg_shape="square", seed=5, reference_lead_m=0.01)
+    try:
+        def episode(search):
+            env.set_next_hole_pose([HOLE_XY[0] + 0.003, HOLE_XY[1] - 0.002, math.radians(2.0)])
+            env.set_next_start(offset=[0.06, 0.06, 0.06])
+            obs = env.reset()
+            policy, cell, info, peak, turned = ScriptedInserter(), _RealCellView(env), {}, 0.0, False
+            policy.reset()
+            view = _TurnedView(env, (0.0, 0.0), math.radians(yaw_deg))
+            if search is not None:
+                search.reset()
+            for _ in range(200):
+                action = policy(view, obs["ft"])
+                if search is not None:
+                    action = search(action, cell)
+                    turned |= search.phase == "turn"
+                obs, _, done, info = env.step(action)
+                peak = max(peak, info["peak_force_n"])
+                if info["is_success"] or done:
+                    break
+            return info, peak, turned
+
+        info, _, _ = episode(None)
+        assert not info["is_success"] and info["outcome"] == "inserted", info["outcome"]  # wedged on the entry
+        info, peak, turned = episode(TouchSearch())
+        assert info["is_success"] and turned, info["outcome"]
+        assert peak < 50.0
+    finally:
+        env.close()
 
 
 def test_the_search_passes_the_policys_action_through_until_the_tip_stalls(fixed_hole_env):

@@ -23,7 +23,12 @@ tip or the contact state. Phases:
    admittance lets the chamfer and the walls centre the peg), wiggling it on a ``wiggle_m`` circle near the entry,
    and leading it down by ``press_m``. A
    tip that stops within ``jam_depth_m`` of the stall height sits on the chamfer off the axis (the corner of a
-   polygonal peg jams there): it pecks again about that point (the 8 fine points, then outwards).
+   polygonal peg jams there): it pecks again about that point (the 8 fine points, then outwards);
+4. *turn* (a yaw action, ``tight``, only): before those pecks, a peg that stopped on the entry may be turned a few
+   tenths of a degree off the hole (a square at 0.2 mm clearance goes in only within ~0.3-0.6 deg, and wedges on
+   the chamfer beyond): it turns the peg ``+-yaw_step_rad``, ``+-2 yaw_step_rad``, ... out to ``yaw_sweep`` steps and
+   back, under the insert's press, ``press_steps`` steps each; a drop of ``drop_m`` goes on inserting at that yaw.
+   Otherwise the yaw is held while the search acts (the policy's yaw action is replaced by 0).
 
 It never reads the state kind of the wrapped policy, so it serves a SAC run, a baseline or a user's policy alike
 (:attr:`robosuite_peg.rl.agents.PolicySpec.search`).
@@ -76,6 +81,13 @@ class SearchConfig:
     jam_depth_m: float = 0.003
     """A tip that stops going down less than this below the stall height is jammed on the entry (a corner on the
     chamfer): the search pecks again about it on a grid a third as fine, m."""
+    yaw_step_rad: float = 0.005
+    """With a yaw action (4-D, ``tight``): the step of the yaw sweep, rad. A polygonal peg turned by a few tenths of
+    a degree enters the chamfer and wedges there (a square at 0.2 mm clearance goes in within ~0.3-0.6 deg); where
+    the tip stops on the entry, the search first turns it to ``+-1, 2, ... yaw_sweep`` steps from its yaw, holding
+    each ``press_steps`` steps under the press, and pecks only if none goes down."""
+    yaw_sweep: int = 5
+    """Steps of the yaw sweep to each side (the sweep's reach is ``yaw_sweep * yaw_step_rad``)."""
 
     @classmethod
     def from_dict(cls, values: dict) -> SearchConfig:
@@ -94,7 +106,7 @@ class SearchConfig:
         for name, value in asdict(self).items():
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
                 raise ValueError(f"SearchConfig.{name}={value!r} must be a finite number > 0")
-        for name in ("stall_steps", "press_steps"):
+        for name in ("stall_steps", "press_steps", "yaw_sweep"):
             if not isinstance(getattr(self, name), int):
                 raise ValueError(f"SearchConfig.{name}={getattr(self, name)!r} must be an integer >= 1")
         for name in ("insert_speed", "deep_speed"):
@@ -150,6 +162,9 @@ class TouchSearch:
         self._offset = np.zeros(3)
         self._hold = np.zeros(2)
         self._first_try = False
+        self._turns: list[float] = []
+        self._turn_yaw = 0.0
+        self._after_turns: tuple | None = None
 
     @staticmethod
     def _readings(task) -> tuple[np.ndarray, float]:
@@ -190,6 +205,7 @@ class TouchSearch:
             self.phase, self._tips, self._hold, self._beat, self._first_try = "insert", [tip], tip[:2].copy(), 0, True
         elif self.phase == "probe" and tip[2] < self._floor:
             self.phase, self._tips, self._hold, self._beat = "insert", [tip], tip[:2].copy(), 0
+            self._after_turns = None  # a new way in: a jam there gets its own yaw sweep
         elif self.phase == "insert" and self._stalled(tip) and tip[2] > self._stall_z - cfg.jam_depth_m:
             # On the flat top (the first push did not go down), or jammed on the entry (a corner on the chamfer):
             # peck about here, the fine points first, then outwards.
@@ -197,7 +213,16 @@ class TouchSearch:
             self.regrips += not flat
             self._first_try = False
             # The contact height: the stall's on the flat top (the tip may have lifted since), the jam's on the entry.
-            self._probe(self._hold if flat else tip, self._stall_z if flat else float(tip[2]))
+            probe = (self._hold if flat else tip, self._stall_z if flat else float(tip[2]))
+            if action.size > 3 and self._after_turns is None:
+                self._sweep(probe, float(tip[2]))  # turned a little off: try the yaw first
+            else:
+                self._probe(*probe)
+        elif self.phase == "turn" and (tip[2] < self._floor or not self._turns):
+            if tip[2] < self._floor:  # it went down: in, at this yaw
+                self.phase, self._tips, self._beat = "insert", [tip], 0
+            else:
+                self._probe(*self._after_turns)
         setpoint = np.asarray(task.controller.goal_pos, dtype=float) + self._offset
         if self.phase == "probe":
             point = self._centre + self._points[self._index % len(self._points)]
@@ -211,7 +236,7 @@ class TouchSearch:
                     self.probes += 1
             self._beat += 1
             step = np.clip((goal - setpoint) / task.action_scale_m, -1.0, 1.0)
-        else:  # insert: the set-point holds x/y where the tip went in (the admittance lets the chamfer and the walls
+        else:  # insert (and turn): the set-point holds x/y where the tip went in (the admittance lets the chamfer and the walls
             # centre the peg; a set-point that chased the tip would run away with it) and leads it down by press_m at
             # most near the entry, at insert_speed (a bounded push: no wind-up against a jam), faster once in
             near_entry = tip[2] > self._stall_z - cfg.jam_depth_m
@@ -227,4 +252,23 @@ class TouchSearch:
             # (pulling it up unloads the contact and the arm springs off the block).
             step[2] = min(max(step[2], -(cfg.insert_speed if near_entry else cfg.deep_speed)), 0.0)
         action[:3] = step
+        if action.size > 3:
+            action[3] = self._yaw_action(task)
         return action
+
+    def _sweep(self, probe: tuple, jam_z: float) -> None:
+        """Turn the wedged peg about its yaw (``+s, -s, +2s, -2s, ...`` then back), each held ``press_steps``
+        steps under the insert's press; the pecks about ``probe`` follow if the tip never goes ``drop_m`` down."""
+        cfg = self.config
+        offsets = [sign * k * cfg.yaw_step_rad for k in range(1, cfg.yaw_sweep + 1) for sign in (1, -1)] + [0.0]
+        self.phase, self._after_turns, self._floor = "turn", probe, jam_z - cfg.drop_m
+        self._turns = [o for o in offsets for _ in range(cfg.press_steps)]
+        self._turn_yaw = 0.0
+
+    def _yaw_action(self, task) -> float:
+        """The yaw action: the sweep's next turn while turning; held (0) while the search pecks or inserts."""
+        if self.phase != "turn" or not self._turns:
+            return 0.0
+        target = self._turns.pop(0)
+        turn, self._turn_yaw = target - self._turn_yaw, target
+        return float(np.clip(turn / task.action_scale_rad, -1.0, 1.0))
