@@ -1096,8 +1096,11 @@ def test_recipes_resolve_and_validate():
     assert paper.resolved_demo_episodes == 0 and paper.resolved_buffer_size == 1000  # the paper's learner, as before
     demos = SACConfig(demo_episodes=3, total_steps=1000, horizon=50)
     assert demos.resolved_buffer_size == 1000 + 3 * 50  # online steps never evict a demonstration
-    with pytest.raises(ValueError, match=r"recipe='fast'.*\['demos', 'paper'\]"):
+    with pytest.raises(ValueError, match=r"recipe='fast'.*\['demos', 'demos-bc', 'paper'\]"):
         SACConfig(recipe="fast")
+    bc = SACConfig(recipe="demos-bc")  # tight's: more demonstrations, and the actor held to them where Q prefers them
+    assert (bc.resolved_demo_episodes, bc.resolved_n_steps, bc.resolved_bc_weight) == (50, 5, 1.0)
+    assert SACConfig(recipe="demos-bc", bc_weight=0.5).resolved_bc_weight == 0.5  # an explicit field wins
     with pytest.raises(ValueError, match=r"demo_episodes=-1 .*\[0, 1000\]"):
         SACConfig(demo_episodes=-1)
     with pytest.raises(ValueError, match="needs n_envs=1"):

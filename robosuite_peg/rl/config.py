@@ -14,10 +14,13 @@ DEVICES = ("auto", "cpu", "cuda")
 RECIPES = {
     "paper": {"demo_episodes": 0, "n_steps": 1, "bc_weight": 0.0},
     "demos": {"demo_episodes": 20, "n_steps": 5, "bc_weight": 0.0},
+    "demos-bc": {"demo_episodes": 50, "n_steps": 5, "bc_weight": 1.0},
 }
 """Training recipes: the fields each one sets (where the config leaves them at ``None``). ``paper``: the paper's
 learner (SAC from an empty replay buffer); ``demos``: the replay buffer seeded with 20 scripted episodes (~1 250
-transitions) through the policy's own state, and 5-step TD targets (README, "Reliable learning")."""
+transitions) through the policy's own state, and 5-step TD targets (README, "Reliable learning"); ``demos-bc``:
+50 scripted episodes and the Q-filtered behaviour-cloning term at weight 1 on them, for ``tight``, where
+``demos`` found the hole's yaw and lost it again (docs/harder-worlds.md, tenth session)."""
 MAX_DEMO_EPISODES = 1000
 MAX_N_STEPS = 50
 MAX_N_ENVS = 32
