@@ -137,7 +137,7 @@ class TouchSearch:
 
     Call :meth:`reset` at every episode start and :meth:`__call__` with the policy's action and the task (the
     robosuite env, or a Gymnasium env whose ``unwrapped.robosuite_env`` is one) every step; it returns the
-    action to send. ``phase`` is ``"policy"``, ``"probe"`` or ``"insert"``; ``searches`` counts the searches
+    action to send. ``phase`` is ``"policy"``, ``"probe"``, ``"insert"`` or ``"turn"``; ``searches`` counts the searches
     started this episode (one, or none), ``probes`` the points pecked and ``regrips`` the pecks started again
     after a jam at the entry.
     """
