@@ -364,7 +364,7 @@ def test_tight_preset_learns_the_yaw_with_the_cloning_recipe_and_finishes_by_tou
 
     tight = get_study_preset("tight")
     sac = tight.sac_config(*tight.trials()[0])
-    assert (sac.recipe, sac.resolved_demo_episodes, sac.resolved_bc_weight, sac.yaw_shaping) == ("demos-bc", 50, 1.0, 10.0)
+    assert (sac.recipe, sac.resolved_demo_episodes, sac.resolved_bc_weight, sac.yaw_shaping) == ("demos-bc", 50, 1.0, 0.0)
     assert sac.condition == "tight" and tight.search == SearchConfig().to_dict()
     assert {s for _, s, _ in tight.trials()} == {"fusion_hole_yaw", "fusion_hole_yaw_no_ft", "pose_ft", "privileged"}
 

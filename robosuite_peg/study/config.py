@@ -316,14 +316,14 @@ PRESETS["zero-shot"] = replace(
 # touch ablation and the two baselines. ``randomized``: a policy trained under ``uncertain`` and one trained under
 # ``randomized``, each evaluated nominal, under the spread and with the camera bumped.
 # Tenth session: the `demos` recipe found the hole's yaw and lost it (0 / 50 at 40K); the cloning term on 50
-# demonstrations and a potential on the yaw error learn it, and the touch search (with its yaw sweep) finishes.
+# demonstrations learns it (4 / 50 alone at seed 0), and the touch search with its yaw sweep finishes (25 / 50). The
+# yaw potential (`yaw_shaping`) measured no gain beside it (-6 points, p = 0.69), so it is not in the preset.
 PRESETS["tight"] = replace(
     PRESETS["reliable-uncertain"], name="tight",
-    description="tight: fusion_hole_yaw vs fusion_hole_yaw_no_ft vs pose_ft vs privileged x 3 seeds, demos-bc recipe "
-                "with the yaw potential, 40K SAC steps, 50 random-start episodes with the touch search",
+    description="tight: fusion_hole_yaw vs fusion_hole_yaw_no_ft vs pose_ft vs privileged x 3 seeds, demos-bc recipe, "
+                "40K SAC steps, 50 random-start episodes with the touch search",
     fusion=TrainConfig(epochs=10, batch_size=32, seed=0, hole_weight=5.0),
-    sac=SACConfig(recipe="demos-bc", yaw_shaping=10.0, total_steps=40_000, eval_freq=5_000, eval_episodes=5,
-                  checkpoint_freq=5_000),
+    sac=SACConfig(recipe="demos-bc", total_steps=40_000, eval_freq=5_000, eval_episodes=5, checkpoint_freq=5_000),
     conditions=("tight",), states=("fusion_hole_yaw", "fusion_hole_yaw_no_ft", "pose_ft", "privileged"), search={})
 PRESETS["randomized"] = replace(
     PRESETS["reliable-uncertain"], name="randomized",
