@@ -257,15 +257,20 @@ def test_training_reward_scales_and_adds_the_bonus_on_success_only():
     assert rewards == pytest.approx([-1.0, -2.0, -3.0 + 40.0]) and term
 
 
+def _shaping_terms(env, steps: int, action_dim: int) -> list[float]:
+    """The shaping part (training reward minus the paper's, at scale 1 and no bonus) of each of ``steps`` steps."""
+    env.reset()
+    terms = []
+    for _ in range(steps):
+        _, r, _, _, info = env.step(np.zeros(action_dim))
+        terms.append(r - info["paper_reward"])
+    return terms
+
+
 def test_lateral_shaping_is_potential_based():
     """gamma * phi(s') - phi(s), phi = -w * lateral mm, phi = 0 at termination: the shaping terms telescope."""
     gamma, w = 0.9, 2.0
-    env = TrainingReward(_FakeTask(), scale=1.0, bonus=0.0, lateral_weight=w, gamma=gamma)
-    env.reset()
-    shaping = []
-    for _ in range(3):
-        _, r, _, _, info = env.step(np.zeros(3))
-        shaping.append(r - info["paper_reward"])
+    shaping = _shaping_terms(TrainingReward(_FakeTask(), scale=1.0, bonus=0.0, lateral_weight=w, gamma=gamma), 3, 3)
     phi = [-w * 30.0, -w * 20.0, -w * 10.0, 0.0]  # lateral 30 -> 20 -> 10 mm, then terminated
     assert shaping == pytest.approx([gamma * phi[k + 1] - phi[k] for k in range(3)])
     # Discounted sum = gamma^T phi(s_T) - phi(s_0): independent of the path, so the optimal policy is unchanged.
@@ -286,18 +291,11 @@ class _TurningTask(_FakeTask):
 
 def test_yaw_shaping_is_potential_based_on_the_yaw_error_alone():
     gamma, w = 0.9, 5.0
-    env = TrainingReward(_TurningTask(), scale=1.0, bonus=0.0, gamma=gamma, yaw_weight=w)
-    env.reset()
-    shaping = []
-    for _ in range(3):
-        _, r, _, _, info = env.step(np.zeros(4))
-        shaping.append(r - info["paper_reward"])
+    shaping = _shaping_terms(TrainingReward(_TurningTask(), scale=1.0, bonus=0.0, gamma=gamma, yaw_weight=w), 3, 4)
     phi = [-w * 4.0, -w * 2.0, -w * 1.0, 0.0]  # |yaw error| in degrees (the sign does not matter); 0 once terminated
     assert shaping == pytest.approx([gamma * phi[k + 1] - phi[k] for k in range(3)])
     both = TrainingReward(_TurningTask(), scale=1.0, bonus=0.0, lateral_weight=2.0, gamma=gamma, yaw_weight=w)
-    both.reset()
-    _, r, _, _, info = both.step(np.zeros(4))
-    assert r - info["paper_reward"] == pytest.approx(gamma * (-60.0 - 10.0) - (-60.0 - 20.0))
+    assert _shaping_terms(both, 1, 4)[0] == pytest.approx(gamma * (-60.0 - 10.0) - (-60.0 - 20.0))
 
 
 @pytest.mark.parametrize("bad", [-1.0, float("nan"), True])
