@@ -276,3 +276,20 @@ def test_the_extending_docs_loop_runs_on_a_gymnasium_state_env():
             break
     env.close()
     assert steps == 30 and search.searches == 1 and search.phase in ("probe", "insert")
+
+
+@pytest.mark.slow  # two tight episodes without a camera (~8 s)
+def test_the_tolerance_benchmark_aims_off_by_what_it_says():
+    """``benchmarks/insertion_tolerance.py``: aimed on the axis and at the hole's yaw the script goes in; 0.6 deg off
+    it wedges on the entry (alone), the table the docs quote."""
+    from conftest import benchmark_module
+
+    tolerance = benchmark_module("insertion_tolerance")
+    env = make_env(condition="tight", peg_shape="square", seed=3, reference_lead_m=0.01)
+    try:
+        assert [r["outcome"] for r in tolerance.run_cell(env, 0.0, 0.0, 1, search=False, seed=3)] == ["success"]
+        assert [r["outcome"] for r in tolerance.run_cell(env, 0.6, 0.0, 1, search=False, seed=3)] == ["inserted"]
+    finally:
+        env.close()
+    with pytest.raises(SystemExit, match="--episodes=0 must be >= 1"):
+        tolerance.main(["--episodes", "0"])
