@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import make_env
+from conftest import benchmark_module, make_env
 
 from robosuite_peg.models.arenas import HOLE_XY
 from robosuite_peg.policies import ScriptedInserter, SearchConfig, TouchSearch
@@ -72,34 +72,6 @@ def test_a_study_takes_the_search_and_keeps_old_hashes_without_it():
 # ------------------------------------------------------------------------------------------ in the task
 
 
-class _BiasedView:
-    """The env as a policy with a biased hole estimate sees it: the hole entry moved by ``bias`` (m)."""
-
-    def __init__(self, env, bias):
-        self._env, self._bias = env, np.array([*bias, 0.0])
-
-    @property
-    def hole_entry_pos(self):
-        return self._env.hole_entry_pos + self._bias
-
-    def __getattr__(self, name):
-        return getattr(self._env, name)
-
-
-class _TurnedView(_BiasedView):
-    """... and the hole's yaw turned by ``yaw`` (rad): a policy whose yaw estimate is off by that much."""
-
-    def __init__(self, env, bias, yaw):
-        super().__init__(env, bias)
-        self._yaw = float(yaw)
-
-    @property
-    def hole_pose(self):
-        pose = np.array(self._env.hole_pose, dtype=float)
-        pose[2] += self._yaw
-        return pose
-
-
 class _RealCellView:
     """The env with what a real cell cannot read taken away: the search must not need it."""
 
@@ -121,24 +93,29 @@ def fixed_hole_env():
     env.close()
 
 
-def _episode(env, bias, search):
-    env.set_next_hole_pose([HOLE_XY[0] + 0.003, HOLE_XY[1] - 0.002, 0.0])
+def _episode(env, bias, search, yaw_off=0.0, hole_yaw=0.0):
+    """The scripted inserter aiming ``bias`` (m) and ``yaw_off`` (rad) off the hole (the benchmark's biased view),
+    optionally wearing ``search`` on a view of the env without the privileged reads. Returns the last info, the peak
+    force and the search phases seen."""
+    biased_aim = benchmark_module("insertion_tolerance")._BiasedAim
+    env.set_next_hole_pose([HOLE_XY[0] + 0.003, HOLE_XY[1] - 0.002, hole_yaw])
     env.set_next_start(offset=[0.06, 0.06, 0.06])
     obs = env.reset()
     policy = ScriptedInserter()
     policy.reset()
     if search is not None:
         search.reset()
-    view, cell, info, peak = _BiasedView(env, bias), _RealCellView(env), {}, 0.0
+    view, cell, info, peak, phases = biased_aim(env, bias, yaw_off), _RealCellView(env), {}, 0.0, set()
     for _ in range(200):
         action = policy(view, obs["ft"])
         if search is not None:
             action = search(action, cell)
+            phases.add(search.phase)
         obs, _, done, info = env.step(action)
         peak = max(peak, info["peak_force_n"])
         if info["is_success"] or done:
             break
-    return info, peak
+    return info, peak, phases
 
 
 @pytest.mark.slow  # two 200-step episodes without a camera (~8 s)
@@ -146,10 +123,10 @@ def _episode(env, bias, search):
 def test_the_search_puts_in_a_peg_aimed_millimetres_off(fixed_hole_env, bias):
     """A policy whose hole estimate is 3.5-3.6 mm off presses beside the hole for the whole episode; the search,
     reading only the robot's own tip and the noisy F/T force, finds the hole and puts the peg in."""
-    info, _ = _episode(fixed_hole_env, bias, None)
+    info, _, _ = _episode(fixed_hole_env, bias, None)
     assert not info["is_success"] and info["outcome"] == "contact", info["outcome"]
     search = TouchSearch()
-    info, peak = _episode(fixed_hole_env, bias, search)
+    info, peak, _ = _episode(fixed_hole_env, bias, search)
     assert info["is_success"], (info["outcome"], info["insertion_depth_mm"], search.phase, search.probes)
     assert search.searches == 1 and search.phase == "insert"
     assert 1 <= search.probes <= len(grid_points(SearchConfig().pitch_m, SearchConfig().radius_m)) + 8
@@ -163,30 +140,10 @@ def test_the_search_turns_a_peg_wedged_a_little_off_yaw_into_a_tight_hole(yaw_de
     chamfer and wedges there; the search's yaw sweep (reading only the tip and the noisy F/T) turns it in."""
     env = make_env(condition="tight", peg_shape="square", seed=5, reference_lead_m=0.01)
     try:
-        def episode(search):
-            env.set_next_hole_pose([HOLE_XY[0] + 0.003, HOLE_XY[1] - 0.002, math.radians(2.0)])
-            env.set_next_start(offset=[0.06, 0.06, 0.06])
-            obs = env.reset()
-            policy, cell, info, peak, turned = ScriptedInserter(), _RealCellView(env), {}, 0.0, False
-            policy.reset()
-            view = _TurnedView(env, (0.0, 0.0), math.radians(yaw_deg))
-            if search is not None:
-                search.reset()
-            for _ in range(200):
-                action = policy(view, obs["ft"])
-                if search is not None:
-                    action = search(action, cell)
-                    turned |= search.phase == "turn"
-                obs, _, done, info = env.step(action)
-                peak = max(peak, info["peak_force_n"])
-                if info["is_success"] or done:
-                    break
-            return info, peak, turned
-
-        info, _, _ = episode(None)
+        info, _, _ = _episode(env, (0.0, 0.0), None, math.radians(yaw_deg), math.radians(2.0))
         assert not info["is_success"] and info["outcome"] == "inserted", info["outcome"]  # wedged on the entry
-        info, peak, turned = episode(TouchSearch())
-        assert info["is_success"] and turned, info["outcome"]
+        info, peak, phases = _episode(env, (0.0, 0.0), TouchSearch(), math.radians(yaw_deg), math.radians(2.0))
+        assert info["is_success"] and "turn" in phases, info["outcome"]
         assert peak < 50.0
     finally:
         env.close()
@@ -236,8 +193,6 @@ def test_the_cli_refuses_a_search_that_is_not_a_json_object():
 
 
 def test_the_search_gain_benchmark_pairs_the_episodes_and_refuses_other_ones(tmp_path):
-    from conftest import benchmark_module
-
     gain = benchmark_module("search_gain")
 
     def write(name, outcomes, seeds=None):
@@ -282,8 +237,6 @@ def test_the_extending_docs_loop_runs_on_a_gymnasium_state_env():
 def test_the_tolerance_benchmark_aims_off_by_what_it_says():
     """``benchmarks/insertion_tolerance.py``: aimed on the axis and at the hole's yaw the script goes in; 0.6 deg off
     it wedges on the entry (alone), the table the docs quote."""
-    from conftest import benchmark_module
-
     tolerance = benchmark_module("insertion_tolerance")
     env = make_env(condition="tight", peg_shape="square", seed=3, reference_lead_m=0.01)
     try:

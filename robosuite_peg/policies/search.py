@@ -163,7 +163,6 @@ class TouchSearch:
         self._hold = np.zeros(2)
         self._first_try = False
         self._turns: list[float] = []
-        self._turn_yaw = 0.0
         self._after_turns: tuple | None = None
 
     @staticmethod
@@ -262,13 +261,11 @@ class TouchSearch:
         cfg = self.config
         offsets = [sign * k * cfg.yaw_step_rad for k in range(1, cfg.yaw_sweep + 1) for sign in (1, -1)] + [0.0]
         self.phase, self._after_turns, self._floor = "turn", probe, jam_z - cfg.drop_m
-        self._turns = [o for o in offsets for _ in range(cfg.press_steps)]
-        self._turn_yaw = 0.0
+        targets = [o for o in offsets for _ in range(cfg.press_steps)]
+        self._turns = list(np.diff([0.0, *targets]))  # the turn of each step: to the next offset, then hold it
 
     def _yaw_action(self, task) -> float:
         """The yaw action: the sweep's next turn while turning; held (0) while the search pecks or inserts."""
         if self.phase != "turn" or not self._turns:
             return 0.0
-        target = self._turns.pop(0)
-        turn, self._turn_yaw = target - self._turn_yaw, target
-        return float(np.clip(turn / task.action_scale_rad, -1.0, 1.0))
+        return float(np.clip(self._turns.pop(0) / task.action_scale_rad, -1.0, 1.0))
