@@ -1094,11 +1094,20 @@ def test_recipes_resolve_and_validate():
     assert paper.resolved_demo_episodes == 0 and paper.resolved_buffer_size == 1000  # the paper's learner, as before
     demos = SACConfig(demo_episodes=3, total_steps=1000, horizon=50)
     assert demos.resolved_buffer_size == 1000 + 3 * 50  # online steps never evict a demonstration
-    with pytest.raises(ValueError, match=r"recipe='fast'.*\['demos', 'demos-bc', 'paper'\]"):
+    with pytest.raises(ValueError, match=r"recipe='fast'.*\['demos', 'demos-bc', 'demos-bc-warm', 'paper'\]"):
         SACConfig(recipe="fast")
     bc = SACConfig(recipe="demos-bc")  # tight's: more demonstrations, and the actor held to them where Q prefers them
     assert (bc.resolved_demo_episodes, bc.resolved_n_steps, bc.resolved_bc_weight) == (50, 5, 1.0)
     assert SACConfig(recipe="demos-bc", bc_weight=0.5).resolved_bc_weight == 0.5  # an explicit field wins
+    warm = SACConfig(recipe="demos-bc-warm")  # and a cloned warm start, then the actor held while the critics learn
+    assert (warm.resolved_demo_episodes, warm.resolved_bc_weight, warm.resolved_bc_pretrain_steps,
+            warm.resolved_actor_freeze_steps) == (100, 1.0, 5000, 5000)
+    assert (bc.resolved_bc_pretrain_steps, bc.resolved_actor_freeze_steps) == (0, 0)  # the earlier recipes as they were
+    for name in ("bc_pretrain_steps", "actor_freeze_steps"):
+        with pytest.raises(ValueError, match=rf"{name}=-1 .*\[0, 200000\]"):
+            SACConfig(**{name: -1})
+    with pytest.raises(ValueError, match="bc_pretrain_steps=10 needs demonstrations"):
+        SACConfig(recipe="paper", bc_pretrain_steps=10)
     with pytest.raises(ValueError, match=r"demo_episodes=-1 .*\[0, 1000\]"):
         SACConfig(demo_episodes=-1)
     with pytest.raises(ValueError, match="needs n_envs=1"):
@@ -1158,6 +1167,29 @@ def test_train_sac_seeds_the_replay_buffer_with_demonstrations(tmp_path):
     assert buf.rewards[: record["transitions"]].max() > config.resolved_success_bonus  # the successes are in it
     plain = train_sac(tmp_path / "plain", replace(config, recipe="paper", demo_episodes=None))
     assert plain.get("demonstrations") is None and not (tmp_path / "plain" / "demos.json").exists()
+
+
+def test_warm_start_clones_the_script_then_holds_the_actor_while_the_critics_learn(tmp_path):
+    from stable_baselines3 import SAC
+
+    # 100 random steps, then 60 updates; the same seed, demonstrations and cloning in every run.
+    base = SACConfig(state="privileged", seed=0, demo_episodes=1, **{**TINY, "recipe": "demos", "eval_freq": 0, "horizon": 120,
+                                                                      "total_steps": 160, "checkpoint_freq": 0,
+                                                                      "bc_pretrain_steps": 150})
+
+    def actor_params(name, **kw):
+        from dataclasses import replace
+
+        train_sac(tmp_path / name, replace(base, **kw))
+        model = SAC.load(tmp_path / name / "policy.zip", device="cpu")
+        return [p.detach().clone() for p in model.actor.parameters()], json.loads((tmp_path / name / "demos.json").read_text())
+
+    cloned, record = actor_params("cloned", total_steps=100)  # no update: the cloned actor itself
+    assert record["pretrain"]["steps"] == 150 and record["pretrain"]["loss_last"] < record["pretrain"]["loss_first"]
+    held, _ = actor_params("held", actor_freeze_steps=60)  # every update held
+    moved, _ = actor_params("moved", actor_freeze_steps=30)  # half of them
+    assert all(bool((a == b).all()) for a, b in zip(cloned, held))
+    assert any(not bool((a == b).all()) for a, b in zip(cloned, moved))
 
 
 def test_behaviour_cloning_term_pulls_the_actor_towards_preferred_demonstrations(tmp_path):

@@ -20,13 +20,17 @@ def add_parser(sub) -> None:
     p.add_argument("--out", type=Path, required=True, help="run directory: policy.zip, config.json, logs, plots")
     p.add_argument("--state", choices=STATES, default=sac.state, help="policy input (fusion: the paper's 134-d state)")
     p.add_argument("--recipe", choices=sorted(RECIPES), default=sac.recipe,
-                   help="training recipe: demos (scripted episodes seeded into the replay buffer) or paper (the paper's SAC)")
+                   help="training recipe: demos (scripted episodes seeded into the replay buffer), demos-bc (and cloned), demos-bc-warm (and a cloned warm start) or paper (the paper's SAC)")
     p.add_argument("--demo-episodes", type=int, default=sac.demo_episodes,
                    help="scripted demonstration episodes in the replay buffer (default: the recipe's)")
     p.add_argument("--n-steps", type=positive_int, default=sac.n_steps,
                    help="steps of the TD target (n-step returns; default: the recipe's)")
     p.add_argument("--bc-weight", type=float, default=sac.bc_weight,
                    help="weight of the Q-filtered behaviour cloning on the demonstrations (default: the recipe's)")
+    p.add_argument("--bc-pretrain-steps", type=int, default=sac.bc_pretrain_steps,
+                   help="behaviour-cloning steps fitting the new actor to the demonstrations first (default: the recipe's)")
+    p.add_argument("--actor-freeze-steps", type=int, default=sac.actor_freeze_steps,
+                   help="online updates with the actor held while the critics learn (default: the recipe's)")
     p.add_argument("--steps", type=positive_int, default=sac.total_steps, help="environment steps in total")
     p.add_argument("--shape", type=shape_arg, default=sac.shape, help="peg shape trained on (paper: square)")
     p.add_argument("--seed", type=int, default=sac.seed)
@@ -74,7 +78,9 @@ def handle(args: argparse.Namespace) -> int:
     from robosuite_peg.rl import SACConfig, train_sac
 
     config = SACConfig(
-        recipe=args.recipe, demo_episodes=args.demo_episodes, n_steps=args.n_steps, bc_weight=args.bc_weight, state=args.state, shape=args.shape, total_steps=args.steps, seed=args.seed, device=args.device,
+        recipe=args.recipe, demo_episodes=args.demo_episodes, n_steps=args.n_steps, bc_weight=args.bc_weight,
+        bc_pretrain_steps=args.bc_pretrain_steps, actor_freeze_steps=args.actor_freeze_steps, state=args.state,
+        shape=args.shape, total_steps=args.steps, seed=args.seed, device=args.device,
         n_envs=args.n_envs, overlap=args.overlap, spin_wait=args.spin_wait, train_freq=args.train_freq, gradient_steps=args.gradient_steps,
         learning_rate=args.lr, batch_size=args.batch_size, gamma=args.gamma,
         learning_starts=args.learning_starts, reward_scale=args.reward_scale, lateral_shaping=args.lateral_shaping,

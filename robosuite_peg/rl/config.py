@@ -12,15 +12,22 @@ from robosuite_peg.rl.states import validate_state
 
 DEVICES = ("auto", "cpu", "cuda")
 RECIPES = {
-    "paper": {"demo_episodes": 0, "n_steps": 1, "bc_weight": 0.0},
-    "demos": {"demo_episodes": 20, "n_steps": 5, "bc_weight": 0.0},
-    "demos-bc": {"demo_episodes": 50, "n_steps": 5, "bc_weight": 1.0},
+    "paper": {"demo_episodes": 0, "n_steps": 1, "bc_weight": 0.0, "bc_pretrain_steps": 0, "actor_freeze_steps": 0},
+    "demos": {"demo_episodes": 20, "n_steps": 5, "bc_weight": 0.0, "bc_pretrain_steps": 0, "actor_freeze_steps": 0},
+    "demos-bc": {"demo_episodes": 50, "n_steps": 5, "bc_weight": 1.0, "bc_pretrain_steps": 0, "actor_freeze_steps": 0},
+    "demos-bc-warm": {"demo_episodes": 100, "n_steps": 5, "bc_weight": 1.0, "bc_pretrain_steps": 5000,
+                      "actor_freeze_steps": 5000},
 }
 """Training recipes: the fields each one sets (where the config leaves them at ``None``). ``paper``: the paper's
 learner (SAC from an empty replay buffer); ``demos``: the replay buffer seeded with 20 scripted episodes (~1 250
 transitions) through the policy's own state, and 5-step TD targets (README, "Reliable learning"); ``demos-bc``:
 50 scripted episodes and the Q-filtered behaviour-cloning term at weight 1 on them, for ``tight``, where
-``demos`` found the hole's yaw and lost it again (docs/harder-worlds.md, tenth session)."""
+``demos`` found the hole's yaw and lost it again (docs/harder-worlds.md, tenth session); ``demos-bc-warm``:
+``demos-bc`` on 100 scripted episodes, with the actor first fitted to them by behaviour cloning (5 000 steps) and
+then held while the critics learn its value (5 000 updates), a warm start (eleventh session)."""
+RECIPE_FIELDS = ("demo_episodes", "n_steps", "bc_weight", "bc_pretrain_steps", "actor_freeze_steps")
+"""The :class:`SACConfig` fields a recipe sets (where the config leaves them at ``None``)."""
+MAX_PRETRAIN_STEPS = 200_000
 MAX_DEMO_EPISODES = 1000
 MAX_N_STEPS = 50
 MAX_N_ENVS = 32
@@ -51,6 +58,14 @@ class SACConfig:
     bc_weight: float | None = None
     """Weight of the Q-filtered behaviour-cloning term on the demonstrations in the actor loss
     (:class:`robosuite_peg.rl.demos.BehaviourCloningTerm`; 0: off; ``None``: the recipe's). Needs demonstrations."""
+    bc_pretrain_steps: int | None = None
+    """Gradient steps of plain behaviour cloning that fit the new actor's mean action to the demonstrations before
+    the first online step (:func:`robosuite_peg.rl.demos.pretrain_actor`; 0: none; ``None``: the recipe's). Needs
+    demonstrations."""
+    actor_freeze_steps: int | None = None
+    """Online gradient steps during which only the critics (and the temperature) learn and the actor is held, so
+    that a pre-trained actor meets a critic that has learned its value before the critic's gradient moves it
+    (:class:`robosuite_peg.rl.demos.ActorFreeze`; 0: none; ``None``: the recipe's)."""
     state: str = "fusion"
     """Policy input, a registered state (:data:`robosuite_peg.rl.states.STATES`): ``fusion`` (134-d, paper),
     ``fusion_no_ft``, ``vision_ft``, ``privileged`` or ``pose_ft`` (12-d baselines), ``fusion_hole`` (137-d: fusion plus
@@ -174,6 +189,14 @@ class SACConfig:
         if self.bc_weight is not None and (isinstance(self.bc_weight, bool) or not isinstance(self.bc_weight, (int, float))
                                            or not (math.isfinite(self.bc_weight) and self.bc_weight >= 0)):
             raise ValueError(f"bc_weight={self.bc_weight!r} must be None or a finite number >= 0 (valid range [0, inf))")
+        for name in ("bc_pretrain_steps", "actor_freeze_steps"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int)
+                                      or not 0 <= value <= MAX_PRETRAIN_STEPS):
+                raise ValueError(f"{name}={value!r} must be None or an integer in [0, {MAX_PRETRAIN_STEPS}]")
+        if self.resolved_bc_pretrain_steps and not self.resolved_demo_episodes:
+            raise ValueError(f"bc_pretrain_steps={self.resolved_bc_pretrain_steps} needs demonstrations (demo_episodes >= 1; "
+                             f"recipe {self.recipe!r} has {self.resolved_demo_episodes})")
         if self.resolved_bc_weight and not self.resolved_demo_episodes:
             raise ValueError(f"bc_weight={self.resolved_bc_weight} needs demonstrations (demo_episodes >= 1; recipe {self.recipe!r} has "
                              f"{self.resolved_demo_episodes})")
@@ -247,6 +270,16 @@ class SACConfig:
     def resolved_bc_weight(self) -> float:
         """Behaviour-cloning weight of this run: ``bc_weight``, or the recipe's."""
         return float(RECIPES[self.recipe]["bc_weight"] if self.bc_weight is None else self.bc_weight)
+
+    @property
+    def resolved_bc_pretrain_steps(self) -> int:
+        """Behaviour-cloning steps before the online run: ``bc_pretrain_steps``, or the recipe's."""
+        return RECIPES[self.recipe]["bc_pretrain_steps"] if self.bc_pretrain_steps is None else self.bc_pretrain_steps
+
+    @property
+    def resolved_actor_freeze_steps(self) -> int:
+        """Online gradient steps with the actor held: ``actor_freeze_steps``, or the recipe's."""
+        return RECIPES[self.recipe]["actor_freeze_steps"] if self.actor_freeze_steps is None else self.actor_freeze_steps
 
     @property
     def resolved_buffer_size(self) -> int:

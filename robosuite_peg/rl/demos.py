@@ -155,14 +155,79 @@ class BehaviourCloningTerm:
         self.model.actor.optimizer = _StepHook(self.model.actor.optimizer, self)
 
 
-class _StepHook:
-    """An optimizer whose ``step`` first calls ``hook()``; everything else (state_dict, param_groups) is the wrapped one's."""
+def pretrain_actor(model, n_demo: int, steps: int, batch_size: int, seed: int, learning_rate: float = 1e-3) -> dict:
+    """Fit the actor's mean action to the demonstrations (the replay buffer's first ``n_demo`` slots) by plain
+    behaviour cloning: ``steps`` Adam steps of ``mean ||pi(s) - a||^2`` on batches drawn from a generator seeded
+    by ``seed``, with an optimizer of its own (SB3's actor optimizer starts the online run fresh).
 
-    def __init__(self, optimizer, hook):
-        self._optimizer, self._hook = optimizer, hook
+    The warm start of the ``demos-bc-warm`` recipe: under ``tight`` the Q-filtered term alone leaves the policy
+    1-5 mm and a few tenths of a degree off the script (docs/harder-worlds.md, tenth session), so the online run
+    starts from the script's actions, seen through the policy's own state. The log-std head is left as it is.
+
+    Returns ``{"steps", "loss_first", "loss_last", "wall_s"}`` (the loss of the first and of the last 100 steps).
+    """
+    import torch
+
+    if n_demo < 1:
+        raise ValueError(f"behaviour cloning needs demonstrations in the replay buffer (n_demo={n_demo})")
+    t0 = time.perf_counter()
+    rng = np.random.default_rng([int(seed), 7])
+    buf, actor = model.replay_buffer, model.actor
+    obs_all = torch.as_tensor(buf.observations[:n_demo, 0], device=model.device)
+    act_all = torch.as_tensor(buf.actions[:n_demo, 0], device=model.device)
+    optimizer = torch.optim.Adam(actor.parameters(), lr=learning_rate)
+    losses = []
+    actor.set_training_mode(True)
+    for _ in range(int(steps)):
+        idx = torch.as_tensor(rng.integers(0, n_demo, size=batch_size), device=model.device)
+        loss = ((actor(obs_all[idx], deterministic=True) - act_all[idx]) ** 2).sum(dim=1).mean()
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(float(loss.detach()))
+    actor.set_training_mode(False)
+    window = max(1, min(100, len(losses)))
+    return {"steps": int(steps), "loss_first": round(float(np.mean(losses[:window])), 5) if losses else None,
+            "loss_last": round(float(np.mean(losses[-window:])), 5) if losses else None,
+            "wall_s": round(time.perf_counter() - t0, 2)}
+
+
+class ActorFreeze:
+    """Hold the actor for the first ``steps`` gradient steps of the online run: its optimizer's ``step()`` does
+    nothing then (SB3 zeroes the gradients before each backward pass, so nothing carries over), while the critics
+    and the temperature learn as usual. The critic thus first learns the value of the pre-trained actor
+    (:func:`pretrain_actor`) before its gradient moves that actor, the critic warm-up of warm-started RL. Counted
+    from ``model._n_updates``, so a resumed run holds exactly the steps left. Install it before the
+    :class:`BehaviourCloningTerm`, which then wraps it: the term still draws its batch each update (its generator
+    stays in step with the update count), and the freeze drops its gradient with SB3's."""
+
+    def __init__(self, model, steps: int):
+        self.model, self.steps = model, int(steps)
+        self.calls = int(model._n_updates)
+
+    @property
+    def frozen(self) -> bool:
+        return self.calls < self.steps
+
+    def install(self) -> None:
+        self.model.actor.optimizer = _StepHook(self.model.actor.optimizer, None, self)
+
+
+class _StepHook:
+    """An optimizer whose ``step`` first calls ``hook()``, or, with ``freeze`` (an :class:`ActorFreeze`) still
+    frozen, does nothing; everything else (state_dict, param_groups) is the wrapped one's."""
+
+    def __init__(self, optimizer, hook, freeze=None):
+        self._optimizer, self._hook, self._freeze = optimizer, hook, freeze
 
     def step(self, closure=None):
-        self._hook()
+        if self._freeze is not None:
+            frozen = self._freeze.frozen
+            self._freeze.calls += 1
+            if frozen:
+                return None
+        if self._hook is not None:
+            self._hook()
         return self._optimizer.step(closure)
 
     def __getattr__(self, name):

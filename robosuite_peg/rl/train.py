@@ -206,12 +206,27 @@ def _build_model(run: Path, config: SACConfig, env, enc: str | None, resume: boo
         if config.resolved_demo_episodes:
             demo_record = _seed_with_demonstrations(model, config, enc)
             (run / "demos.json").write_text(json.dumps(demo_record, indent=2) + "\n")
-    if config.resolved_bc_weight:
-        from robosuite_peg.rl.demos import BehaviourCloningTerm
-
-        n_demo = json.loads((run / "demos.json").read_text())["transitions"]
-        BehaviourCloningTerm(model, n_demo, config.resolved_bc_weight, config.batch_size, config.seed).install()
+    _install_demo_terms(run, config, model, fresh=not (resume and state_path.exists()))
     return model, done_steps
+
+
+def _install_demo_terms(run: Path, config: SACConfig, model, fresh: bool) -> None:
+    """The recipe's uses of the demonstrations beyond the replay buffer: a new model's behaviour-cloning warm start
+    (recorded in ``demos.json``), the Q-filtered cloning term, and the actor held for the first online updates."""
+    from robosuite_peg.rl.demos import ActorFreeze, BehaviourCloningTerm, pretrain_actor
+
+    if not (config.resolved_bc_weight or config.resolved_bc_pretrain_steps or config.resolved_actor_freeze_steps):
+        return
+    demo_path = run / "demos.json"
+    record = json.loads(demo_path.read_text()) if demo_path.exists() else {}
+    n_demo = record.get("transitions", 0)
+    if fresh and config.resolved_bc_pretrain_steps:
+        record["pretrain"] = pretrain_actor(model, n_demo, config.resolved_bc_pretrain_steps, config.batch_size, config.seed)
+        demo_path.write_text(json.dumps(record, indent=2) + "\n")
+    if config.resolved_actor_freeze_steps:  # inside the cloning term's hook: both count every update, resumed or not
+        ActorFreeze(model, config.resolved_actor_freeze_steps).install()
+    if config.resolved_bc_weight:
+        BehaviourCloningTerm(model, n_demo, config.resolved_bc_weight, config.batch_size, config.seed).install()
 
 
 def _callbacks(run: Path, config: SACConfig, eval_env, progress: bool) -> list:

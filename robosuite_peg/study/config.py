@@ -10,7 +10,7 @@ from pathlib import Path
 from robosuite_peg.environments.randomization import DEFAULT_RANDOMIZATION
 from robosuite_peg.exploration import CollectConfig
 from robosuite_peg.fusion import TrainConfig
-from robosuite_peg.rl.config import SACConfig, validate_condition, validate_task_kwargs
+from robosuite_peg.rl.config import RECIPE_FIELDS, SACConfig, validate_condition, validate_task_kwargs
 from robosuite_peg.rl.evaluate import PAPER_SCENARIOS, validate_scenarios
 from robosuite_peg.rl.states import ENCODER_KINDS, get_state, validate_state
 from robosuite_peg.rl.stats import N_BOOTSTRAP
@@ -219,10 +219,9 @@ class StudyConfig:
             del d["task_kwargs"]  # the default: studies from before the field keep their config hash (and resume)
         if d["search"] is None:
             del d["search"]  # likewise
-        recipe_fields = ("demo_episodes", "n_steps", "bc_weight")
-        if d["sac"]["recipe"] == "paper" and all(d["sac"][k] is None for k in recipe_fields):
+        if d["sac"]["recipe"] == "paper" and all(d["sac"][k] is None for k in RECIPE_FIELDS):
             # How every study before recipes trained: those keep their hash (resume with --recipe paper).
-            for k in ("recipe", *recipe_fields):
+            for k in ("recipe", *RECIPE_FIELDS):
                 del d["sac"][k]
         return json.loads(json.dumps(d))
 
