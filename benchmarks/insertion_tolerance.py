@@ -59,7 +59,8 @@ def run_cell(task, yaw_deg: float, lateral_mm: float, episodes: int, search: boo
         policy.reset()
         finisher.reset()
         view, peak, info, steps = _BiasedAim(task, bias, yaw), 0.0, {}, 0
-        for steps in range(1, task.horizon + 1):
+        for step in range(1, task.horizon + 1):
+            steps = step
             action = policy(view, obs["ft"])
             if search:
                 action = finisher(action, task)

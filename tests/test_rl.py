@@ -1188,8 +1188,8 @@ def test_warm_start_clones_the_script_then_holds_the_actor_while_the_critics_lea
     assert record["pretrain"]["steps"] == 150 and record["pretrain"]["loss_last"] < record["pretrain"]["loss_first"]
     held, _ = actor_params("held", actor_freeze_steps=60)  # every update held
     moved, _ = actor_params("moved", actor_freeze_steps=30)  # half of them
-    assert all(bool((a == b).all()) for a, b in zip(cloned, held))
-    assert any(not bool((a == b).all()) for a, b in zip(cloned, moved))
+    assert all(bool((a == b).all()) for a, b in zip(cloned, held, strict=True))
+    assert any(not bool((a == b).all()) for a, b in zip(cloned, moved, strict=True))
 
 
 def test_behaviour_cloning_term_pulls_the_actor_towards_preferred_demonstrations(tmp_path):
