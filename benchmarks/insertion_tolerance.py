@@ -44,9 +44,13 @@ class _BiasedAim:
         return getattr(self._task, name)
 
 
-def run_cell(task, yaw_deg: float, lateral_mm: float, episodes: int, search: bool, seed: int) -> list[dict]:
-    from robosuite_peg.policies import ScriptedInserter, TouchSearch
+def run_cell(task, yaw_deg: float, lateral_mm: float, episodes: int, search: bool, seed: int,
+             search_settings: dict | None = None) -> list[dict]:
+    """One cell's episodes (``search_settings``: the :class:`~robosuite_peg.policies.SearchConfig` fields the search
+    runs with; its defaults where ``None``)."""
+    from robosuite_peg.policies import ScriptedInserter, SearchConfig, TouchSearch
 
+    search_config = SearchConfig.from_dict(search_settings or {})
     rng = np.random.default_rng(seed)
     rows = []
     for k in range(episodes):
@@ -55,7 +59,7 @@ def run_cell(task, yaw_deg: float, lateral_mm: float, episodes: int, search: boo
         yaw = (1 if k % 2 else -1) * math.radians(yaw_deg)
         task.rng = np.random.default_rng(seed * 1000 + k)  # the episode: hole, start, in-hand error, noise
         obs = task.reset()
-        policy, finisher = ScriptedInserter(), TouchSearch()
+        policy, finisher = ScriptedInserter(), TouchSearch(search_config)
         policy.reset()
         finisher.reset()
         view, peak, info, steps = _BiasedAim(task, bias, yaw), 0.0, {}, 0
@@ -73,6 +77,26 @@ def run_cell(task, yaw_deg: float, lateral_mm: float, episodes: int, search: boo
     return rows
 
 
+def _search_settings(pairs: list[str]) -> dict:
+    """``["press_m=0.001", ...]`` as SearchConfig fields (JSON values), checked; a clear error for a bad pair."""
+    from robosuite_peg.policies import SearchConfig
+
+    settings = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep:
+            raise SystemExit(f"--search-set {pair!r} must be FIELD=VALUE")
+        try:
+            settings[key] = json.loads(value)
+        except json.JSONDecodeError:
+            raise SystemExit(f"--search-set {pair!r}: {value!r} is not a JSON number") from None
+    try:
+        SearchConfig.from_dict(settings)
+    except (TypeError, ValueError) as exc:
+        raise SystemExit(f"--search-set: {exc}") from None
+    return settings
+
+
 def main(argv=None) -> int:
     import robosuite
 
@@ -85,10 +109,13 @@ def main(argv=None) -> int:
     p.add_argument("--yaw-deg", type=float, nargs="+", default=[0.0, 0.3, 0.6, 1.0, 2.0])
     p.add_argument("--lateral-mm", type=float, nargs="+", default=[0.0, 1.0])
     p.add_argument("--seed", type=int, default=3)
+    p.add_argument("--search-set", action="append", default=[], metavar="FIELD=VALUE",
+                   help="a SearchConfig field of the search, e.g. press_m=0.001 (repeatable; default: its defaults)")
     p.add_argument("--out", default=None, help="write the table as JSON here")
     args = p.parse_args(argv)
     if args.episodes < 1:
         raise SystemExit(f"--episodes={args.episodes} must be >= 1")
+    settings = _search_settings(args.search_set)
     task = robosuite.make("PegInHoleMultiShape", robots="UR5e", condition=args.condition, peg_shape=args.shape,
                           use_camera_obs=False, has_offscreen_renderer=False, seed=args.seed, reference_lead_m=0.01)
     table = []
@@ -96,7 +123,7 @@ def main(argv=None) -> int:
         for yaw_deg in args.yaw_deg:
             for lateral_mm in args.lateral_mm:
                 for search in (False, True):
-                    rows = run_cell(task, yaw_deg, lateral_mm, args.episodes, search, args.seed)
+                    rows = run_cell(task, yaw_deg, lateral_mm, args.episodes, search, args.seed, settings)
                     wins = sum(r["outcome"] == "success" for r in rows)
                     table.append({"yaw_deg": yaw_deg, "lateral_mm": lateral_mm, "search": search, "successes": wins,
                                   "episodes": rows})
@@ -107,7 +134,7 @@ def main(argv=None) -> int:
         task.close()
     if args.out:
         with open(args.out, "w") as f:
-            json.dump({"condition": args.condition, "shape": args.shape, "table": table}, f, indent=1)
+            json.dump({"condition": args.condition, "shape": args.shape, "search": settings, "table": table}, f, indent=1)
     return 0
 
 

@@ -246,3 +246,7 @@ def test_the_tolerance_benchmark_aims_off_by_what_it_says():
         env.close()
     with pytest.raises(SystemExit, match="--episodes=0 must be >= 1"):
         tolerance.main(["--episodes", "0"])
+    with pytest.raises(SystemExit, match=r"press_m=-0.001 must be a finite number > 0"):
+        tolerance.main(["--search-set", "press_m=-0.001"])
+    with pytest.raises(SystemExit, match=r"unknown search setting\(s\) \['press'\]"):
+        tolerance.main(["--search-set", "press=0.001"])
