@@ -203,6 +203,16 @@ def test_more_workers_than_cores_share_them_in_the_estimate():
     assert "3 workers on 2 cores" in format_estimate(config, shared)
 
 
+def test_the_estimate_counts_the_recipes_demonstrations():
+    from robosuite_peg.study.estimate import SMOKE_TIMINGS
+
+    config = replace(PRESETS["reliable-uncertain"], states=("fusion_hole",), seeds=(0,))
+    plain = estimate(replace(config, sac=replace(config.sac, recipe="paper")))
+    demos = estimate(replace(config, sac=replace(config.sac, recipe="demos", demo_episodes=100)))
+    per_episode = SMOKE_TIMINGS["eval_steps_per_episode"] * SMOKE_TIMINGS["eval_s_per_step"]["camera"]
+    assert demos["trial_cpu_s"] - plain["trial_cpu_s"] == pytest.approx(100 * per_episode, abs=1)
+
+
 def test_probe_settings_under_each_condition():
     from robosuite_peg.environments.peg_in_hole import REAL_WRIST_FT_NOISE
 

@@ -68,8 +68,9 @@ def estimate(config: StudyConfig, timings: dict | None = None, workers: int | No
         k = _kind(state)
         calls = 1 + len(config.probes)  # one evaluation per trial for the protocol, one per probe
         periodic = (config.sac.total_steps // config.sac.eval_freq) * config.sac.eval_episodes if config.sac.eval_freq > 0 else 0
+        demos = config.sac.resolved_demo_episodes  # the recipe's scripted episodes: env steps without an update, as an evaluation's
         costs.append(t["trial_overhead_s"][k] + config.sac.total_steps * t["sac_s_per_step"][k]
-                     + (episodes + periodic) * t["eval_steps_per_episode"] * t["eval_s_per_step"][k]
+                     + (episodes + periodic + demos) * t["eval_steps_per_episode"] * t["eval_s_per_step"][k]
                      + calls * t["eval_call_overhead_s"])
     slots = [0.0] * w
     for c in sorted(costs, reverse=True):
