@@ -93,15 +93,15 @@ def fixed_hole_env():
     env.close()
 
 
-def _episode(env, bias, search, yaw_off=0.0, hole_yaw=0.0):
-    """The scripted inserter aiming ``bias`` (m) and ``yaw_off`` (rad) off the hole (the benchmark's biased view),
-    optionally wearing ``search`` on a view of the env without the privileged reads. Returns the last info, the peak
-    force and the search phases seen."""
+def _episode(env, bias, search, yaw_off=0.0, hole_yaw=0.0, policy=None):
+    """The scripted inserter (or ``policy``) aiming ``bias`` (m) and ``yaw_off`` (rad) off the hole (the benchmark's
+    biased view), optionally wearing ``search`` on a view of the env without the privileged reads. Returns the last
+    info, the peak force and the search phases seen."""
     biased_aim = benchmark_module("insertion_tolerance")._BiasedAim
     env.set_next_hole_pose([HOLE_XY[0] + 0.003, HOLE_XY[1] - 0.002, hole_yaw])
     env.set_next_start(offset=[0.06, 0.06, 0.06])
     obs = env.reset()
-    policy = ScriptedInserter()
+    policy = ScriptedInserter() if policy is None else policy
     policy.reset()
     if search is not None:
         search.reset()
@@ -116,6 +116,37 @@ def _episode(env, bias, search, yaw_off=0.0, hole_yaw=0.0):
         if info["is_success"] or done:
             break
     return info, peak, phases
+
+
+class _StopsShort:
+    """A policy that takes the tip to ``height`` m above the hole's entry, on its axis, and holds it there."""
+
+    def __init__(self, height: float):
+        self.height = height
+
+    def reset(self):
+        pass
+
+    def __call__(self, env, ft):
+        goal = env.hole_entry_pos + np.array([0.0, 0.0, self.height])
+        return np.clip((goal - env.peg_tip_pos) / env.action_scale_m, -1.0, 1.0)
+
+
+@pytest.mark.parametrize("bias, pecks", [((0.0, 0.0), False), ((0.003, 0.0), True)])
+def test_a_policy_that_stops_short_above_the_hole_is_taken_down_and_in(fixed_hole_env, bias, pecks):
+    """A policy that stops 12 mm above the hole (on its axis, or 3 mm off) never touches; the search's guarded
+    descent takes it down after ``hover_steps`` still steps (one search), straight in, or onto the block top,
+    where the stall trigger starts the pecks that find the hole."""
+    info, _, _ = _episode(fixed_hole_env, bias, None, policy=_StopsShort(0.012))
+    assert not info["is_success"] and info["outcome"] == "failure" and info["insertion_depth_mm"] < -5
+    search = TouchSearch()
+    info, peak, phases = _episode(fixed_hole_env, bias, search, policy=_StopsShort(0.012))
+    assert info["is_success"] and "descend" in phases and search.searches == 1, (info["outcome"], phases)
+    assert ("probe" in phases) == pecks and peak < 40.0
+    if not pecks:
+        search = TouchSearch(SearchConfig(hover_steps=1000))  # longer than the episode: never
+        info, _, phases = _episode(fixed_hole_env, bias, search, policy=_StopsShort(0.012))
+        assert not info["is_success"] and "descend" not in phases
 
 
 @pytest.mark.slow  # two 200-step episodes without a camera (~8 s)

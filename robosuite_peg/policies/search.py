@@ -29,6 +29,8 @@ tip or the contact state. Phases:
    the chamfer beyond): it turns the peg ``+-yaw_step_rad``, ``+-2 yaw_step_rad``, ... out to ``yaw_sweep`` steps and
    back, under the insert's press, ``press_steps`` steps each; a drop of ``drop_m`` goes on inserting at that yaw.
    Otherwise the yaw is held while the search acts (the policy's yaw action is replaced by 0).
+5. *descend*: a policy that holds its tip still in free air for ``hover_steps`` steps (it stopped short, above
+   the block) is taken straight down until it touches; the stall trigger of phase 1 then starts there.
 
 It never reads the state kind of the wrapped policy, so it serves a SAC run, a baseline or a user's policy alike
 (:attr:`robosuite_peg.rl.agents.PolicySpec.search`).
@@ -88,6 +90,11 @@ class SearchConfig:
     each ``press_steps`` steps under the press, and pecks only if none goes down."""
     yaw_sweep: int = 5
     """Steps of the yaw sweep to each side (the sweep's reach is ``yaw_sweep * yaw_step_rad``)."""
+    hover_steps: int = 10
+    """Steps a policy may hold its tip still in free air (settled as for a stall, and no press) before the search
+    takes it straight down at ``insert_speed`` until it touches (then the stall trigger takes over as usual): a
+    cloned policy stopped 9-14 mm above the hole, within 2 mm of its axis, and never touched (eleventh session).
+    Larger than the horizon: never."""
 
     @classmethod
     def from_dict(cls, values: dict) -> SearchConfig:
@@ -106,7 +113,7 @@ class SearchConfig:
         for name, value in asdict(self).items():
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
                 raise ValueError(f"SearchConfig.{name}={value!r} must be a finite number > 0")
-        for name in ("stall_steps", "press_steps", "yaw_sweep"):
+        for name in ("stall_steps", "press_steps", "yaw_sweep", "hover_steps"):
             if not isinstance(getattr(self, name), int):
                 raise ValueError(f"SearchConfig.{name}={getattr(self, name)!r} must be an integer >= 1")
         for name in ("insert_speed", "deep_speed"):
@@ -137,8 +144,8 @@ class TouchSearch:
 
     Call :meth:`reset` at every episode start and :meth:`__call__` with the policy's action and the task (the
     robosuite env, or a Gymnasium env whose ``unwrapped.robosuite_env`` is one) every step; it returns the
-    action to send. ``phase`` is ``"policy"``, ``"probe"``, ``"insert"`` or ``"turn"``; ``searches`` counts the searches
-    started this episode (one, or none), ``probes`` the points pecked and ``regrips`` the pecks started again
+    action to send. ``phase`` is ``"policy"``, ``"descend"``, ``"probe"``, ``"insert"`` or ``"turn"``; ``searches`` counts the searches
+    started this episode (one, or none; a guarded descent is one), ``probes`` the points pecked and ``regrips`` the pecks started again
     after a jam at the entry.
     """
 
@@ -164,6 +171,7 @@ class TouchSearch:
         self._first_try = False
         self._turns: list[float] = []
         self._after_turns: tuple | None = None
+        self._hover = 0
 
     @staticmethod
     def _readings(task) -> tuple[np.ndarray, float]:
@@ -189,12 +197,13 @@ class TouchSearch:
         tip, force_z = self._readings(task)
         self._tips = (self._tips + [tip])[-(cfg.stall_steps + 1):]
         self._forces = (self._forces + [-force_z])[-(cfg.stall_steps + 1):]
-        if self.phase == "policy":
+        if self.phase in ("policy", "descend"):
             # The mean press over the stall window: one reading above the threshold is sensor noise or the arm's
             # own inertia as often as a contact.
-            if not (self._stalled(tip) and float(np.mean(self._forces)) > cfg.press_force_n):
-                return action
-            self.searches += 1
+            pressed = float(np.mean(self._forces)) > cfg.press_force_n
+            if not (self._stalled(tip) and pressed):
+                return self._guarded_descent(action, tip, pressed)
+            self.searches += self.phase == "policy"  # a descent was already counted
             self._stall_z = float(tip[2])
             # The nominal tip's offset from the controlled point (the arm's end-effector site): the search moves
             # the set-point, not the tip, so a press does not wind up while the tip rests on the block.
@@ -253,6 +262,18 @@ class TouchSearch:
         action[:3] = step
         if action.size > 3:
             action[3] = self._yaw_action(task)
+        return action
+
+    def _guarded_descent(self, action: np.ndarray, tip: np.ndarray, pressed: bool) -> np.ndarray:
+        """The policy's action, or, once its tip has hovered still in free air for ``hover_steps`` steps, straight
+        down at ``insert_speed`` (x / y and the yaw held) until the stall trigger sees it rest on something."""
+        if self.phase == "policy":
+            self._hover = self._hover + 1 if (self._stalled(tip) and not pressed) else 0
+            if self._hover < self.config.hover_steps:
+                return action
+            self.phase, self.searches = "descend", self.searches + 1
+        action[:] = 0.0
+        action[2] = -self.config.insert_speed
         return action
 
     def _sweep(self, probe: tuple, jam_z: float) -> None:
