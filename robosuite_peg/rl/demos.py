@@ -20,6 +20,7 @@ them: :attr:`SACConfig.resolved_buffer_size` makes room) and sampled uniformly w
 from __future__ import annotations
 
 import logging
+import math
 import time
 
 import numpy as np
@@ -158,13 +159,17 @@ class BehaviourCloningTerm:
 def pretrain_actor(model, n_demo: int, steps: int, batch_size: int, seed: int, learning_rate: float = 1e-3) -> dict:
     """Fit the actor's mean action to the demonstrations (the replay buffer's first ``n_demo`` slots) by plain
     behaviour cloning: ``steps`` Adam steps of ``mean ||pi(s) - a||^2`` on batches drawn from a generator seeded
-    by ``seed``, with an optimizer of its own (SB3's actor optimizer starts the online run fresh).
+    by ``seed``, with an optimizer of its own (SB3's actor optimizer starts the online run fresh). The log-std head
+    is fitted at the same time to the noise of SAC's target entropy (``exp(H / dim(A) - ln(2 pi e) / 2)``, 0.09 of
+    the pre-squash unit for ``H = -dim(A)``): a fresh head samples with a std near 1, which buried the clone's
+    actions in noise, so its training episodes failed (0 successes in 50, eleventh session).
 
     The warm start of the ``demos-bc-warm`` recipe: under ``tight`` the Q-filtered term alone leaves the policy
     1-5 mm and a few tenths of a degree off the script (docs/harder-worlds.md, tenth session), so the online run
-    starts from the script's actions, seen through the policy's own state. The log-std head is left as it is.
+    starts from the script's actions, seen through the policy's own state.
 
-    Returns ``{"steps", "loss_first", "loss_last", "wall_s"}`` (the loss of the first and of the last 100 steps).
+    Returns ``{"steps", "log_std_target", "loss_first", "loss_last", "wall_s"}`` (the cloning loss of the first and of
+    the last 100 steps).
     """
     import torch
 
@@ -176,18 +181,22 @@ def pretrain_actor(model, n_demo: int, steps: int, batch_size: int, seed: int, l
     obs_all = torch.as_tensor(buf.observations[:n_demo, 0], device=model.device)
     act_all = torch.as_tensor(buf.actions[:n_demo, 0], device=model.device)
     optimizer = torch.optim.Adam(actor.parameters(), lr=learning_rate)
+    dim = act_all.shape[1]
+    log_std_target = float(model.target_entropy) / dim - 0.5 * math.log(2.0 * math.pi * math.e)
     losses = []
     actor.set_training_mode(True)
     for _ in range(int(steps)):
         idx = torch.as_tensor(rng.integers(0, n_demo, size=batch_size), device=model.device)
-        loss = ((actor(obs_all[idx], deterministic=True) - act_all[idx]) ** 2).sum(dim=1).mean()
+        mean, log_std, _ = actor.get_action_dist_params(obs_all[idx])
+        loss = ((torch.tanh(mean) - act_all[idx]) ** 2).sum(dim=1).mean()
+        std_loss = ((log_std - log_std_target) ** 2).sum(dim=1).mean()
         optimizer.zero_grad()
-        loss.backward()
+        (loss + std_loss).backward()
         optimizer.step()
         losses.append(float(loss.detach()))
     actor.set_training_mode(False)
     window = max(1, min(100, len(losses)))
-    return {"steps": int(steps), "loss_first": round(float(np.mean(losses[:window])), 5) if losses else None,
+    return {"steps": int(steps), "log_std_target": round(log_std_target, 4), "loss_first": round(float(np.mean(losses[:window])), 5) if losses else None,
             "loss_last": round(float(np.mean(losses[-window:])), 5) if losses else None,
             "wall_s": round(time.perf_counter() - t0, 2)}
 
