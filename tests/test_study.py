@@ -203,6 +203,15 @@ def test_more_workers_than_cores_share_them_in_the_estimate():
     assert "3 workers on 2 cores" in format_estimate(config, shared)
 
 
+def test_a_study_samples_actions_in_its_evaluations_when_asked_and_keeps_old_hashes():
+    plain = PRESETS["reliable-uncertain"]
+    assert "stochastic" not in plain.to_dict() and plain.stochastic is False  # earlier studies keep their hash
+    sampled = replace(plain, stochastic=True)
+    assert sampled.to_dict()["stochastic"] is True and sampled.to_dict() != plain.to_dict()
+    with pytest.raises(ValueError, match="study stochastic='yes' must be true or false"):
+        replace(plain, stochastic="yes")
+
+
 def test_the_estimate_counts_the_recipes_demonstrations():
     from robosuite_peg.study.estimate import SMOKE_TIMINGS
 

@@ -143,6 +143,11 @@ class StudyConfig:
     """The model each trial evaluates: ``"final"`` (the policy after the last step) or ``"best"`` (the periodic
     evaluation with the highest success rate, ties broken by reward; needs ``sac.eval_freq`` > 0). Why
     ``"best"``: 30K-step SAC runs under a moving hole peaked and then collapsed (README, Ablation study)."""
+    stochastic: bool = False
+    """Every trial's evaluations sample the policy's actions as in training (:attr:`robosuite_peg.rl.agents.PolicySpec.stochastic`,
+    seeded per episode, so paired) instead of acting with the mean action. Under ``tight`` a cloned actor's own noise
+    is part of its finish: its sampled training episodes succeeded far more often than its mean action (eleventh
+    session)."""
     search: dict | None = None
     """The touch search (:class:`robosuite_peg.policies.TouchSearch`) around every trial's policy in its
     evaluations (the protocol and the probes; training is unchanged): ``{}`` for its defaults, or
@@ -191,6 +196,8 @@ class StudyConfig:
         if self.checkpoint == "best" and self.sac.eval_freq <= 0:
             raise ValueError(f"study checkpoint='best' needs periodic evaluations to choose from: sac.eval_freq="
                              f"{self.sac.eval_freq} must be > 0")
+        if not isinstance(self.stochastic, bool):
+            raise ValueError(f"study stochastic={self.stochastic!r} must be true or false")
         if self.search is not None:
             from robosuite_peg.policies import SearchConfig
 
@@ -219,6 +226,8 @@ class StudyConfig:
             del d["task_kwargs"]  # the default: studies from before the field keep their config hash (and resume)
         if d["search"] is None:
             del d["search"]  # likewise
+        if not d["stochastic"]:
+            del d["stochastic"]  # likewise
         if d["sac"]["recipe"] == "paper" and all(d["sac"][k] is None for k in RECIPE_FIELDS):
             # How every study before recipes trained: those keep their hash (resume with --recipe paper).
             for k in ("recipe", *RECIPE_FIELDS):

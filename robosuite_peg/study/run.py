@@ -149,7 +149,7 @@ def _trial_tasks(run: Path, config: StudyConfig, sha: str, eng: Engine, device: 
         probes = [(p, *PROBES[p].settings(cond)) for p in config.probes]
         tasks.append(Task(run_trial, (str(folder.resolve()), key, sha, config.sac_config(cond, st, seed).to_dict(), enc,
                                       config.scenarios, config.eval_episodes, probes, config.probe_episodes,
-                                      config.eval_seed, device, config.checkpoint, config.search),
+                                      config.eval_seed, device, config.checkpoint, config.search, config.stochastic),
                           key=key, resources=trial_resources(eng, device, 1, SAC_GPU_SHARE)))
     return tasks
 

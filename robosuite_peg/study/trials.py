@@ -66,7 +66,7 @@ def _outcomes(summary_dir: Path, scenario: str) -> dict:
 
 def run_trial(out: str, key: str, config_sha: str, sac: dict, encoder: str | None, scenarios: tuple[str, ...],
               episodes: int, probes: list[tuple[str, dict, dict]], probe_episodes: int, eval_seed: int,
-              device: str, checkpoint: str = "final", search: dict | None = None) -> dict:
+              device: str, checkpoint: str = "final", search: dict | None = None, stochastic: bool = False) -> dict:
     """One trial (a unit of the engine): SAC, the protocol, the probes; ``result.json`` written last, atomically.
 
     A trial whose ``result.json`` exists with the same key and study settings returns it unchanged.
@@ -87,7 +87,7 @@ def run_trial(out: str, key: str, config_sha: str, sac: dict, encoder: str | Non
     t0 = time.perf_counter()
     name = f"{cfg.state}_sac"
     common = dict(seed=eval_seed, workers=1, device=device, video_episodes=0, progress=False, name=name,
-                  condition=cfg.condition, engine="local", checkpoint=checkpoint, search=search)
+                  condition=cfg.condition, engine="local", checkpoint=checkpoint, search=search, stochastic=stochastic)
     evaluate(run, scenarios=scenarios, episodes=episodes, out_dir=folder / "eval" / "main",
              task_kwargs=dict(cfg.task_kwargs), **common)
     result_scenarios = {sc: _outcomes(folder / "eval" / "main", sc) for sc in scenarios}
