@@ -377,13 +377,14 @@ def test_reliable_presets_carry_the_demos_recipe_and_the_hole_state():
     assert paper.task_kwargs == {} and paper.sac_config(*paper.trials()[0]).task_kwargs == {}
 
 
-def test_tight_preset_learns_the_yaw_with_the_cloning_recipe_and_finishes_by_touch():
+def test_tight_preset_learns_the_yaw_from_a_cloned_warm_start_and_finishes_by_touch():
     from robosuite_peg.policies import SearchConfig
     from robosuite_peg.study import get_study_preset
 
     tight = get_study_preset("tight")
     sac = tight.sac_config(*tight.trials()[0])
-    assert (sac.recipe, sac.resolved_demo_episodes, sac.resolved_bc_weight, sac.yaw_shaping) == ("demos-bc", 50, 1.0, 0.0)
+    assert (sac.recipe, sac.resolved_demo_episodes, sac.resolved_bc_weight, sac.yaw_shaping) == ("demos-bc-warm", 100, 1.0, 0.0)
+    assert (sac.resolved_bc_pretrain_steps, sac.resolved_actor_freeze_steps, sac.total_steps) == (5000, 5000, 20_000)
     assert sac.condition == "tight" and tight.search == SearchConfig().to_dict()
     assert {s for _, s, _ in tight.trials()} == {"fusion_hole_yaw", "fusion_hole_yaw_no_ft", "pose_ft", "privileged"}
 

@@ -326,12 +326,15 @@ PRESETS["zero-shot"] = replace(
 # Tenth session: the `demos` recipe found the hole's yaw and lost it (0 / 50 at 40K); the cloning term on 50
 # demonstrations learns it (4 / 50 alone at seed 0), and the touch search with its yaw sweep finishes (25 / 50). The
 # yaw potential (`yaw_shaping`) measured no gain beside it (-6 points, p = 0.69), so it is not in the preset.
+# Eleventh session: `demos-bc-warm` (100 demonstrations, the actor cloned from them, then held with the temperature
+# while the critics learn) at half the steps: 62 / 48 / 74 % with the search on seeds 0-2 (its second version, the
+# temperature free; docs/harder-worlds.md), against 50 / 44 / 32 % for `demos-bc` at 40K.
 PRESETS["tight"] = replace(
     PRESETS["reliable-uncertain"], name="tight",
-    description="tight: fusion_hole_yaw vs fusion_hole_yaw_no_ft vs pose_ft vs privileged x 3 seeds, demos-bc recipe, "
-                "40K SAC steps, 50 random-start episodes with the touch search",
+    description="tight: fusion_hole_yaw vs fusion_hole_yaw_no_ft vs pose_ft vs privileged x 3 seeds, demos-bc-warm "
+                "recipe, 20K SAC steps, 50 random-start episodes with the touch search",
     fusion=TrainConfig(epochs=10, batch_size=32, seed=0, hole_weight=5.0),
-    sac=SACConfig(recipe="demos-bc", total_steps=40_000, eval_freq=5_000, eval_episodes=5, checkpoint_freq=5_000),
+    sac=SACConfig(recipe="demos-bc-warm", total_steps=20_000, eval_freq=5_000, eval_episodes=5, checkpoint_freq=5_000),
     conditions=("tight",), states=("fusion_hole_yaw", "fusion_hole_yaw_no_ft", "pose_ft", "privileged"), search={})
 PRESETS["randomized"] = replace(
     PRESETS["reliable-uncertain"], name="randomized",
