@@ -256,30 +256,35 @@ class SACConfig:
         """The task kwargs of this run's envs: condition, explicit task kwargs, and noise off if asked."""
         return {"condition": self.condition, **self.task_kwargs, **({"sensor_noise": None} if self.sensor_noise is None else {})}
 
+    def _recipe_value(self, name: str):
+        """A recipe field of this run: the config's own value, or, where it is ``None``, the recipe's."""
+        value = getattr(self, name)
+        return RECIPES[self.recipe][name] if value is None else value
+
     @property
     def resolved_demo_episodes(self) -> int:
         """Demonstration episodes of this run: ``demo_episodes``, or the recipe's."""
-        return RECIPES[self.recipe]["demo_episodes"] if self.demo_episodes is None else self.demo_episodes
+        return self._recipe_value("demo_episodes")
 
     @property
     def resolved_n_steps(self) -> int:
         """TD-target steps of this run: ``n_steps``, or the recipe's."""
-        return RECIPES[self.recipe]["n_steps"] if self.n_steps is None else self.n_steps
+        return self._recipe_value("n_steps")
 
     @property
     def resolved_bc_weight(self) -> float:
         """Behaviour-cloning weight of this run: ``bc_weight``, or the recipe's."""
-        return float(RECIPES[self.recipe]["bc_weight"] if self.bc_weight is None else self.bc_weight)
+        return float(self._recipe_value("bc_weight"))
 
     @property
     def resolved_bc_pretrain_steps(self) -> int:
         """Behaviour-cloning steps before the online run: ``bc_pretrain_steps``, or the recipe's."""
-        return RECIPES[self.recipe]["bc_pretrain_steps"] if self.bc_pretrain_steps is None else self.bc_pretrain_steps
+        return self._recipe_value("bc_pretrain_steps")
 
     @property
     def resolved_actor_freeze_steps(self) -> int:
         """Online gradient steps with the actor held: ``actor_freeze_steps``, or the recipe's."""
-        return RECIPES[self.recipe]["actor_freeze_steps"] if self.actor_freeze_steps is None else self.actor_freeze_steps
+        return self._recipe_value("actor_freeze_steps")
 
     @property
     def resolved_buffer_size(self) -> int:
