@@ -1187,11 +1187,11 @@ def test_warm_start_clones_the_script_then_holds_the_actor_while_the_critics_lea
 
     cloned, record = actor_params("cloned", total_steps=100)  # no update: the cloned actor itself
     assert record["pretrain"]["steps"] == 150 and record["pretrain"]["loss_last"] < record["pretrain"]["loss_first"]
-    held, _ = actor_params("held", actor_freeze_steps=60)  # every update held: the actor and the temperature
+    held, _ = actor_params("held", actor_freeze_steps=60)  # every update held: the actor (the temperature learns)
     moved, _ = actor_params("moved", actor_freeze_steps=30)  # half of them
-    assert all(bool((a == b).all()) for a, b in zip(cloned, held, strict=True))
+    assert all(bool((a == b).all()) for a, b in zip(cloned[:-1], held[:-1], strict=True))
+    assert not bool((cloned[-1] == held[-1]).all())  # the temperature is not held
     assert any(not bool((a == b).all()) for a, b in zip(cloned[:-1], moved[:-1], strict=True))
-    assert not bool((cloned[-1] == moved[-1]).all())  # the temperature moves once the actor does
 
 
 def test_behaviour_cloning_term_pulls_the_actor_towards_preferred_demonstrations(tmp_path):

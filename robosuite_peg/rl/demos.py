@@ -202,13 +202,15 @@ def pretrain_actor(model, n_demo: int, steps: int, batch_size: int, seed: int, l
 
 
 class ActorFreeze:
-    """Hold the actor, and the temperature, for the first ``steps`` gradient steps of the online run: their
-    optimizers' ``step()`` does nothing then (SB3 zeroes the gradients before each backward pass, so nothing carries
-    over), while the critics learn as usual. The critic thus first learns the value of the pre-trained actor
-    (:func:`pretrain_actor`) before its gradient moves that actor, the critic warm-up of warm-started RL. The
-    temperature is held with it: a held actor cannot answer the temperature's loss, so it only winds up (a cloned
-    actor's squashed, saturated actions read as an entropy below the target, and the temperature rose 1 -> 4 over
-    5 000 held updates, eleventh session), and the freed actor then met a temperature four times too large.
+    """Hold the actor for the first ``steps`` gradient steps of the online run: its optimizer's ``step()`` does
+    nothing then (SB3 zeroes the gradients before each backward pass, so nothing carries over), while the critics
+    and the temperature learn as usual. The critic thus first learns the value of the pre-trained actor
+    (:func:`pretrain_actor`) before its gradient moves that actor, the critic warm-up of warm-started RL.
+
+    The temperature is left free, as measured: it winds up while the actor is held (1 -> 4 over 5 000 updates: a
+    clone's saturated, squashed actions read as an entropy below the target), but holding it too changed nothing
+    once the actor was freed (the same collapse of training successes, 27 / 38 -> 1 / 20; its policy 2 % with the
+    search at 10K; docs/harder-worlds.md, eleventh session), so the recipe keeps the version measured on 3 seeds.
     Counted from ``model._n_updates``, so a resumed run holds exactly the steps left. Install it before the
     :class:`BehaviourCloningTerm`, which then wraps it: the term still draws its batch each update (its generator
     stays in step with the update count), and the freeze drops its gradient with SB3's."""
@@ -223,8 +225,6 @@ class ActorFreeze:
 
     def install(self) -> None:
         self.model.actor.optimizer = _StepHook(self.model.actor.optimizer, None, self)
-        if getattr(self.model, "ent_coef_optimizer", None) is not None:  # a fixed temperature has none
-            self.model.ent_coef_optimizer = _StepHook(self.model.ent_coef_optimizer, None, ActorFreeze(self.model, self.steps))
 
 
 class _StepHook:

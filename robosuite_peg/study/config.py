@@ -326,9 +326,9 @@ PRESETS["zero-shot"] = replace(
 # Tenth session: the `demos` recipe found the hole's yaw and lost it (0 / 50 at 40K); the cloning term on 50
 # demonstrations learns it (4 / 50 alone at seed 0), and the touch search with its yaw sweep finishes (25 / 50). The
 # yaw potential (`yaw_shaping`) measured no gain beside it (-6 points, p = 0.69), so it is not in the preset.
-# Eleventh session: `demos-bc-warm` (100 demonstrations, the actor cloned from them, then held with the temperature
-# while the critics learn) at half the steps: 62 / 48 / 74 % with the search on seeds 0-2 (its second version, the
-# temperature free; docs/harder-worlds.md), against 50 / 44 / 32 % for `demos-bc` at 40K.
+# Eleventh session: `demos-bc-warm` (100 demonstrations, the actor cloned from them, then held while the critics
+# learn) at half the steps: 62 / 48 / 74 % with the search on seeds 0-2 (docs/harder-worlds.md), against
+# 50 / 44 / 32 % for `demos-bc` at 40K.
 PRESETS["tight"] = replace(
     PRESETS["reliable-uncertain"], name="tight",
     description="tight: fusion_hole_yaw vs fusion_hole_yaw_no_ft vs pose_ft vs privileged x 3 seeds, demos-bc-warm "
