@@ -1171,27 +1171,28 @@ def test_train_sac_seeds_the_replay_buffer_with_demonstrations(tmp_path):
 
 def test_warm_start_clones_the_script_then_holds_the_actor_while_the_critics_learn(tmp_path):
     from stable_baselines3 import SAC
+    from stable_baselines3.common.logger import configure
 
-    # 100 random steps, then 60 updates; the same seed, demonstrations and cloning in every run.
-    base = SACConfig(state="privileged", seed=0, demo_episodes=1, **{**TINY, "recipe": "demos", "eval_freq": 0, "horizon": 120,
-                                                                      "total_steps": 160, "checkpoint_freq": 0,
-                                                                      "bc_pretrain_steps": 150})
+    from robosuite_peg.rl.demos import ActorFreeze
 
-    def actor_params(name, **kw):
-        from dataclasses import replace
-
-        train_sac(tmp_path / name, replace(base, **kw))
-        model = SAC.load(tmp_path / name / "policy.zip", device="cpu")
-        params = [p.detach().clone() for p in model.actor.parameters()] + [model.log_ent_coef.detach().clone()]
-        return params, json.loads((tmp_path / name / "demos.json").read_text())
-
-    cloned, record = actor_params("cloned", total_steps=100)  # no update: the cloned actor itself
+    # 100 random steps and no update: the run's policy is the cloned actor.
+    config = SACConfig(state="privileged", seed=0, demo_episodes=1, **{**TINY, "recipe": "demos", "eval_freq": 0, "horizon": 120,
+                                                                        "total_steps": 100, "bc_pretrain_steps": 150})
+    train_sac(tmp_path / "run", config)
+    record = json.loads((tmp_path / "run" / "demos.json").read_text())
     assert record["pretrain"]["steps"] == 150 and record["pretrain"]["loss_last"] < record["pretrain"]["loss_first"]
-    held, _ = actor_params("held", actor_freeze_steps=60)  # every update held: the actor (the temperature learns)
-    moved, _ = actor_params("moved", actor_freeze_steps=30)  # half of them
-    assert all(bool((a == b).all()) for a, b in zip(cloned[:-1], held[:-1], strict=True))
-    assert not bool((cloned[-1] == held[-1]).all())  # the temperature is not held
-    assert any(not bool((a == b).all()) for a, b in zip(cloned[:-1], moved[:-1], strict=True))
+    model = SAC.load(tmp_path / "run" / "checkpoints" / "model.zip", device="cpu")
+    model.load_replay_buffer(tmp_path / "run" / "checkpoints" / "replay_buffer.pkl")
+    model.set_logger(configure(None, []))  # SB3's train() logs; learn() would set one
+    actor = lambda: [p.detach().clone() for p in model.actor.parameters()]  # noqa: E731
+    critic = lambda: [p.detach().clone() for p in model.critic.parameters()]  # noqa: E731
+    same = lambda a, b: all(bool((x == y).all()) for x, y in zip(a, b, strict=True))  # noqa: E731
+    ActorFreeze(model, 5).install()
+    cloned, critic0 = actor(), critic()
+    model.train(gradient_steps=5, batch_size=32)  # held: the critics learn, the actor does not
+    assert same(actor(), cloned) and not same(critic(), critic0)
+    model.train(gradient_steps=5, batch_size=32)  # freed
+    assert not same(actor(), cloned)
 
 
 def test_behaviour_cloning_term_pulls_the_actor_towards_preferred_demonstrations(tmp_path):
