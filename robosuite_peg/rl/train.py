@@ -185,7 +185,7 @@ def _build_model(run: Path, config: SACConfig, env, enc: str | None, resume: boo
     algo = OverlapSAC if config.overlap else LeanSAC  # LeanSAC: SB3's SAC, exactly, with a cheaper update
     ckpt_dir = run / "checkpoints"
     state_path = ckpt_dir / "state.json"
-    done_steps = 0
+    done_steps, demo_record = 0, None
     if resume and state_path.exists():
         state = json.loads(state_path.read_text())
         done_steps = int(state["timesteps"])
@@ -205,24 +205,26 @@ def _build_model(run: Path, config: SACConfig, env, enc: str | None, resume: boo
         )
         if config.resolved_demo_episodes:
             demo_record = _seed_with_demonstrations(model, config, enc)
-            (run / "demos.json").write_text(json.dumps(demo_record, indent=2) + "\n")
-    _install_demo_terms(run, config, model, fresh=not (resume and state_path.exists()))
+    _install_demo_terms(run, config, model, demo_record)
     return model, done_steps
 
 
-def _install_demo_terms(run: Path, config: SACConfig, model, fresh: bool) -> None:
+def _install_demo_terms(run: Path, config: SACConfig, model, fresh_record: dict | None) -> None:
     """The recipe's uses of the demonstrations beyond the replay buffer: a new model's behaviour-cloning warm start
-    (recorded in ``demos.json``), the Q-filtered cloning term, and the actor held for the first online updates."""
+    (``fresh_record``: its demonstrations' record, written to ``demos.json`` here, with the warm start), the Q-filtered
+    cloning term, and the actor held for the first online updates. A resumed run (``None``) reads ``demos.json``."""
     from robosuite_peg.rl.demos import ActorFreeze, BehaviourCloningTerm, pretrain_actor
 
-    if not (config.resolved_bc_weight or config.resolved_bc_pretrain_steps or config.resolved_actor_freeze_steps):
-        return
     demo_path = run / "demos.json"
-    record = json.loads(demo_path.read_text()) if demo_path.exists() else {}
-    n_demo = record.get("transitions", 0)
-    if fresh and config.resolved_bc_pretrain_steps:
-        record["pretrain"] = pretrain_actor(model, n_demo, config.resolved_bc_pretrain_steps, config.batch_size, config.seed)
-        demo_path.write_text(json.dumps(record, indent=2) + "\n")
+    if fresh_record is not None:
+        if config.resolved_bc_pretrain_steps:
+            fresh_record["pretrain"] = pretrain_actor(model, fresh_record["transitions"], config.resolved_bc_pretrain_steps,
+                                                      config.batch_size, config.seed)
+        demo_path.write_text(json.dumps(fresh_record, indent=2) + "\n")
+    if not (config.resolved_bc_weight or config.resolved_actor_freeze_steps):
+        return
+    record = fresh_record if fresh_record is not None else json.loads(demo_path.read_text())
+    n_demo = record["transitions"]
     if config.resolved_actor_freeze_steps:  # inside the cloning term's hook: both count every update, resumed or not
         ActorFreeze(model, config.resolved_actor_freeze_steps).install()
     if config.resolved_bc_weight:
