@@ -196,7 +196,7 @@ def test_config_file_json_and_yaml_then_set_on_top(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("extra, match", [
-    (["--set", "sac.learnin_rate=1"], "unknown key 'sac.learnin_rate'; valid keys of sac: sac.recipe, sac.demo_episodes, sac.n_steps, sac.bc_weight, sac.bc_pretrain_steps, sac.actor_freeze_steps, sac.state"),
+    (["--set", "sac.learnin_rate=1"], "unknown key 'sac.learnin_rate'; valid keys of sac: sac.recipe, sac.demo_episodes, sac.n_steps, sac.bc_weight, sac.bc_q_filter, sac.bc_pretrain_steps, sac.actor_freeze_steps, sac.temperature_init, sac.target_entropy, sac.state"),
     (["--set", "colect.samples=5"], "unknown key 'colect.samples'; valid keys: name, description, collect.samples"),
     (["--set", "collect.samples=abc"], "collect.samples='abc': expected an integer"),
     (["--set", "collect.samples=1.5"], "collect.samples=1.5: expected an integer"),

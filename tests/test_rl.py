@@ -1108,6 +1108,20 @@ def test_recipes_resolve_and_validate():
             SACConfig(**{name: -1})
     with pytest.raises(ValueError, match="bc_pretrain_steps=10 needs demonstrations"):
         SACConfig(recipe="paper", bc_pretrain_steps=10)
+    assert (warm.resolved_temperature_init, warm.resolved_target_entropy) == (1.0, "auto")  # SB3's, as measured
+    cool = SACConfig(recipe="demos-bc-warm", temperature_init=0.01, target_entropy="clone")
+    assert (cool.resolved_temperature_init, cool.resolved_target_entropy) == (0.01, "clone")
+    assert SACConfig(target_entropy=-2).resolved_target_entropy == -2.0
+    for bad, match in ((dict(temperature_init=0.0), r"temperature_init=0.0 must be None or a number in \(0, 100\]"),
+                       (dict(temperature_init=True), "temperature_init=True"),
+                       (dict(target_entropy="low"), r"target_entropy='low' must be None, one of \['auto', 'clone'\]"),
+                       (dict(target_entropy=float("nan")), "target_entropy=nan"),
+                       (dict(target_entropy="clone"), "target_entropy='clone' needs a cloned actor")):
+        with pytest.raises(ValueError, match=match):
+            SACConfig(**bad)
+    # Left at None they stay out of the saved config: runs and study hashes from before them are unchanged.
+    assert "temperature_init" not in SACConfig().to_dict() and cool.to_dict()["target_entropy"] == "clone"
+    assert SACConfig.from_dict(cool.to_dict()) == cool
     with pytest.raises(ValueError, match=r"demo_episodes=-1 .*\[0, 1000\]"):
         SACConfig(demo_episodes=-1)
     with pytest.raises(ValueError, match="needs n_envs=1"):
@@ -1118,6 +1132,9 @@ def test_recipes_resolve_and_validate():
     assert SACConfig.from_dict(old).recipe == "paper"
     args = build_parser().parse_args(["train-sac", "--out", "x", "--recipe", "paper", "--demo-episodes", "4"])
     assert (args.recipe, args.demo_episodes) == ("paper", 4)
+    args = build_parser().parse_args(["train-sac", "--out", "x", "--temperature-init", "0.01", "--target-entropy", "clone"])
+    assert (args.temperature_init, args.target_entropy) == (0.01, "clone")
+    assert build_parser().parse_args(["train-sac", "--out", "x", "--target-entropy", "-2.5"]).target_entropy == -2.5
     assert build_parser().parse_args(["train-sac", "--out", "x"]).recipe == SACConfig().recipe
 
 
@@ -1177,11 +1194,15 @@ def test_warm_start_clones_the_script_then_holds_the_actor_while_the_critics_lea
 
     # 100 random steps and no update: the run's policy is the cloned actor.
     config = SACConfig(state="privileged", seed=0, demo_episodes=1, **{**TINY, "recipe": "demos", "eval_freq": 0, "horizon": 120,
-                                                                        "total_steps": 100, "bc_pretrain_steps": 150})
+                                                                        "total_steps": 100, "bc_pretrain_steps": 150},
+                       temperature_init=0.05, target_entropy="clone")
     train_sac(tmp_path / "run", config)
     record = json.loads((tmp_path / "run" / "demos.json").read_text())
     assert record["pretrain"]["steps"] == 150 and record["pretrain"]["loss_last"] < record["pretrain"]["loss_first"]
     model = SAC.load(tmp_path / "run" / "checkpoints" / "model.zip", device="cpu")
+    # The temperature starts where asked, and its target is the clone's own entropy, saved with the model (resume).
+    assert float(model.log_ent_coef.detach().exp()) == pytest.approx(0.05)
+    assert model.target_entropy == record["pretrain"]["target_entropy"] != -3.0 and math.isfinite(model.target_entropy)
     model.load_replay_buffer(tmp_path / "run" / "checkpoints" / "replay_buffer.pkl")
     model.set_logger(configure(None, []))  # SB3's train() logs; learn() would set one
     actor = lambda: [p.detach().clone() for p in model.actor.parameters()]  # noqa: E731
@@ -1228,6 +1249,16 @@ def test_behaviour_cloning_term_pulls_the_actor_towards_preferred_demonstrations
     assert term.calls == model._n_updates + 30 and all(0.0 <= r <= 1.0 for r in rates)
     assert max(rates) > 0  # the untrained critic prefers some demonstrated actions ...
     assert bc_error() < before  # ... and the actor moved towards them
+    # Unfiltered, every demonstration counts, even one the critic rates below the actor's own action.
+    model.actor.optimizer = model.actor.optimizer._optimizer
+    unfiltered = BehaviourCloningTerm(model, n_demo, weight=1.0, batch_size=32, seed=0, q_filter=False)
+    unfiltered.install()
+    model.actor.optimizer.zero_grad()
+    model.actor.optimizer.step()
+    assert unfiltered.last_filter_rate == 1.0 and min(rates) < 1.0
+    assert SACConfig(recipe="demos-bc").resolved_bc_q_filter and not SACConfig(recipe="demos-bc", bc_q_filter=False).resolved_bc_q_filter
+    with pytest.raises(ValueError, match="bc_q_filter=1 must be None, True or False"):
+        SACConfig(bc_q_filter=1)
     with pytest.raises(ValueError, match="needs demonstrations"):
         SACConfig(recipe="paper", bc_weight=1.0)
     with pytest.raises(ValueError, match=r"bc_weight=-1.0 .*\[0, inf\)"):

@@ -27,10 +27,16 @@ def add_parser(sub) -> None:
                    help="steps of the TD target (n-step returns; default: the recipe's)")
     p.add_argument("--bc-weight", type=float, default=sac.bc_weight,
                    help="weight of the Q-filtered behaviour cloning on the demonstrations (default: the recipe's)")
+    p.add_argument("--bc-q-filter", action=argparse.BooleanOptionalAction, default=sac.bc_q_filter,
+                   help="clone a demonstration only where the critic prefers it to the actor's action (default: the recipe's, on)")
     p.add_argument("--bc-pretrain-steps", type=int, default=sac.bc_pretrain_steps,
                    help="behaviour-cloning steps fitting the new actor to the demonstrations first (default: the recipe's)")
     p.add_argument("--actor-freeze-steps", type=int, default=sac.actor_freeze_steps,
                    help="online updates with the actor held while the critics learn (default: the recipe's)")
+    p.add_argument("--temperature-init", type=float, default=sac.temperature_init,
+                   help="SAC's temperature at the first update, learned from there (default: the recipe's, 1.0)")
+    p.add_argument("--target-entropy", type=_target_entropy_arg, default=sac.target_entropy,
+                   help="the temperature's target entropy: auto (-dim(A)), clone (the cloned actor's own) or nats (default: the recipe's)")
     p.add_argument("--steps", type=positive_int, default=sac.total_steps, help="environment steps in total")
     p.add_argument("--shape", type=shape_arg, default=sac.shape, help="peg shape trained on (paper: square)")
     p.add_argument("--seed", type=int, default=sac.seed)
@@ -74,12 +80,23 @@ def add_parser(sub) -> None:
     p.set_defaults(func=handle)
 
 
+def _target_entropy_arg(text: str) -> str | float:
+    """``--target-entropy``: ``auto``, ``clone`` or a number (nats)."""
+    if text in ("auto", "clone"):
+        return text
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not auto, clone or a number (nats)") from None
+
+
 def handle(args: argparse.Namespace) -> int:
     from robosuite_peg.rl import SACConfig, train_sac
 
     config = SACConfig(
-        recipe=args.recipe, demo_episodes=args.demo_episodes, n_steps=args.n_steps, bc_weight=args.bc_weight,
-        bc_pretrain_steps=args.bc_pretrain_steps, actor_freeze_steps=args.actor_freeze_steps, state=args.state,
+        recipe=args.recipe, demo_episodes=args.demo_episodes, n_steps=args.n_steps, bc_weight=args.bc_weight, bc_q_filter=args.bc_q_filter,
+        bc_pretrain_steps=args.bc_pretrain_steps, actor_freeze_steps=args.actor_freeze_steps,
+        temperature_init=args.temperature_init, target_entropy=args.target_entropy, state=args.state,
         shape=args.shape, total_steps=args.steps, seed=args.seed, device=args.device,
         n_envs=args.n_envs, overlap=args.overlap, spin_wait=args.spin_wait, train_freq=args.train_freq, gradient_steps=args.gradient_steps,
         learning_rate=args.lr, batch_size=args.batch_size, gamma=args.gamma,

@@ -11,11 +11,13 @@ from robosuite_peg.models.shapes import validate_shape
 from robosuite_peg.rl.states import validate_state
 
 DEVICES = ("auto", "cpu", "cuda")
+_RECIPE_BASE = {"bc_weight": 0.0, "bc_q_filter": True, "bc_pretrain_steps": 0, "actor_freeze_steps": 0, "temperature_init": 1.0,
+                "target_entropy": "auto"}
 RECIPES = {
-    "paper": {"demo_episodes": 0, "n_steps": 1, "bc_weight": 0.0, "bc_pretrain_steps": 0, "actor_freeze_steps": 0},
-    "demos": {"demo_episodes": 20, "n_steps": 5, "bc_weight": 0.0, "bc_pretrain_steps": 0, "actor_freeze_steps": 0},
-    "demos-bc": {"demo_episodes": 50, "n_steps": 5, "bc_weight": 1.0, "bc_pretrain_steps": 0, "actor_freeze_steps": 0},
-    "demos-bc-warm": {"demo_episodes": 100, "n_steps": 5, "bc_weight": 1.0, "bc_pretrain_steps": 5000,
+    "paper": {**_RECIPE_BASE, "demo_episodes": 0, "n_steps": 1},
+    "demos": {**_RECIPE_BASE, "demo_episodes": 20, "n_steps": 5},
+    "demos-bc": {**_RECIPE_BASE, "demo_episodes": 50, "n_steps": 5, "bc_weight": 1.0},
+    "demos-bc-warm": {**_RECIPE_BASE, "demo_episodes": 100, "n_steps": 5, "bc_weight": 1.0, "bc_pretrain_steps": 5000,
                       "actor_freeze_steps": 5000},
 }
 """Training recipes: the fields each one sets (where the config leaves them at ``None``). ``paper``: the paper's
@@ -25,8 +27,14 @@ transitions) through the policy's own state, and 5-step TD targets (README, "Rel
 ``demos`` found the hole's yaw and lost it again (docs/harder-worlds.md, tenth session); ``demos-bc-warm``:
 ``demos-bc`` on 100 scripted episodes, with the actor first fitted to them by behaviour cloning (5 000 steps) and
 then held while the critics learn its value (5 000 updates), a warm start (eleventh session)."""
-RECIPE_FIELDS = ("demo_episodes", "n_steps", "bc_weight", "bc_pretrain_steps", "actor_freeze_steps")
+RECIPE_FIELDS = ("demo_episodes", "n_steps", "bc_weight", "bc_q_filter", "bc_pretrain_steps", "actor_freeze_steps",
+                 "temperature_init", "target_entropy")
 """The :class:`SACConfig` fields a recipe sets (where the config leaves them at ``None``)."""
+LATER_RECIPE_FIELDS = ("bc_q_filter", "temperature_init", "target_entropy")
+"""Recipe fields added after runs and studies were made: :meth:`SACConfig.to_dict` leaves them out while ``None``,
+so the configs (and study hashes) written before them are unchanged."""
+TARGET_ENTROPIES = ("auto", "clone")
+MAX_TEMPERATURE = 100.0
 MAX_PRETRAIN_STEPS = 200_000
 MAX_DEMO_EPISODES = 1000
 MAX_N_STEPS = 50
@@ -58,6 +66,10 @@ class SACConfig:
     bc_weight: float | None = None
     """Weight of the Q-filtered behaviour-cloning term on the demonstrations in the actor loss
     (:class:`robosuite_peg.rl.demos.BehaviourCloningTerm`; 0: off; ``None``: the recipe's). Needs demonstrations."""
+    bc_q_filter: bool | None = None
+    """Apply the cloning term only where the critic prefers the demonstrated action to the actor's (the Q-filter;
+    ``None``: the recipe's, on). Off, the term clones every demonstration, as TD3+BC's does: under ``tight`` the
+    critic's errors switched the filter off where the clone needed holding (docs/harder-worlds.md, twelfth session)."""
     bc_pretrain_steps: int | None = None
     """Gradient steps of plain behaviour cloning that fit the new actor's mean action to the demonstrations before
     the first online step (:func:`robosuite_peg.rl.demos.pretrain_actor`; 0: none; ``None``: the recipe's). Needs
@@ -66,6 +78,16 @@ class SACConfig:
     """Online gradient steps during which only the critics (and the temperature) learn and the actor is held, so
     that a pre-trained actor meets a critic that has learned its value before the critic's gradient moves it
     (:class:`robosuite_peg.rl.demos.ActorFreeze`; 0: none; ``None``: the recipe's)."""
+    temperature_init: float | None = None
+    """SAC's temperature (entropy coefficient) at the first update, learned from there (SB3's ``ent_coef="auto_X"``;
+    ``None``: the recipe's, 1.0, SB3's default). The scaled reward is ~0.5 a step, while a cloned actor's actions
+    (the script's, often full scale) have a squashed log-density near +7 to +20 a step: at a temperature of 1 the
+    entropy term then outweighs the task in the actor's loss (docs/harder-worlds.md, twelfth session)."""
+    target_entropy: str | float | None = None
+    """The temperature's target entropy: ``"auto"`` (``-dim(A)``, SB3's and the paper's), ``"clone"`` (the cloned
+    actor's own entropy on the demonstrations, measured after ``bc_pretrain_steps``: the temperature then neither
+    winds up nor pushes the clone's actions out of the saturation the script put them in), or a number (nats);
+    ``None``: the recipe's."""
     state: str = "fusion"
     """Policy input, a registered state (:data:`robosuite_peg.rl.states.STATES`): ``fusion`` (134-d, paper),
     ``fusion_no_ft``, ``vision_ft``, ``privileged`` or ``pose_ft`` (12-d baselines), ``fusion_hole`` (137-d: fusion plus
@@ -194,6 +216,19 @@ class SACConfig:
             if value is not None and (isinstance(value, bool) or not isinstance(value, int)
                                       or not 0 <= value <= MAX_PRETRAIN_STEPS):
                 raise ValueError(f"{name}={value!r} must be None or an integer in [0, {MAX_PRETRAIN_STEPS}]")
+        if self.bc_q_filter is not None and not isinstance(self.bc_q_filter, bool):
+            raise ValueError(f"bc_q_filter={self.bc_q_filter!r} must be None, True or False")
+        temperature = self.temperature_init
+        if temperature is not None and (isinstance(temperature, bool) or not isinstance(temperature, (int, float))
+                                        or not (math.isfinite(temperature) and 0 < temperature <= MAX_TEMPERATURE)):
+            raise ValueError(f"temperature_init={temperature!r} must be None or a number in (0, {MAX_TEMPERATURE:g}]")
+        target = self.target_entropy
+        if target is not None and not (target in TARGET_ENTROPIES or (isinstance(target, (int, float)) and not isinstance(target, bool)
+                                                                      and math.isfinite(target))):
+            raise ValueError(f"target_entropy={target!r} must be None, one of {list(TARGET_ENTROPIES)} or a finite number (nats)")
+        if self.resolved_target_entropy == "clone" and not self.resolved_bc_pretrain_steps:
+            raise ValueError("target_entropy='clone' needs a cloned actor (bc_pretrain_steps >= 1; "
+                             f"recipe {self.recipe!r} has {self.resolved_bc_pretrain_steps})")
         if self.resolved_bc_pretrain_steps and not self.resolved_demo_episodes:
             raise ValueError(f"bc_pretrain_steps={self.resolved_bc_pretrain_steps} needs demonstrations (demo_episodes >= 1; "
                              f"recipe {self.recipe!r} has {self.resolved_demo_episodes})")
@@ -277,6 +312,11 @@ class SACConfig:
         return float(self._recipe_value("bc_weight"))
 
     @property
+    def resolved_bc_q_filter(self) -> bool:
+        """Whether this run's cloning term is Q-filtered: ``bc_q_filter``, or the recipe's."""
+        return bool(self._recipe_value("bc_q_filter"))
+
+    @property
     def resolved_bc_pretrain_steps(self) -> int:
         """Behaviour-cloning steps before the online run: ``bc_pretrain_steps``, or the recipe's."""
         return self._recipe_value("bc_pretrain_steps")
@@ -285,6 +325,17 @@ class SACConfig:
     def resolved_actor_freeze_steps(self) -> int:
         """Online gradient steps with the actor held: ``actor_freeze_steps``, or the recipe's."""
         return self._recipe_value("actor_freeze_steps")
+
+    @property
+    def resolved_temperature_init(self) -> float:
+        """SAC's first temperature in this run: ``temperature_init``, or the recipe's."""
+        return float(self._recipe_value("temperature_init"))
+
+    @property
+    def resolved_target_entropy(self) -> str | float:
+        """The temperature's target in this run: ``target_entropy``, or the recipe's (``"auto"``, ``"clone"`` or nats)."""
+        value = self._recipe_value("target_entropy")
+        return value if isinstance(value, str) else float(value)
 
     @property
     def resolved_buffer_size(self) -> int:
@@ -300,7 +351,11 @@ class SACConfig:
         return SUCCESS_BONUS_MARGIN * self.reward_scale * BEST_STEP_REWARD / (1.0 - self.gamma)
 
     def to_dict(self) -> dict:
-        return {**asdict(self), "net_arch": list(self.net_arch)}
+        d = {**asdict(self), "net_arch": list(self.net_arch)}
+        for name in LATER_RECIPE_FIELDS:
+            if d[name] is None:
+                del d[name]  # the recipe's: configs and study hashes from before the field are unchanged
+        return d
 
     def __hash__(self) -> int:  # task_kwargs is a dict: hash the JSON form
         return hash(json.dumps(self.to_dict(), sort_keys=True))

@@ -122,10 +122,10 @@ class BehaviourCloningTerm:
     a resumed one included, and SB3's own draws from the global ``np.random`` are untouched.
     """
 
-    def __init__(self, model, n_demo: int, weight: float, batch_size: int, seed: int):
+    def __init__(self, model, n_demo: int, weight: float, batch_size: int, seed: int, q_filter: bool = True):
         if n_demo < 1:
             raise ValueError(f"behaviour cloning needs demonstrations in the replay buffer (n_demo={n_demo})")
-        self.model, self.n_demo, self.weight = model, int(n_demo), float(weight)
+        self.model, self.n_demo, self.weight, self.q_filter = model, int(n_demo), float(weight), bool(q_filter)
         self.batch_size, self.seed = int(batch_size), int(seed)
         self.calls = int(model._n_updates)  # SB3 counts gradient steps: equal to the calls so far, after a resume too
         self.last_filter_rate = None
@@ -145,7 +145,7 @@ class BehaviourCloningTerm:
         with torch.no_grad():
             q_demo = torch.min(torch.cat(model.critic(obs, demo_actions), dim=1), dim=1).values
             q_pi = torch.min(torch.cat(model.critic(obs, actions.detach()), dim=1), dim=1).values
-            keep = (q_demo > q_pi).float()
+            keep = (q_demo > q_pi).float() if self.q_filter else torch.ones_like(q_demo)
         self.last_filter_rate = float(keep.mean())
         scale = q_pi.abs().mean()
         loss = self.weight * scale * (keep * ((actions - demo_actions) ** 2).sum(dim=1)).mean()
@@ -199,6 +199,25 @@ def pretrain_actor(model, n_demo: int, steps: int, batch_size: int, seed: int, l
     return {"steps": int(steps), "log_std_target": round(log_std_target, 4), "loss_first": round(float(np.mean(losses[:window])), 5) if losses else None,
             "loss_last": round(float(np.mean(losses[-window:])), 5) if losses else None,
             "wall_s": round(time.perf_counter() - t0, 2)}
+
+
+def clone_entropy(model, n_demo: int) -> float:
+    """The actor's entropy on the demonstrations (the replay buffer's first ``n_demo`` slots), nats:
+    ``-mean log pi(a | s)`` of one sampled action per state, squash correction included (the action drawn from the
+    run's torch generator, so a run with the same seed measures the same value).
+
+    The target entropy of ``target_entropy="clone"``: the script's actions are often full scale, so a clone fitted
+    to them sits in the tanh's saturation, and its entropy (-7.4 nats for the 4-D ``tight`` clone) lies far below
+    SB3's ``-dim(A)``. Against that target the temperature winds up (1 -> 4 while the actor was held) and, once the
+    actor is freed, its entropy term pulls the actions out of saturation, away from the clone (eleventh session)."""
+    import torch
+
+    if n_demo < 1:
+        raise ValueError(f"the clone's entropy needs demonstrations in the replay buffer (n_demo={n_demo})")
+    obs = torch.as_tensor(model.replay_buffer.observations[:n_demo, 0], device=model.device)
+    with torch.no_grad():
+        _, logp = model.actor.action_log_prob(obs)
+    return float(-logp.mean())
 
 
 class ActorFreeze:

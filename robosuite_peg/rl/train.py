@@ -199,7 +199,7 @@ def _build_model(run: Path, config: SACConfig, env, enc: str | None, resume: boo
         model = algo(
             "MlpPolicy", env, learning_rate=config.learning_rate, buffer_size=config.resolved_buffer_size,
             learning_starts=config.learning_starts, batch_size=config.batch_size, tau=config.tau, gamma=config.gamma,
-            train_freq=config.train_freq, gradient_steps=config.gradient_steps, ent_coef="auto", target_entropy="auto",
+            train_freq=config.train_freq, gradient_steps=config.gradient_steps, ent_coef=_ent_coef(config), target_entropy=_target_entropy(config),
             policy_kwargs={"net_arch": list(config.net_arch)}, tensorboard_log=str(run / "tb"), seed=config.seed,
             device=config.device, verbose=0, **_replay_buffer_args(config),
         )
@@ -209,17 +209,31 @@ def _build_model(run: Path, config: SACConfig, env, enc: str | None, resume: boo
     return model, done_steps
 
 
+def _ent_coef(config: SACConfig) -> str:
+    """SB3's ``ent_coef`` of this run: the temperature learned from ``resolved_temperature_init``."""
+    init = config.resolved_temperature_init
+    return "auto" if init == 1.0 else f"auto_{init!r}"  # "auto": SB3's 1.0, the runs from before the field
+
+
+def _target_entropy(config: SACConfig) -> str | float:
+    """SB3's ``target_entropy`` at construction; ``"clone"`` starts at SB3's and is set after the warm start."""
+    target = config.resolved_target_entropy
+    return "auto" if target in ("auto", "clone") else float(target)
+
+
 def _install_demo_terms(run: Path, config: SACConfig, model, fresh_record: dict | None) -> None:
     """The recipe's uses of the demonstrations beyond the replay buffer: a new model's behaviour-cloning warm start
     (``fresh_record``: its demonstrations' record, written to ``demos.json`` here, with the warm start), the Q-filtered
     cloning term, and the actor held for the first online updates. A resumed run (``None``) reads ``demos.json``."""
-    from robosuite_peg.rl.demos import ActorFreeze, BehaviourCloningTerm, pretrain_actor
+    from robosuite_peg.rl.demos import ActorFreeze, BehaviourCloningTerm, clone_entropy, pretrain_actor
 
     demo_path = run / "demos.json"
     if fresh_record is not None:
         if config.resolved_bc_pretrain_steps:
             fresh_record["pretrain"] = pretrain_actor(model, fresh_record["transitions"], config.resolved_bc_pretrain_steps,
                                                       config.batch_size, config.seed)
+            if config.resolved_target_entropy == "clone":  # saved with the model: a resumed run keeps it
+                model.target_entropy = fresh_record["pretrain"]["target_entropy"] = clone_entropy(model, fresh_record["transitions"])
         demo_path.write_text(json.dumps(fresh_record, indent=2) + "\n")
     if not (config.resolved_bc_weight or config.resolved_actor_freeze_steps):
         return
@@ -228,7 +242,8 @@ def _install_demo_terms(run: Path, config: SACConfig, model, fresh_record: dict 
     if config.resolved_actor_freeze_steps:  # inside the cloning term's hook: both count every update, resumed or not
         ActorFreeze(model, config.resolved_actor_freeze_steps).install()
     if config.resolved_bc_weight:
-        BehaviourCloningTerm(model, n_demo, config.resolved_bc_weight, config.batch_size, config.seed).install()
+        BehaviourCloningTerm(model, n_demo, config.resolved_bc_weight, config.batch_size, config.seed,
+                             config.resolved_bc_q_filter).install()
 
 
 def _callbacks(run: Path, config: SACConfig, eval_env, progress: bool) -> list:

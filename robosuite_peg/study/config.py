@@ -228,10 +228,10 @@ class StudyConfig:
             del d["search"]  # likewise
         if not d["stochastic"]:
             del d["stochastic"]  # likewise
-        if d["sac"]["recipe"] == "paper" and all(d["sac"][k] is None for k in RECIPE_FIELDS):
+        if d["sac"]["recipe"] == "paper" and all(d["sac"].get(k) is None for k in RECIPE_FIELDS):
             # How every study before recipes trained: those keep their hash (resume with --recipe paper).
             for k in ("recipe", *RECIPE_FIELDS):
-                del d["sac"][k]
+                d["sac"].pop(k, None)
         return json.loads(json.dumps(d))
 
     def trials(self) -> list[tuple[str, str, int]]:
