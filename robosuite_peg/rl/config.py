@@ -81,13 +81,14 @@ class SACConfig:
     temperature_init: float | None = None
     """SAC's temperature (entropy coefficient) at the first update, learned from there (SB3's ``ent_coef="auto_X"``;
     ``None``: the recipe's, 1.0, SB3's default). The scaled reward is ~0.5 a step, while a cloned actor's actions
-    (the script's, often full scale) have a squashed log-density near +7 to +20 a step: at a temperature of 1 the
-    entropy term then outweighs the task in the actor's loss (docs/harder-worlds.md, twelfth session)."""
+    (the script's, often full scale) have a squashed log-density of +7 to +20 a step, so at 1 the entropy term is
+    the larger part of the actor's loss. Started at 0.01 it did not keep the ``tight`` clone, though: the same
+    collapse once the actor was freed (docs/harder-worlds.md, twelfth session)."""
     target_entropy: str | float | None = None
     """The temperature's target entropy: ``"auto"`` (``-dim(A)``, SB3's and the paper's), ``"clone"`` (the cloned
-    actor's own entropy on the demonstrations, measured after ``bc_pretrain_steps``: the temperature then neither
-    winds up nor pushes the clone's actions out of the saturation the script put them in), or a number (nats);
-    ``None``: the recipe's."""
+    actor's own entropy on the demonstrations, measured after ``bc_pretrain_steps``, so the temperature does not
+    wind up against a target the saturated clone cannot reach), or a number (nats); ``None``: the recipe's. With
+    ``temperature_init=0.01`` it, too, left the ``tight`` clone's collapse as it was (twelfth session)."""
     state: str = "fusion"
     """Policy input, a registered state (:data:`robosuite_peg.rl.states.STATES`): ``fusion`` (134-d, paper),
     ``fusion_no_ft``, ``vision_ft``, ``privileged`` or ``pose_ft`` (12-d baselines), ``fusion_hole`` (137-d: fusion plus

@@ -208,8 +208,8 @@ def clone_entropy(model, n_demo: int) -> float:
 
     The target entropy of ``target_entropy="clone"``: the script's actions are often full scale, so a clone fitted
     to them sits in the tanh's saturation, and its entropy (-7.4 nats for the 4-D ``tight`` clone) lies far below
-    SB3's ``-dim(A)``. Against that target the temperature winds up (1 -> 4 while the actor was held) and, once the
-    actor is freed, its entropy term pulls the actions out of saturation, away from the clone (eleventh session)."""
+    SB3's ``-dim(A)``, and against that target the temperature winds up (1 -> 4 while the actor was held, eleventh
+    session)."""
     import torch
 
     if n_demo < 1:
