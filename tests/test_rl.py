@@ -1094,7 +1094,7 @@ def test_recipes_resolve_and_validate():
     assert paper.resolved_demo_episodes == 0 and paper.resolved_buffer_size == 1000  # the paper's learner, as before
     demos = SACConfig(demo_episodes=3, total_steps=1000, horizon=50)
     assert demos.resolved_buffer_size == 1000 + 3 * 50  # online steps never evict a demonstration
-    with pytest.raises(ValueError, match=r"recipe='fast'.*\['demos', 'demos-bc', 'demos-bc-warm', 'paper'\]"):
+    with pytest.raises(ValueError, match=r"recipe='fast'.*\['demos', 'demos-bc', 'demos-bc-anchor', 'demos-bc-warm', 'paper'\]"):
         SACConfig(recipe="fast")
     bc = SACConfig(recipe="demos-bc")  # tight's: more demonstrations, and the actor held to them where Q prefers them
     assert (bc.resolved_demo_episodes, bc.resolved_n_steps, bc.resolved_bc_weight) == (50, 5, 1.0)
@@ -1103,6 +1103,9 @@ def test_recipes_resolve_and_validate():
     assert (warm.resolved_demo_episodes, warm.resolved_bc_weight, warm.resolved_bc_pretrain_steps,
             warm.resolved_actor_freeze_steps) == (100, 1.0, 5000, 5000)
     assert (bc.resolved_bc_pretrain_steps, bc.resolved_actor_freeze_steps) == (0, 0)  # the earlier recipes as they were
+    anchor = SACConfig(recipe="demos-bc-anchor")  # the warm start, then the clone held on by an unfiltered term
+    assert (anchor.resolved_bc_weight, anchor.resolved_bc_q_filter, anchor.resolved_bc_pretrain_steps,
+            anchor.resolved_actor_freeze_steps) == (20.0, False, 5000, 5000) and warm.resolved_bc_q_filter
     for name in ("bc_pretrain_steps", "actor_freeze_steps"):
         with pytest.raises(ValueError, match=rf"{name}=-1 .*\[0, 200000\]"):
             SACConfig(**{name: -1})

@@ -20,7 +20,7 @@ def add_parser(sub) -> None:
     p.add_argument("--out", type=Path, required=True, help="run directory: policy.zip, config.json, logs, plots")
     p.add_argument("--state", choices=STATES, default=sac.state, help="policy input (fusion: the paper's 134-d state)")
     p.add_argument("--recipe", choices=sorted(RECIPES), default=sac.recipe,
-                   help="training recipe: demos (scripted episodes seeded into the replay buffer), demos-bc (and cloned), demos-bc-warm (and a cloned warm start) or paper (the paper's SAC)")
+                   help="training recipe: demos (scripted episodes seeded into the replay buffer), demos-bc (and cloned), demos-bc-warm (and a cloned warm start), demos-bc-anchor (and the cloning held on at weight 20, unfiltered) or paper (the paper's SAC)")
     p.add_argument("--demo-episodes", type=int, default=sac.demo_episodes,
                    help="scripted demonstration episodes in the replay buffer (default: the recipe's)")
     p.add_argument("--n-steps", type=positive_int, default=sac.n_steps,

@@ -19,6 +19,8 @@ RECIPES = {
     "demos-bc": {**_RECIPE_BASE, "demo_episodes": 50, "n_steps": 5, "bc_weight": 1.0},
     "demos-bc-warm": {**_RECIPE_BASE, "demo_episodes": 100, "n_steps": 5, "bc_weight": 1.0, "bc_pretrain_steps": 5000,
                       "actor_freeze_steps": 5000},
+    "demos-bc-anchor": {**_RECIPE_BASE, "demo_episodes": 100, "n_steps": 5, "bc_weight": 20.0, "bc_q_filter": False,
+                        "bc_pretrain_steps": 5000, "actor_freeze_steps": 5000},
 }
 """Training recipes: the fields each one sets (where the config leaves them at ``None``). ``paper``: the paper's
 learner (SAC from an empty replay buffer); ``demos``: the replay buffer seeded with 20 scripted episodes (~1 250
@@ -26,7 +28,9 @@ transitions) through the policy's own state, and 5-step TD targets (README, "Rel
 50 scripted episodes and the Q-filtered behaviour-cloning term at weight 1 on them, for ``tight``, where
 ``demos`` found the hole's yaw and lost it again (docs/harder-worlds.md, tenth session); ``demos-bc-warm``:
 ``demos-bc`` on 100 scripted episodes, with the actor first fitted to them by behaviour cloning (5 000 steps) and
-then held while the critics learn its value (5 000 updates), a warm start (eleventh session)."""
+then held while the critics learn its value (5 000 updates), a warm start (eleventh session); ``demos-bc-anchor``:
+``demos-bc-warm`` with the cloning term at weight 20 and unfiltered, so the freed actor stays anchored to the clone
+(twelfth session: SAC took ``demos-bc-warm``'s clone apart once the actor was freed)."""
 RECIPE_FIELDS = ("demo_episodes", "n_steps", "bc_weight", "bc_q_filter", "bc_pretrain_steps", "actor_freeze_steps",
                  "temperature_init", "target_entropy")
 """The :class:`SACConfig` fields a recipe sets (where the config leaves them at ``None``)."""
