@@ -205,41 +205,7 @@ class SACConfig:
     """Torch CPU threads per process (SB3's small MLPs gain ~20 % at best from a second one)."""
 
     def __post_init__(self):
-        if self.recipe not in RECIPES:
-            raise ValueError(f"recipe={self.recipe!r}; valid recipes are {sorted(RECIPES)}")
-        if self.demo_episodes is not None and (isinstance(self.demo_episodes, bool) or not isinstance(self.demo_episodes, int)
-                                               or not 0 <= self.demo_episodes <= MAX_DEMO_EPISODES):
-            raise ValueError(f"demo_episodes={self.demo_episodes!r} must be None or an integer in [0, {MAX_DEMO_EPISODES}]")
-        if self.n_steps is not None and (isinstance(self.n_steps, bool) or not isinstance(self.n_steps, int)
-                                         or not 1 <= self.n_steps <= MAX_N_STEPS):
-            raise ValueError(f"n_steps={self.n_steps!r} must be None or an integer in [1, {MAX_N_STEPS}]")
-        if self.bc_weight is not None and (isinstance(self.bc_weight, bool) or not isinstance(self.bc_weight, (int, float))
-                                           or not (math.isfinite(self.bc_weight) and self.bc_weight >= 0)):
-            raise ValueError(f"bc_weight={self.bc_weight!r} must be None or a finite number >= 0 (valid range [0, inf))")
-        for name in ("bc_pretrain_steps", "actor_freeze_steps"):
-            value = getattr(self, name)
-            if value is not None and (isinstance(value, bool) or not isinstance(value, int)
-                                      or not 0 <= value <= MAX_PRETRAIN_STEPS):
-                raise ValueError(f"{name}={value!r} must be None or an integer in [0, {MAX_PRETRAIN_STEPS}]")
-        if self.bc_q_filter is not None and not isinstance(self.bc_q_filter, bool):
-            raise ValueError(f"bc_q_filter={self.bc_q_filter!r} must be None, True or False")
-        temperature = self.temperature_init
-        if temperature is not None and (isinstance(temperature, bool) or not isinstance(temperature, (int, float))
-                                        or not (math.isfinite(temperature) and 0 < temperature <= MAX_TEMPERATURE)):
-            raise ValueError(f"temperature_init={temperature!r} must be None or a number in (0, {MAX_TEMPERATURE:g}]")
-        target = self.target_entropy
-        if target is not None and not (target in TARGET_ENTROPIES or (isinstance(target, (int, float)) and not isinstance(target, bool)
-                                                                      and math.isfinite(target))):
-            raise ValueError(f"target_entropy={target!r} must be None, one of {list(TARGET_ENTROPIES)} or a finite number (nats)")
-        if self.resolved_target_entropy == "clone" and not self.resolved_bc_pretrain_steps:
-            raise ValueError("target_entropy='clone' needs a cloned actor (bc_pretrain_steps >= 1; "
-                             f"recipe {self.recipe!r} has {self.resolved_bc_pretrain_steps})")
-        if self.resolved_bc_pretrain_steps and not self.resolved_demo_episodes:
-            raise ValueError(f"bc_pretrain_steps={self.resolved_bc_pretrain_steps} needs demonstrations (demo_episodes >= 1; "
-                             f"recipe {self.recipe!r} has {self.resolved_demo_episodes})")
-        if self.resolved_bc_weight and not self.resolved_demo_episodes:
-            raise ValueError(f"bc_weight={self.resolved_bc_weight} needs demonstrations (demo_episodes >= 1; recipe {self.recipe!r} has "
-                             f"{self.resolved_demo_episodes})")
+        self._validate_recipe_fields()
         validate_state(self.state)
         try:
             validate_shape(self.shape)
@@ -295,6 +261,44 @@ class SACConfig:
     def task_env_kwargs(self) -> dict:
         """The task kwargs of this run's envs: condition, explicit task kwargs, and noise off if asked."""
         return {"condition": self.condition, **self.task_kwargs, **({"sensor_noise": None} if self.sensor_noise is None else {})}
+
+    def _validate_recipe_fields(self) -> None:
+        """The recipe and the fields it sets: each in its range, and the ones that need demonstrations have them."""
+        if self.recipe not in RECIPES:
+            raise ValueError(f"recipe={self.recipe!r}; valid recipes are {sorted(RECIPES)}")
+        if self.demo_episodes is not None and (isinstance(self.demo_episodes, bool) or not isinstance(self.demo_episodes, int)
+                                               or not 0 <= self.demo_episodes <= MAX_DEMO_EPISODES):
+            raise ValueError(f"demo_episodes={self.demo_episodes!r} must be None or an integer in [0, {MAX_DEMO_EPISODES}]")
+        if self.n_steps is not None and (isinstance(self.n_steps, bool) or not isinstance(self.n_steps, int)
+                                         or not 1 <= self.n_steps <= MAX_N_STEPS):
+            raise ValueError(f"n_steps={self.n_steps!r} must be None or an integer in [1, {MAX_N_STEPS}]")
+        if self.bc_weight is not None and (isinstance(self.bc_weight, bool) or not isinstance(self.bc_weight, (int, float))
+                                           or not (math.isfinite(self.bc_weight) and self.bc_weight >= 0)):
+            raise ValueError(f"bc_weight={self.bc_weight!r} must be None or a finite number >= 0 (valid range [0, inf))")
+        for name in ("bc_pretrain_steps", "actor_freeze_steps"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int)
+                                      or not 0 <= value <= MAX_PRETRAIN_STEPS):
+                raise ValueError(f"{name}={value!r} must be None or an integer in [0, {MAX_PRETRAIN_STEPS}]")
+        if self.bc_q_filter is not None and not isinstance(self.bc_q_filter, bool):
+            raise ValueError(f"bc_q_filter={self.bc_q_filter!r} must be None, True or False")
+        temperature = self.temperature_init
+        if temperature is not None and (isinstance(temperature, bool) or not isinstance(temperature, (int, float))
+                                        or not (math.isfinite(temperature) and 0 < temperature <= MAX_TEMPERATURE)):
+            raise ValueError(f"temperature_init={temperature!r} must be None or a number in (0, {MAX_TEMPERATURE:g}]")
+        target = self.target_entropy
+        if target is not None and not (target in TARGET_ENTROPIES or (isinstance(target, (int, float)) and not isinstance(target, bool)
+                                                                      and math.isfinite(target))):
+            raise ValueError(f"target_entropy={target!r} must be None, one of {list(TARGET_ENTROPIES)} or a finite number (nats)")
+        if self.resolved_target_entropy == "clone" and not self.resolved_bc_pretrain_steps:
+            raise ValueError("target_entropy='clone' needs a cloned actor (bc_pretrain_steps >= 1; "
+                             f"recipe {self.recipe!r} has {self.resolved_bc_pretrain_steps})")
+        if self.resolved_bc_pretrain_steps and not self.resolved_demo_episodes:
+            raise ValueError(f"bc_pretrain_steps={self.resolved_bc_pretrain_steps} needs demonstrations (demo_episodes >= 1; "
+                             f"recipe {self.recipe!r} has {self.resolved_demo_episodes})")
+        if self.resolved_bc_weight and not self.resolved_demo_episodes:
+            raise ValueError(f"bc_weight={self.resolved_bc_weight} needs demonstrations (demo_episodes >= 1; recipe {self.recipe!r} has "
+                             f"{self.resolved_demo_episodes})")
 
     def _recipe_value(self, name: str):
         """A recipe field of this run: the config's own value, or, where it is ``None``, the recipe's."""
