@@ -328,7 +328,8 @@ PRESETS["zero-shot"] = replace(
 # yaw potential (`yaw_shaping`) measured no gain beside it (-6 points, p = 0.69), so it is not in the preset.
 # Eleventh session: `demos-bc-warm` (100 demonstrations, the actor cloned from them, then held while the critics
 # learn) at half the steps: 62 / 48 / 74 % with the search on seeds 0-2 (docs/harder-worlds.md), against
-# 50 / 44 / 32 % for `demos-bc` at 40K.
+# 50 / 44 / 32 % for `demos-bc` at 40K. Twelfth session: `demos-bc-anchor` ties with it under the search (-1 point,
+# p = 1, seeds 0-2), so the preset keeps the recipe measured first.
 PRESETS["tight"] = replace(
     PRESETS["reliable-uncertain"], name="tight",
     description="tight: fusion_hole_yaw vs fusion_hole_yaw_no_ft vs pose_ft vs privileged x 3 seeds, demos-bc-warm "
