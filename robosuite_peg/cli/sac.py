@@ -26,7 +26,7 @@ def add_parser(sub) -> None:
     p.add_argument("--n-steps", type=positive_int, default=sac.n_steps,
                    help="steps of the TD target (n-step returns; default: the recipe's)")
     p.add_argument("--bc-weight", type=float, default=sac.bc_weight,
-                   help="weight of the Q-filtered behaviour cloning on the demonstrations (default: the recipe's)")
+                   help="weight of the behaviour cloning on the demonstrations, Q-filtered unless --no-bc-q-filter (default: the recipe's)")
     p.add_argument("--bc-q-filter", action=argparse.BooleanOptionalAction, default=sac.bc_q_filter,
                    help="clone a demonstration only where the critic prefers it to the actor's action (default: the recipe's, on)")
     p.add_argument("--bc-pretrain-steps", type=int, default=sac.bc_pretrain_steps,

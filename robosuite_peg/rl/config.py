@@ -68,8 +68,9 @@ class SACConfig:
     critic along the whole approach quickly. Runs with ``n_steps > 1`` do not overlap their updates
     (``overlap`` then falls back to the serial loop: same learning, no speed-up)."""
     bc_weight: float | None = None
-    """Weight of the Q-filtered behaviour-cloning term on the demonstrations in the actor loss
-    (:class:`robosuite_peg.rl.demos.BehaviourCloningTerm`; 0: off; ``None``: the recipe's). Needs demonstrations."""
+    """Weight of the behaviour-cloning term on the demonstrations in the actor loss, Q-filtered unless
+    ``bc_q_filter`` is off (:class:`robosuite_peg.rl.demos.BehaviourCloningTerm`; 0: off; ``None``: the recipe's).
+    Needs demonstrations."""
     bc_q_filter: bool | None = None
     """Apply the cloning term only where the critic prefers the demonstrated action to the actor's (the Q-filter;
     ``None``: the recipe's, on). Off, the term clones every demonstration, as TD3+BC's does: under ``tight`` the

@@ -114,7 +114,9 @@ class BehaviourCloningTerm:
     smaller of the twin critics; ``mean|Q|`` (of the batch, no gradient) makes ``weight`` independent of the
     reward's scale, as TD3+BC's normalisation does (Fujimoto & Gu, NeurIPS 2021). The filter: the actor imitates a demonstrated action only where the critic rates it above
     its own (the Q-filter of Nair et al., "Overcoming exploration in RL with demonstrations", ICRA 2018), so the
-    term fades wherever the policy has learned to do better than the script.
+    term fades wherever the policy has learned to do better than the script. With ``q_filter=False`` every
+    demonstration counts (TD3+BC's term): the ``demos-bc-anchor`` recipe, where a young critic's errors switched the
+    filter off just where a cloned actor needed holding (docs/harder-worlds.md, twelfth session).
 
     It is installed as :meth:`install` on the model's actor optimizer: each ``step()`` first back-propagates the
     term into the gradients SB3's actor loss left, so both are one Adam step of one loss. The demonstration
