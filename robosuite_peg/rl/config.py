@@ -267,20 +267,14 @@ class SACConfig:
         """The recipe and the fields it sets: each in its range, and the ones that need demonstrations have them."""
         if self.recipe not in RECIPES:
             raise ValueError(f"recipe={self.recipe!r}; valid recipes are {sorted(RECIPES)}")
-        if self.demo_episodes is not None and (isinstance(self.demo_episodes, bool) or not isinstance(self.demo_episodes, int)
-                                               or not 0 <= self.demo_episodes <= MAX_DEMO_EPISODES):
-            raise ValueError(f"demo_episodes={self.demo_episodes!r} must be None or an integer in [0, {MAX_DEMO_EPISODES}]")
-        if self.n_steps is not None and (isinstance(self.n_steps, bool) or not isinstance(self.n_steps, int)
-                                         or not 1 <= self.n_steps <= MAX_N_STEPS):
-            raise ValueError(f"n_steps={self.n_steps!r} must be None or an integer in [1, {MAX_N_STEPS}]")
+        for name, lo, hi in (("demo_episodes", 0, MAX_DEMO_EPISODES), ("n_steps", 1, MAX_N_STEPS),
+                             ("bc_pretrain_steps", 0, MAX_PRETRAIN_STEPS), ("actor_freeze_steps", 0, MAX_PRETRAIN_STEPS)):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi):
+                raise ValueError(f"{name}={value!r} must be None or an integer in [{lo}, {hi}]")
         if self.bc_weight is not None and (isinstance(self.bc_weight, bool) or not isinstance(self.bc_weight, (int, float))
                                            or not (math.isfinite(self.bc_weight) and self.bc_weight >= 0)):
             raise ValueError(f"bc_weight={self.bc_weight!r} must be None or a finite number >= 0 (valid range [0, inf))")
-        for name in ("bc_pretrain_steps", "actor_freeze_steps"):
-            value = getattr(self, name)
-            if value is not None and (isinstance(value, bool) or not isinstance(value, int)
-                                      or not 0 <= value <= MAX_PRETRAIN_STEPS):
-                raise ValueError(f"{name}={value!r} must be None or an integer in [0, {MAX_PRETRAIN_STEPS}]")
         if self.bc_q_filter is not None and not isinstance(self.bc_q_filter, bool):
             raise ValueError(f"bc_q_filter={self.bc_q_filter!r} must be None, True or False")
         temperature = self.temperature_init
